@@ -1,0 +1,118 @@
+"""The `mustaksheef` command. Each command validates its input, then calls one library function.
+
+Bad input gets one line on stderr and exit code 2; heavy libraries are imported inside commands.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import sys
+from pathlib import Path
+
+import typer
+
+try:  # typer >= 0.20 carries its own copy of click
+    from typer._click import exceptions as _click
+except ImportError:  # pragma: no cover - older typer uses click itself
+    import click.exceptions as _click
+
+from digitize.errors import MustaksheefError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  rich_markup_mode=None,
+                  help="Multi-robot search and 3D digitization: simulated houses, dual LiDAR, PCD.")
+
+EXIT_BAD_INPUT = 2
+_NO_ARGS_IS_HELP = getattr(_click, "NoArgsIsHelpError", ())
+
+
+@contextlib.contextmanager
+def _bad_input_is_one_line():
+    try:
+        yield
+    except MustaksheefError as exc:
+        print(f"mustaksheef: {exc}", file=sys.stderr)
+        raise typer.Exit(EXIT_BAD_INPUT) from None
+
+
+@app.callback()
+def _root(verbose: bool = typer.Option(False, "--verbose", "-v", help="log what happens")):
+    logging.basicConfig(level=logging.INFO if verbose else logging.WARNING,
+                        format="%(levelname)s %(name)s: %(message)s")
+
+
+@app.command()
+def scan(
+    scene: Path = typer.Option(..., "--scene", help="scene YAML file"),
+    route: Path = typer.Option(..., "--route", help="route YAML file (speed, waypoints)"),
+    out: Path = typer.Option(..., "--out", help="output folder"),
+    seed: int = typer.Option(0, "--seed", help="noise seed: same seed, same frames"),
+    frames: bool = typer.Option(False, "--frames", help="also write each 3D frame to OUT/frames/"),
+    config: Path = typer.Option(None, "--config", help="YAML overriding the simulation config"),
+    raycast: str = typer.Option(None, "--raycast", help="ray-cast backend: embree or pybullet"),
+):
+    """Drive one robot along a route and write OUT/scan.pcd, trajectory_gt.tum, config.yaml."""
+    with _bad_input_is_one_line():
+        from sim.config import load_config
+        from sim.errors import ConfigError
+        from sim.route import load_route
+        from sim.scan import run_scan
+        from sim.scene import load_scene
+
+        cfg = load_config(config)
+        if raycast is not None:
+            if raycast not in ("embree", "pybullet"):
+                raise ConfigError(f"--raycast: {raycast!r} is not one of embree, pybullet")
+            cfg = cfg.model_copy(update={"raycast": raycast})
+        the_scene = load_scene(scene, robot_radius=cfg.robot.radius)
+        the_route = load_route(route)
+        with _progress("scanning") as progress:
+            result = run_scan(scene=the_scene, route=the_route, config=cfg, out=out, seed=seed,
+                              frames=frames, progress=progress,
+                              sources={"scene": str(scene), "route": str(route)})
+    print(f"{result.points} points from {result.frames_3d} 3D and {result.frames_2d} 2D frames, "
+          f"{result.path_length_m:.1f} m in {result.sim_time_s:.1f} s simulated "
+          f"({result.wall_time_s:.1f} s wall)")
+    print(f"PCD: {result.out / 'scan.pcd'}")
+
+
+@contextlib.contextmanager
+def _progress(what: str):
+    """A progress bar over simulated time on a terminal; nothing otherwise."""
+    if not sys.stderr.isatty():
+        yield None
+        return
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    columns = (TextColumn(f"{what}"), BarColumn(), TextColumn("{task.fields[sim]} simulated"),
+               TimeElapsedColumn())
+    with Progress(*columns, console=Console(stderr=True), transient=True) as bar:
+        task = bar.add_task(what, total=1.0, sim="0.0 s")
+
+        def update(sim_time: float, expected: float) -> None:
+            bar.update(task, completed=min(sim_time / max(expected, 1e-9), 1.0),
+                       sim=f"{sim_time:.1f} s")
+
+        yield update
+
+
+def main() -> None:
+    """Entry point: usage errors too are one line and exit code 2."""
+    try:
+        code = app(standalone_mode=False)
+    except _NO_ARGS_IS_HELP as exc:
+        print(exc.format_message())
+        code = 0
+    except _click.UsageError as exc:
+        print(f"mustaksheef: {exc.format_message()}", file=sys.stderr)
+        code = EXIT_BAD_INPUT
+    except _click.Abort:
+        print("mustaksheef: interrupted", file=sys.stderr)
+        code = 130
+    sys.exit(code if isinstance(code, int) else 0)
+
+
+if __name__ == "__main__":
+    main()

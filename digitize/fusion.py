@@ -1,0 +1,68 @@
+"""Accumulating clouds into a voxel-thinned map.
+
+Points are binned into cubic voxels and each voxel keeps the mean position and intensity of all
+the points that ever fell in it (exact running sums, so the order of batches does not matter).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+_BATCH = 400_000  # points buffered before they are folded into the voxels
+
+
+class VoxelMap:
+    """A world-frame map, one point per `voxel` (metres), carrying intensity and robot id."""
+
+    def __init__(self, voxel: float, *, robot: int = 0):
+        if voxel <= 0:
+            raise ValueError("voxel must be positive")
+        self.voxel = voxel
+        self.robot = robot
+        self._keys = np.empty(0, dtype=np.int64)
+        self._sums = np.empty((0, 4))    # x, y, z, intensity
+        self._counts = np.empty(0, dtype=np.int64)
+        self._pending: list[np.ndarray] = []
+        self._pending_n = 0
+
+    def add(self, points: np.ndarray, intensity: np.ndarray) -> None:
+        """Add world points (N, 3) with their intensity (N,)."""
+        if len(points) == 0:
+            return
+        self._pending.append(np.column_stack([points, intensity]).astype(np.float64))
+        self._pending_n += len(points)
+        if self._pending_n >= _BATCH:
+            self._fold()
+
+    def _fold(self) -> None:
+        if not self._pending:
+            return
+        new = np.concatenate(self._pending)
+        self._pending, self._pending_n = [], 0
+        cells = np.floor(new[:, :3] / self.voxel).astype(np.int64)
+        # 21 bits per axis: +-1 M voxels, i.e. +-30 km at 3 cm.
+        keys = ((cells[:, 0] + (1 << 20)) << 42) | ((cells[:, 1] + (1 << 20)) << 21) | \
+            (cells[:, 2] + (1 << 20))
+        all_keys = np.concatenate([self._keys, keys])
+        uniq, inverse = np.unique(all_keys, return_inverse=True)
+        sums = np.zeros((len(uniq), 4))
+        counts = np.zeros(len(uniq), dtype=np.int64)
+        old = len(self._keys)
+        sums[inverse[:old]] = self._sums      # old keys are unique: plain assignment
+        counts[inverse[:old]] = self._counts
+        for j in range(4):
+            sums[:, j] += np.bincount(inverse[old:], weights=new[:, j], minlength=len(uniq))
+        counts += np.bincount(inverse[old:], minlength=len(uniq))
+        self._keys, self._sums, self._counts = uniq, sums, counts
+
+    def __len__(self) -> int:
+        self._fold()
+        return len(self._keys)
+
+    def cloud(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """(M, 3) float32 voxel means and the fields {'intensity', 'robot'} for PCD export."""
+        self._fold()
+        means = self._sums / np.maximum(self._counts, 1)[:, None]
+        fields = {"intensity": means[:, 3].astype(np.float32),
+                  "robot": np.full(len(means), self.robot, dtype=np.uint16)}
+        return means[:, :3].astype(np.float32), fields

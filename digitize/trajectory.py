@@ -1,0 +1,76 @@
+"""Trajectories: timestamps and 4x4 poses, in the TUM format (`t x y z qx qy qz qw`) evo reads."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from digitize.atomic import write_text
+from digitize.errors import MustaksheefError
+
+
+class TrajectoryError(MustaksheefError):
+    """A trajectory file that cannot be read."""
+
+
+@dataclass
+class Trajectory:
+    """stamps: (N,) seconds; poses: (N, 4, 4) float64, T_world_robot."""
+
+    stamps: np.ndarray
+    poses: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.stamps)
+
+    def path_length(self) -> float:
+        steps = np.diff(self.poses[:, :3, 3], axis=0)
+        return float(np.linalg.norm(steps, axis=1).sum())
+
+
+def poses_from_planar(x: np.ndarray, y: np.ndarray, yaw: np.ndarray, z: float = 0.0) -> np.ndarray:
+    """(N,) x, y, yaw to (N, 4, 4) poses on the plane z = `z`."""
+    n = len(x)
+    c, s = np.cos(yaw), np.sin(yaw)
+    T = np.zeros((n, 4, 4))
+    T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1] = c, -s, s, c
+    T[:, 2, 2] = T[:, 3, 3] = 1.0
+    T[:, 0, 3], T[:, 1, 3], T[:, 2, 3] = x, y, z
+    return T
+
+
+def write_tum(path: str | os.PathLike, trajectory: Trajectory) -> None:
+    q = Rotation.from_matrix(trajectory.poses[:, :3, :3]).as_quat()  # x y z w
+    t = trajectory.poses[:, :3, 3]
+    rows = np.column_stack([trajectory.stamps, t, q])
+    lines = [" ".join(f"{v:.9f}" if i == 0 else f"{v:.9g}" for i, v in enumerate(r)) for r in rows]
+    write_text(path, "".join(line + "\n" for line in lines))
+
+
+def read_tum(path: str | os.PathLike) -> Trajectory:
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise TrajectoryError(f"{path}: cannot read: {exc.strerror}") from exc
+    rows = []
+    for number, line in enumerate(text.splitlines(), 1):
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        parts = line.split()
+        if len(parts) != 8:
+            raise TrajectoryError(f"{path}: line {number}: expected 8 values, got {len(parts)}")
+        try:
+            rows.append([float(p) for p in parts])
+        except ValueError:
+            raise TrajectoryError(f"{path}: line {number}: not a number") from None
+    table = np.array(rows, dtype=np.float64).reshape(-1, 8)
+    poses = np.tile(np.eye(4), (len(table), 1, 1))
+    if len(table):
+        poses[:, :3, :3] = Rotation.from_quat(table[:, 4:8]).as_matrix()
+        poses[:, :3, 3] = table[:, 1:4]
+    return Trajectory(stamps=table[:, 0], poses=poses)

@@ -1,0 +1,106 @@
+"""Configuration of the simulated robot and its sensors: small pydantic sections, loaded from YAML.
+
+Every run writes the config it used (`config.yaml`), so a run can be repeated exactly.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from typing import Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from sim.errors import ConfigError
+from sim.yamlio import load_model
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+
+class RobotConfig(_Section):
+    """A JetBot-class differential-drive robot (the paper's: 315 mm x 210 mm)."""
+
+    length: float = Field(0.315, gt=0)
+    width: float = Field(0.21, gt=0)
+    height: float = Field(0.12, gt=0, description="body height above the ground clearance")
+    ground_clearance: float = Field(0.02, ge=0)
+    max_speed: float = Field(0.3, gt=0, description="m/s")
+    max_turn_rate: float = Field(1.5, gt=0, description="rad/s")
+
+    @property
+    def radius(self) -> float:
+        """Circumscribed radius: the room the robot needs to turn in place."""
+        return math.hypot(self.length / 2, self.width / 2)
+
+
+class WheelConfig(_Section):
+    """Wheel encoders and what makes wheel odometry drift."""
+
+    radius: float = Field(0.0325, gt=0, description="nominal wheel radius")
+    base: float = Field(0.18, gt=0, description="nominal distance between the wheels")
+    ticks_per_rev: int = Field(1024, gt=0)
+    radius_error: float = Field(0.005, ge=0, description="std of each wheel's true/nominal - 1")
+    base_error: float = Field(0.01, ge=0, description="std of true/nominal wheel base - 1")
+    slip: float = Field(0.01, ge=0, description="std of the per-step share of travel lost")
+    tick_noise: float = Field(0.3, ge=0, description="std of encoder noise, ticks per step")
+
+
+class Lidar2DConfig(_Section):
+    """A horizontal RPLiDAR A1M8."""
+
+    rate_hz: float = Field(5.5, gt=0)
+    samples: int = Field(1450, gt=0, description="samples per turn (8000 samples/s)")
+    min_range: float = Field(0.15, ge=0)
+    max_range: float = Field(12.0, gt=0)
+    sigma_min: float = Field(0.0005, ge=0, description="noise floor, m")
+    sigma_rel: float = Field(0.01, ge=0, description="noise as a share of range")
+    mount: tuple[float, float, float] = (0.0, 0.0, 0.15)
+    mount_pitch_deg: float = 0.0
+
+    @model_validator(mode="after")
+    def _ranges(self):
+        if self.min_range >= self.max_range:
+            raise ValueError("min_range must be below max_range")
+        return self
+
+
+class Lidar3DConfig(_Section):
+    """A tilted multi-beam LiDAR that sees floor, furniture and walls."""
+
+    rate_hz: float = Field(10.0, gt=0)
+    beams: int = Field(16, gt=0)
+    vertical_fov_deg: float = Field(30.0, gt=0, lt=180)
+    columns: int = Field(900, gt=0)
+    min_range: float = Field(0.1, ge=0)
+    max_range: float = Field(20.0, gt=0)
+    sigma: float = Field(0.015, ge=0, description="range noise std, m")
+    mount: tuple[float, float, float] = (0.05, 0.0, 0.25)
+    mount_pitch_deg: float = Field(10.0, description="tilt down, degrees")
+
+    @model_validator(mode="after")
+    def _ranges(self):
+        if self.min_range >= self.max_range:
+            raise ValueError("min_range must be below max_range")
+        return self
+
+
+class SimConfig(_Section):
+    """Everything a simulated scan run needs besides the scene and the route."""
+
+    dt: float = Field(0.01, gt=0, le=0.05, description="control and physics step, s")
+    raycast: Literal["embree", "pybullet"] = "embree"
+    threads: int = Field(2, ge=1, description="ray-casting threads")
+    map_voxel: float = Field(0.03, gt=0, description="voxel size of the accumulated cloud, m")
+    robot: RobotConfig = RobotConfig()
+    wheels: WheelConfig = WheelConfig()
+    lidar_2d: Lidar2DConfig = Lidar2DConfig()
+    lidar_3d: Lidar3DConfig = Lidar3DConfig()
+
+
+def load_config(path: str | os.PathLike | None) -> SimConfig:
+    """The defaults, overridden by the YAML file at `path` when given."""
+    if path is None:
+        return SimConfig()
+    return load_model(path, SimConfig, ConfigError)

@@ -1,0 +1,99 @@
+"""A JetBot-class differential-drive robot: motion with collisions, wheel encoders, wheel odometry.
+
+The robot moves kinematically in small steps; PyBullet's collision queries decide whether a
+step is allowed, so it cannot pass through walls, furniture, victims or other robots. When it is
+blocked its wheels still turn: the encoders count travel that did not happen, as real ones do.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim.config import RobotConfig, WheelConfig
+from sim.world import RobotBody, World
+
+
+@dataclass
+class StepResult:
+    blocked: bool
+
+
+class DiffDriveRobot:
+    """One robot in a World. `pose` is simulator truth, for evaluation and the route driver."""
+
+    def __init__(self, world: World, pose: tuple[float, float, float], *, config: RobotConfig,
+                 wheels: WheelConfig, rng: np.random.Generator):
+        self.world = world
+        self.config = config
+        self.wheels = wheels
+        self.rng = rng
+        self.body: RobotBody = world.add_robot(pose, config)
+        self.pose = tuple(float(v) for v in pose)
+        # The true wheels differ a little from the nominal ones the odometry assumes.
+        self._true_radius = wheels.radius * (1 + rng.normal(0, wheels.radius_error, 2))
+        self._true_base = wheels.base * (1 + rng.normal(0, wheels.base_error))
+        self._wheel_angle = np.zeros(2)   # left, right; radians turned
+        self._tick_noise = np.zeros(2)
+
+    @property
+    def index(self) -> int:
+        return self.body.index
+
+    def step(self, v: float, w: float, dt: float) -> StepResult:
+        """Drive at speed v (m/s) and turn rate w (rad/s), clipped to the robot's limits."""
+        cfg, wh = self.config, self.wheels
+        v = float(np.clip(v, -cfg.max_speed, cfg.max_speed))
+        w = float(np.clip(w, -cfg.max_turn_rate, cfg.max_turn_rate))
+        # The motor controller turns the wheels for the nominal geometry.
+        turn = np.array([v - w * wh.base / 2, v + w * wh.base / 2]) / wh.radius * dt
+        self._wheel_angle += turn
+        self._tick_noise += self.rng.normal(0, wh.tick_noise, 2)
+        slip = np.clip(np.abs(self.rng.normal(0, wh.slip, 2)), 0, 0.5)
+        ground = turn * self._true_radius * (1 - slip)
+        ds, dyaw = ground.mean(), (ground[1] - ground[0]) / self._true_base
+        x, y, yaw = self.pose
+        mid = yaw + dyaw / 2
+        proposal = (x + ds * math.cos(mid), y + ds * math.sin(mid), _wrap(yaw + dyaw))
+        self.world.place(self.body, proposal)
+        if self.world.collides(self.body):
+            self.world.place(self.body, self.pose)
+            return StepResult(blocked=True)
+        self.pose = proposal
+        return StepResult(blocked=False)
+
+    def encoder_ticks(self) -> np.ndarray:
+        """(2,) int64 left and right encoder counts since the start."""
+        exact = self._wheel_angle / (2 * math.pi) * self.wheels.ticks_per_rev + self._tick_noise
+        return np.floor(exact).astype(np.int64)
+
+
+class WheelOdometry:
+    """Dead reckoning from encoder counts with the nominal wheel geometry."""
+
+    def __init__(self, wheels: WheelConfig, pose: tuple[float, float, float] = (0.0, 0.0, 0.0)):
+        self.wheels = wheels
+        self.pose = tuple(float(v) for v in pose)
+        self._last: np.ndarray | None = None
+
+    def update(self, ticks: np.ndarray) -> np.ndarray:
+        """Integrate new counts; returns the body-frame increment (dx, dy, dyaw) since last call."""
+        ticks = np.asarray(ticks, dtype=np.int64)
+        if self._last is None:
+            self._last = ticks
+            return np.zeros(3)
+        travel = (ticks - self._last) * (2 * math.pi / self.wheels.ticks_per_rev) * \
+            self.wheels.radius
+        self._last = ticks
+        ds, dyaw = travel.mean(), (travel[1] - travel[0]) / self.wheels.base
+        dx, dy = ds * math.cos(dyaw / 2), ds * math.sin(dyaw / 2)
+        x, y, yaw = self.pose
+        c, s = math.cos(yaw), math.sin(yaw)
+        self.pose = (x + c * dx - s * dy, y + s * dx + c * dy, _wrap(yaw + dyaw))
+        return np.array([dx, dy, dyaw])
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2 * math.pi) - math.pi

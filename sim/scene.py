@@ -1,0 +1,271 @@
+"""Scenes: the house as a YAML file, validated; its geometry as boxes; its ground truth.
+
+The boxes from `scene_boxes` are the single source of geometry: PyBullet's bodies, the Embree
+ray-casting mesh, the truth mesh and the truth grid are all built from them, so every consumer
+sees the same house. Ground truth is for evaluation only.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from scipy import ndimage
+
+from digitize.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
+from sim.errors import SceneError
+from sim.yamlio import load_model
+
+Material = Literal["floor", "wall", "furniture", "victim"]
+MATERIALS: tuple[Material, ...] = ("floor", "wall", "furniture", "victim")
+
+# A person lying on the floor, along the victim's yaw: (x offset, length, width, height).
+_VICTIM_PARTS = ((-0.425, 0.85, 0.32, 0.16),   # legs
+                 (0.30, 0.60, 0.45, 0.22),     # torso
+                 (0.71, 0.22, 0.20, 0.20))     # head
+VICTIM_LENGTH, VICTIM_WIDTH = 1.7, 0.5
+
+
+class Furniture(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    center: tuple[float, float]
+    size: tuple[float, float, float]
+    yaw: float = 0.0
+
+    @field_validator("size")
+    @classmethod
+    def _positive(cls, v):
+        if min(v) <= 0:
+            raise ValueError("every size must be positive")
+        return v
+
+
+class Victim(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    position: tuple[float, float]
+    yaw: float = 0.0
+
+
+class Scene(BaseModel):
+    """A house: units m/rad, z up, world origin at a corner. Doorways are gaps between walls."""
+
+    model_config = ConfigDict(extra="forbid")
+    name: str = Field(min_length=1)
+    wall_height: float = Field(gt=0)
+    wall_thickness: float = Field(gt=0)
+    walls: list[tuple[float, float, float, float]] = Field(min_length=1)
+    furniture: list[Furniture] = []
+    victims: list[Victim] = []
+    access_point: tuple[float, float]
+    robots: list[tuple[float, float, float]] = Field(min_length=1)
+
+    @field_validator("walls")
+    @classmethod
+    def _walls_have_length(cls, walls):
+        for i, (x1, y1, x2, y2) in enumerate(walls):
+            if math.hypot(x2 - x1, y2 - y1) < 1e-6:
+                raise ValueError(f"wall {i} has zero length")
+        return walls
+
+    @model_validator(mode="after")
+    def _inside(self):
+        (x0, y0), (x1, y1) = self.bounds()
+        def inside(p):
+            return x0 <= p[0] <= x1 and y0 <= p[1] <= y1
+        if not inside(self.access_point):
+            raise ValueError("access_point lies outside the walls")
+        for i, r in enumerate(self.robots):
+            if not inside(r):
+                raise ValueError(f"robots[{i}] lies outside the walls")
+        for i, v in enumerate(self.victims):
+            if not inside(v.position):
+                raise ValueError(f"victims[{i}] lies outside the walls")
+        return self
+
+    def bounds(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """((xmin, ymin), (xmax, ymax)) of the walls' centre lines."""
+        w = np.asarray(self.walls, dtype=np.float64)
+        xs, ys = w[:, [0, 2]], w[:, [1, 3]]
+        return (float(xs.min()), float(ys.min())), (float(xs.max()), float(ys.max()))
+
+
+@dataclass(frozen=True)
+class Box:
+    """An oriented box standing on (or in) the floor. center (x, y, z), extents (sx, sy, sz)."""
+
+    center: tuple[float, float, float]
+    extents: tuple[float, float, float]
+    yaw: float
+    material: Material
+
+
+def load_scene(path: str | os.PathLike, *, robot_radius: float | None = None) -> Scene:
+    """Read and validate a scene file. Raises SceneError: 'file: field: what is wrong'."""
+    scene = load_model(path, Scene, SceneError)
+    try:
+        check_layout(scene, robot_radius=robot_radius)
+    except SceneError as exc:
+        raise SceneError(f"{path}: {exc}") from None
+    return scene
+
+
+def generate_house(seed: int, **kwargs) -> Scene:
+    """A random apartment; see `sim.generator.generate_house` for the parameters."""
+    from sim.generator import generate_house as generate
+    return generate(seed, **kwargs)
+
+
+def scene_boxes(scene: Scene, *, include_floor: bool = True) -> list[Box]:
+    boxes: list[Box] = []
+    if include_floor:
+        (x0, y0), (x1, y1) = scene.bounds()
+        pad = 0.5
+        boxes.append(Box(((x0 + x1) / 2, (y0 + y1) / 2, -0.025),
+                         (x1 - x0 + 2 * pad, y1 - y0 + 2 * pad, 0.05), 0.0, "floor"))
+    t, h = scene.wall_thickness, scene.wall_height
+    for x1, y1, x2, y2 in scene.walls:
+        length = math.hypot(x2 - x1, y2 - y1)
+        # Each wall runs t/2 past its end points, so walls meeting at a corner close it.
+        boxes.append(Box(((x1 + x2) / 2, (y1 + y2) / 2, h / 2), (length + t, t, h),
+                         math.atan2(y2 - y1, x2 - x1), "wall"))
+    for f in scene.furniture:
+        boxes.append(Box((f.center[0], f.center[1], f.size[2] / 2), f.size, f.yaw, "furniture"))
+    for v in scene.victims:
+        boxes.extend(victim_boxes(v))
+    return boxes
+
+
+def victim_boxes(victim: Victim) -> list[Box]:
+    c, s = math.cos(victim.yaw), math.sin(victim.yaw)
+    x, y = victim.position
+    return [Box((x + dx * c, y + dx * s, hz / 2), (lx, wy, hz), victim.yaw, "victim")
+            for dx, lx, wy, hz in _VICTIM_PARTS]
+
+
+def scene_mesh(scene: Scene, *, include_floor: bool = True):
+    """The house as one trimesh.Trimesh, with `face_attributes['material']` (index in MATERIALS)."""
+    import trimesh
+
+    meshes = []
+    for box in scene_boxes(scene, include_floor=include_floor):
+        m = trimesh.creation.box(extents=box.extents, transform=_box_transform(box))
+        m.face_attributes["material"] = np.full(len(m.faces), MATERIALS.index(box.material))
+        meshes.append(m)
+    mesh = trimesh.util.concatenate(meshes)
+    return mesh
+
+
+def _box_transform(box: Box) -> np.ndarray:
+    c, s = math.cos(box.yaw), math.sin(box.yaw)
+    T = np.eye(4)
+    T[:2, :2] = [[c, -s], [s, c]]
+    T[:3, 3] = box.center
+    return T
+
+
+def rasterize_boxes(boxes: list[Box], shape: tuple[int, int], resolution: float,
+                    origin: tuple[float, float]) -> np.ndarray:
+    """(H, W) bool: cells whose centre lies inside the footprint of any box."""
+    h, w = shape
+    mask = np.zeros(shape, dtype=bool)
+    for box in boxes:
+        c, s = math.cos(box.yaw), math.sin(box.yaw)
+        hx, hy = box.extents[0] / 2, box.extents[1] / 2
+        reach = abs(c) * hx + abs(s) * hy, abs(s) * hx + abs(c) * hy
+        c0 = max(int((box.center[0] - reach[0] - origin[0]) / resolution) - 1, 0)
+        c1 = min(int((box.center[0] + reach[0] - origin[0]) / resolution) + 2, w)
+        r0 = max(int((box.center[1] - reach[1] - origin[1]) / resolution) - 1, 0)
+        r1 = min(int((box.center[1] + reach[1] - origin[1]) / resolution) + 2, h)
+        if c0 >= c1 or r0 >= r1:
+            continue
+        xs = origin[0] + (np.arange(c0, c1) + 0.5) * resolution - box.center[0]
+        ys = origin[1] + (np.arange(r0, r1) + 0.5) * resolution - box.center[1]
+        dx, dy = np.meshgrid(xs, ys)
+        lx, ly = c * dx + s * dy, -s * dx + c * dy
+        mask[r0:r1, c0:c1] |= (np.abs(lx) <= hx) & (np.abs(ly) <= hy)
+    return mask
+
+
+def truth_grid(scene: Scene, *, resolution: float = 0.05, margin: float = 0.5,
+               include_victims: bool = True) -> OccupancyGrid:
+    """Ground-truth grid: 100 on walls, furniture (and victims), 0 inside the house, -1 outside."""
+    (x0, y0), (x1, y1) = scene.bounds()
+    origin = (x0 - margin, y0 - margin)
+    shape = (int(math.ceil((y1 - y0 + 2 * margin) / resolution)),
+             int(math.ceil((x1 - x0 + 2 * margin) / resolution)))
+    boxes = [b for b in scene_boxes(scene, include_floor=False)
+             if include_victims or b.material != "victim"]
+    occupied = rasterize_boxes(boxes, shape, resolution, origin)
+    # Open space connected to the grid's border is outside the house.
+    labels, _ = ndimage.label(~occupied)
+    border = np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]))
+    outside = np.isin(labels, border[border > 0])
+    data = np.full(shape, FREE, dtype=np.int8)
+    data[occupied] = OCCUPIED
+    data[outside] = UNKNOWN
+    return OccupancyGrid(data=data, resolution=resolution, origin=origin)
+
+
+def clearance(grid: OccupancyGrid) -> np.ndarray:
+    """(H, W) metres from each free cell's centre to the nearest non-free cell; 0 elsewhere."""
+    free = grid.data == FREE
+    d = ndimage.distance_transform_edt(free) * grid.resolution - grid.resolution / 2
+    return np.where(free, np.maximum(d, 0.0), 0.0)
+
+
+@dataclass
+class Reachability:
+    components: int           # connected pieces of the space the robot can turn in
+    unreachable_share: float  # share of free cells the robot cannot get near
+    unreachable: np.ndarray   # (H, W) bool
+
+    @property
+    def ok(self) -> bool:
+        return self.components == 1 and not self.unreachable.any()
+
+
+def reachability(grid: OccupancyGrid, radius: float) -> Reachability:
+    """Where a robot of circumscribed `radius` can go and what free space it can get near.
+
+    The robot's centre may be where it can turn in place (clearance >= radius); a free cell counts
+    as reachable when it lies within radius*sqrt(2) + one cell of such a place (that is how close
+    the robot's body gets into a corner).
+    """
+    cspace = clearance(grid) >= radius
+    _, components = ndimage.label(cspace, structure=np.ones((3, 3)))
+    reach = radius * math.sqrt(2) + grid.resolution
+    dist = ndimage.distance_transform_edt(~cspace) * grid.resolution
+    free = grid.data == FREE
+    unreachable = free & (dist > reach)
+    share = float(unreachable.sum() / max(free.sum(), 1))
+    return Reachability(int(components), share, unreachable)
+
+
+def check_layout(scene: Scene, *, robot_radius: float | None = None) -> None:
+    """Start poses and victims must stand in free space. Raises SceneError naming the field."""
+    from sim.config import RobotConfig
+
+    radius = robot_radius if robot_radius is not None else RobotConfig().radius
+    grid = truth_grid(scene, include_victims=False)
+    static = grid.data == OCCUPIED
+    for i, victim in enumerate(scene.victims):
+        cells = rasterize_boxes(victim_boxes(victim), grid.shape, grid.resolution, grid.origin)
+        if (cells & static).any():
+            raise SceneError(f"victims[{i}]: overlaps a wall or furniture")
+        if (cells & (grid.data == UNKNOWN)).any():
+            raise SceneError(f"victims[{i}]: lies outside the house")
+    full = truth_grid(scene)
+    room = clearance(full)
+    # A start pose needs the robot's half width of room (it may start close to a wall).
+    half_width = radius * 0.5
+    for i, (x, y, _) in enumerate(scene.robots):
+        r, c = full.cell_of(np.array([[x, y]]))[0]
+        if not (0 <= r < full.shape[0] and 0 <= c < full.shape[1]) or full.data[r, c] != FREE:
+            raise SceneError(f"robots[{i}]: start pose ({x:g}, {y:g}) is not in free space")
+        if room[r, c] < half_width:
+            raise SceneError(f"robots[{i}]: start pose ({x:g}, {y:g}) is too close to an "
+                             f"obstacle ({room[r, c]:.2f} m)")

@@ -1,0 +1,120 @@
+import math
+
+import numpy as np
+import pytest
+
+from digitize.grid import FREE, OCCUPIED, UNKNOWN
+from sim.config import RobotConfig
+from sim.errors import SceneError
+from sim.scene import (
+    Furniture,
+    load_scene,
+    reachability,
+    scene_mesh,
+    truth_grid,
+)
+from tests.helpers import HOUSE, box_room, house_dict, write_yaml
+
+RADIUS = RobotConfig().radius
+
+
+def test_default_house_matches_the_paper_layout():
+    scene = load_scene(HOUSE)
+    (x0, y0), (x1, y1) = scene.bounds()
+    assert 11 <= x1 - x0 <= 13 and 8 <= y1 - y0 <= 10
+    assert len(scene.victims) == 2 and len(scene.robots) == 3
+    assert reachability(truth_grid(scene), RADIUS).ok
+    starts = np.array([r[:2] for r in scene.robots])
+    assert np.linalg.norm(starts - starts.mean(axis=0), axis=1).max() < 1.0
+
+
+def test_default_house_doorways_are_at_least_08_m():
+    # Without furniture, a 0.78 m disc passes every doorway: one connected space.
+    empty = load_scene(HOUSE).model_copy(update={"furniture": [], "victims": []})
+    assert reachability(truth_grid(empty), 0.39).components == 1
+    assert reachability(truth_grid(empty), 0.5).components > 1
+
+
+def test_truth_grid_of_a_box_room():
+    grid = truth_grid(box_room(4, 3), resolution=0.05)
+    xs, ys = grid.centers()
+    inside = (xs > 0.1) & (xs < 3.9)
+    row = np.searchsorted(ys, 1.5)
+    assert (grid.data[row, inside] == FREE).all()
+    assert grid.data[row, np.searchsorted(xs, 0.0)] == OCCUPIED
+    assert grid.data[row, np.searchsorted(xs, -0.3)] == UNKNOWN
+    free_area = (grid.data == FREE).sum() * grid.resolution ** 2
+    assert free_area == pytest.approx(3.9 * 2.9, rel=0.03)
+
+
+def test_truth_mesh_covers_walls_furniture_floor():
+    scene = box_room(furniture=[Furniture(center=(1, 1), size=(0.5, 0.5, 0.5))])
+    mesh = scene_mesh(scene)
+    assert mesh.is_volume or len(mesh.faces) == 12 * 6
+    top = mesh.bounds[1]
+    assert top[2] == pytest.approx(1.2)
+
+
+def test_reachability_finds_a_sealed_room_and_a_pocket():
+    sealed = box_room(6, 3).model_copy(update={"walls": [*box_room(6, 3).walls, (3, 0, 3, 3)]})
+    assert reachability(truth_grid(sealed), RADIUS).components == 2
+    # A cabinet 15 cm from the wall leaves a slot no robot gets into.
+    pocket = box_room(furniture=[Furniture(center=(2.0, 0.05 + 0.15 + 0.25), size=(1.5, 0.5, 1))])
+    r = reachability(truth_grid(pocket), RADIUS)
+    assert r.components == 1 and not r.ok and r.unreachable.any()
+
+
+def _error_for(tmp_path, data) -> str:
+    path = write_yaml(tmp_path / "scene.yaml", data)
+    with pytest.raises(SceneError) as info:
+        load_scene(path)
+    message = str(info.value)
+    assert message.startswith(str(path)) and "\n" not in message
+    return message
+
+
+@pytest.mark.parametrize("change, field", [
+    (lambda d: d.pop("walls"), "walls"),
+    (lambda d: d.update(walls=[]), "walls"),
+    (lambda d: d.update(walls=[[0, 0, 1]]), "walls[0]"),
+    (lambda d: d.update(walls=[[1, 1, 1, 1], *d["walls"]]), "wall 0 has zero length"),
+    (lambda d: d.update(wall_height=-1), "wall_height"),
+    (lambda d: d.update(wall_thickness="thick"), "wall_thickness"),
+    (lambda d: d["furniture"][2].update(size=[1, -1, 1]), "furniture[2].size"),
+    (lambda d: d["furniture"][0].update(colour="red"), "furniture[0].colour"),
+    (lambda d: d.update(victims=[{"position": [1, 2, 3]}]), "victims[0].position"),
+    (lambda d: d.update(victims=[{"position": [40, 2]}]), "victims[0] lies outside"),
+    (lambda d: d.update(victims=[{"position": [2.0, 0.45]}]), "victims[0]: overlaps"),
+    (lambda d: d.update(robots=[]), "robots"),
+    (lambda d: d.update(robots=[[50, 50, 0]]), "robots[0] lies outside"),
+    (lambda d: d.update(robots=[[4.0, 2.5, 0]]), "robots[0]: start pose"),
+    (lambda d: d.update(access_point=[-5, 1]), "access_point"),
+    (lambda d: d.update(rooms=3), "rooms"),
+])
+def test_every_scene_error_names_the_field(tmp_path, change, field):
+    data = house_dict()
+    change(data)
+    assert field in _error_for(tmp_path, data)
+
+
+def test_unreadable_and_malformed_files(tmp_path):
+    with pytest.raises(SceneError, match="cannot read"):
+        load_scene(tmp_path / "missing.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("name: [unclosed\n")
+    with pytest.raises(SceneError, match=r"line \d+: invalid YAML"):
+        load_scene(bad)
+    listing = tmp_path / "list.yaml"
+    listing.write_text("- 1\n- 2\n")
+    with pytest.raises(SceneError, match="expected a mapping"):
+        load_scene(listing)
+
+
+def test_victims_are_human_sized():
+    scene = box_room(6, 4, victims=[{"position": (3, 2), "yaw": math.pi / 2}])
+    grid = truth_grid(scene, resolution=0.02)
+    empty = truth_grid(box_room(6, 4), resolution=0.02)
+    body = (grid.data == OCCUPIED) & (empty.data == FREE)
+    rows, cols = np.nonzero(body)
+    assert (rows.max() - rows.min() + 1) * 0.02 == pytest.approx(1.7, abs=0.05)  # along y
+    assert (cols.max() - cols.min() + 1) * 0.02 == pytest.approx(0.45, abs=0.05)
