@@ -18,7 +18,6 @@ $(STAMP): pyproject.toml scripts/system-deps.sh
 
 demo: venv
 	$(BIN)/mustaksheef scan --scene data/scenes/house.yaml --route data/routes/house_loop.yaml --out $(OUT)
-	@echo "PCD: $(OUT)/scan.pcd"
 
 test: venv
 	$(BIN)/python -m pytest -q
@@ -28,6 +27,7 @@ lint: venv
 
 bench: venv
 	$(BIN)/python benchmarks/bench_lidar.py
+	$(BIN)/python benchmarks/bench_scan.py
 
 clean:
 	rm -rf $(VENV) out

@@ -119,12 +119,11 @@ class SpinningLidar:
     def rays_per_sweep(self) -> int:
         return self.directions.shape[0] * self.directions.shape[1]
 
-    def sweep(self, stamp: float, poses: PoseHistory, caster: RayCaster, *, robot: int,
-              rng: np.random.Generator) -> LidarFrame:
-        """Measure one turn that starts at `stamp`, from the robot's poses during it."""
+    def rays(self, stamp: float, poses: PoseHistory) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """World rays of the turn that starts at `stamp`: origins (N, 3), unit directions (N, 3)
+        and column times (columns,), column by column, beams within a column."""
         n_col, n_beam = self.directions.shape[:2]
         col_times = stamp + np.arange(n_col) * (self.period / n_col)
-        # 1. Sensor origin and ray directions in the world at each column's instant.
         x, y, yaw = poses.at(col_times).T
         c, s = np.cos(yaw)[:, None], np.sin(yaw)[:, None]
         d = self._dir_robot
@@ -133,7 +132,14 @@ class SpinningLidar:
         m = self.T_robot_sensor[:3, 3]
         origin = np.stack([x + c[:, 0] * m[0] - s[:, 0] * m[1],
                            y + s[:, 0] * m[0] + c[:, 0] * m[1], np.full(n_col, m[2])], axis=1)
-        origins = np.repeat(origin, n_beam, axis=0)
+        return np.repeat(origin, n_beam, axis=0), dirs, col_times
+
+    def sweep(self, stamp: float, poses: PoseHistory, caster: RayCaster, *, robot: int,
+              rng: np.random.Generator) -> LidarFrame:
+        """Measure one turn that starts at `stamp`, from the robot's poses during it."""
+        n_beam = self.directions.shape[1]
+        # 1. Sensor origin and ray directions in the world at each column's instant.
+        origins, dirs, col_times = self.rays(stamp, poses)
         # 2. Cast, keep returns within the sensor's range, add range noise.
         hits = caster.cast(origins, dirs, max_range=self.max_range, robot=robot)
         keep = (hits.distance >= self.min_range) & (hits.distance <= self.max_range)

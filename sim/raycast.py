@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from itertools import chain
+from operator import itemgetter
 from typing import Literal, Protocol
 
 import numpy as np
@@ -23,6 +25,7 @@ HIT_MATERIALS = (*MATERIALS, "robot")
 ROBOT_MATERIAL = HIT_MATERIALS.index("robot")
 NO_HIT = -1
 BATCH = 16383  # rayTestBatch's documented cap is 16384 and the last ray can be lost at the cap
+_BODY, _FRACTION, _NORMAL = itemgetter(0), itemgetter(2), itemgetter(4)
 
 
 @dataclass
@@ -66,9 +69,11 @@ class PyBulletCaster:
             hits = self.world.client.rayTestBatch(
                 origins[start:stop], targets[start:stop], numThreads=self.threads,
                 collisionFilterMask=mask)
-            body[start:stop] = [h[0] for h in hits]
-            fraction[start:stop] = [h[2] for h in hits]
-            normal[start:stop] = [h[4] for h in hits]
+            k = stop - start  # each hit: (body, link, fraction, position, normal)
+            body[start:stop] = np.fromiter(map(_BODY, hits), np.int64, k)
+            fraction[start:stop] = np.fromiter(map(_FRACTION, hits), np.float64, k)
+            normal[start:stop] = np.fromiter(chain.from_iterable(map(_NORMAL, hits)), np.float64,
+                                             3 * k).reshape(k, 3)
         hit = body >= 0
         material = np.full(n, NO_HIT, dtype=np.int8)
         lookup = self._material_lookup()
