@@ -78,12 +78,12 @@ def main() -> None:
                    for o, d in rays for i in range(0, len(o), BATCH)]
         mask = ~robot_group(0) & 0x7FFFFFFF
 
-        def raw():
+        def raw(batches=batches, mask=mask):
             for origins, targets in batches:
                 world.client.rayTestBatch(origins, targets, numThreads=threads,
                                           collisionFilterMask=mask)
 
-        def ours(backend):
+        def ours(backend, sensor=sensor):
             def run():
                 rng = np.random.default_rng(0)
                 for h in histories:
@@ -114,7 +114,8 @@ def main() -> None:
                           f"{fps_pb:.1f}", f"{fps_em:.1f}", f"{hz:g}"]))
     # One simulated second of the dual LiDAR: both sensors at their own rates.
     raw_s, pb_s, em_s, rays_s = (sum(col) for col in zip(*per_second, strict=True))
-    print(" | ".join(["dual, 1 s simulated", f"{rays_s:.0f}", f"{rays_s / raw_s / 1e6:.3f} M rays/s",
+    print(" | ".join(["dual, 1 s simulated", f"{rays_s:.0f}",
+                      f"{rays_s / raw_s / 1e6:.3f} M rays/s",
                       f"{rays_s / pb_s / 1e6:.3f} M rays/s", f"{pb_s / raw_s - 1:+.1%}",
                       f"{rays_s / em_s / 1e6:.2f} M rays/s", f"{pb_s / em_s:.1f}x",
                       f"{1 / pb_s:.2f}x real time", f"{1 / em_s:.2f}x real time", "-"]))

@@ -51,8 +51,10 @@ def scan(
     frames: bool = typer.Option(False, "--frames", help="also write each 3D frame to OUT/frames/"),
     config: Path = typer.Option(None, "--config", help="YAML overriding the simulation config"),
     raycast: str = typer.Option(None, "--raycast", help="ray-cast backend: embree or pybullet"),
+    pose: str = typer.Option("lidar", "--pose",
+                             help="poses the map is built at: lidar (odometry), wheel or truth"),
 ):
-    """Drive one robot along a route and write OUT/scan.pcd, trajectory_gt.tum, config.yaml."""
+    """Drive one robot along a route; write OUT/scan.pcd, trajectories, map and metrics."""
     with _bad_input_is_one_line():
         from sim.config import load_config
         from sim.errors import ConfigError
@@ -65,15 +67,22 @@ def scan(
             if raycast not in ("embree", "pybullet"):
                 raise ConfigError(f"--raycast: {raycast!r} is not one of embree, pybullet")
             cfg = cfg.model_copy(update={"raycast": raycast})
+        if pose not in ("lidar", "wheel", "truth"):
+            raise ConfigError(f"--pose: {pose!r} is not one of lidar, wheel, truth")
         the_scene = load_scene(scene, robot_radius=cfg.robot.radius)
         the_route = load_route(route)
         with _progress("scanning") as progress:
             result = run_scan(scene=the_scene, route=the_route, config=cfg, out=out, seed=seed,
-                              frames=frames, progress=progress,
+                              pose=pose, frames=frames, progress=progress,
                               sources={"scene": str(scene), "route": str(route)})
     print(f"{result.points} points from {result.frames_3d} 3D and {result.frames_2d} 2D frames, "
           f"{result.path_length_m:.1f} m in {result.sim_time_s:.1f} s simulated "
           f"({result.wall_time_s:.1f} s wall)")
+    m = result.metrics
+    print(f"{pose} poses: ATE {m['ate_rmse_m'] * 100:.1f} cm, RPE {m['rpe_percent']:.2f} %, "
+          f"map accuracy {m.get('map_accuracy_m', float('nan')) * 100:.1f} cm, completeness "
+          f"{m.get('map_completeness_5cm', float('nan')):.0%} at 5 cm "
+          f"(ground truth, {result.out / 'metrics.json'})")
     print(f"PCD: {result.out / 'scan.pcd'}")
 
 

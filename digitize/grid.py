@@ -62,3 +62,85 @@ class OccupancyGrid:
             "origin": [float(self.origin[0]), float(self.origin[1]), 0.0], "negate": 0,
             "occupied_thresh": 0.65, "free_thresh": 0.25}, sort_keys=False))
         return pgm, meta
+
+
+class LogOddsGrid:
+    """A growing 2D log-odds occupancy grid, updated from rays (sensor origin -> hit).
+
+    Cells along each ray become more likely free, the end cell more likely occupied; all rays of
+    one update are traced together with numpy (no per-cell Python loop), and each cell is
+    updated at most once per update.
+    """
+
+    def __init__(self, *, resolution: float = 0.05, hit: float = 0.85, miss: float = -0.4,
+                 clamp: tuple[float, float] = (-2.0, 3.5), occupied_above: float = 0.6,
+                 free_below: float = -0.6, chunk: float = 8.0):
+        self.resolution = resolution
+        self.hit, self.miss, self.clamp = hit, miss, clamp
+        self.occupied_above, self.free_below = occupied_above, free_below
+        self._chunk = max(int(chunk / resolution), 16)  # growth step, cells
+        self.origin = np.zeros(2)
+        self.log_odds = np.zeros((0, 0), dtype=np.float32)
+
+    def update(self, origins: np.ndarray, ends: np.ndarray, *, hits: np.ndarray | None = None
+               ) -> None:
+        """Rays from `origins` (N, 2) to `ends` (N, 2), world metres. hits: (N,) bool, whether
+        the ray ended on an obstacle (default all); a ray that did not is free to its end."""
+        origins = np.asarray(origins, dtype=np.float64).reshape(-1, 2)
+        ends = np.asarray(ends, dtype=np.float64).reshape(-1, 2)
+        if len(ends) == 0:
+            return
+        hits = np.ones(len(ends), bool) if hits is None else np.asarray(hits, bool)
+        self._fit(np.concatenate([origins, ends]))
+        # 1. Sample every ray at steps of 3/4 cell, all rays at once.
+        step = self.resolution * 0.75
+        span = (ends - origins).astype(np.float32)
+        n = np.maximum(np.ceil(np.hypot(span[:, 0], span[:, 1]) / step).astype(np.int64), 1)
+        ray = np.repeat(np.arange(len(n)), n)
+        k = np.arange(n.sum(), dtype=np.float32) - np.repeat(np.cumsum(n) - n, n)
+        frac = (k / n[ray])[:, None]
+        samples = origins[ray].astype(np.float32) + frac * span[ray]
+        # 2. The cells the rays pass through are free, the end cells of hits are occupied;
+        # a mask over the cells updates each cell once, whatever number of rays touched it.
+        flat = self.log_odds.reshape(-1)
+        free = np.zeros(flat.size, dtype=bool)
+        free[self._flat(samples)] = True
+        occupied = np.zeros(flat.size, dtype=bool)
+        occupied[self._flat(ends[hits])] = True
+        free &= ~occupied
+        flat[free] += self.miss
+        flat[occupied] += self.hit
+        np.clip(flat, *self.clamp, out=flat)
+
+    def _flat(self, xy: np.ndarray) -> np.ndarray:
+        cells = ((xy - self.origin) / self.resolution).astype(np.int64)  # >= 0 inside the grid
+        return cells[:, 1] * self.log_odds.shape[1] + cells[:, 0]
+
+    def _fit(self, xy: np.ndarray) -> None:
+        """Grow the grid (by whole chunks) until it holds every point of `xy`."""
+        lo, hi = xy.min(axis=0), xy.max(axis=0)
+        h, w = self.log_odds.shape
+        if h == 0:
+            self.origin = np.floor(lo / self.resolution) * self.resolution - \
+                self._chunk * self.resolution
+            h = w = 0
+        cells_lo = np.floor((lo - self.origin) / self.resolution).astype(int)
+        cells_hi = np.floor((hi - self.origin) / self.resolution).astype(int)
+        pad_lo = np.where(cells_lo < 0, (-cells_lo // self._chunk + 1) * self._chunk, 0)
+        pad_hi = np.where(cells_hi >= (w, h), ((cells_hi - (w, h)) // self._chunk + 1) *
+                          self._chunk, 0)
+        if pad_lo.any() or pad_hi.any() or self.log_odds.size == 0:
+            grown = np.zeros((h + pad_lo[1] + pad_hi[1], w + pad_lo[0] + pad_hi[0]),
+                             dtype=np.float32)
+            grown[pad_lo[1]:pad_lo[1] + h, pad_lo[0]:pad_lo[0] + w] = self.log_odds
+            self.log_odds = grown
+            self.origin = self.origin - pad_lo * self.resolution
+
+    def to_grid(self) -> OccupancyGrid:
+        """ROS values: 100 where likely occupied, 0 where likely free, -1 elsewhere."""
+        data = np.full(self.log_odds.shape, UNKNOWN, dtype=np.int8)
+        data[self.log_odds <= self.free_below] = FREE
+        data[self.log_odds >= self.occupied_above] = OCCUPIED
+        return OccupancyGrid(data=data, resolution=self.resolution,
+                             origin=(float(self.origin[0]), float(self.origin[1])))
+

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -74,3 +75,42 @@ def read_tum(path: str | os.PathLike) -> Trajectory:
         poses[:, :3, :3] = Rotation.from_quat(table[:, 4:8]).as_matrix()
         poses[:, :3, 3] = table[:, 1:4]
     return Trajectory(stamps=table[:, 0], poses=poses)
+
+
+class PoseHistory:
+    """Planar poses (x, y, yaw) over increasing time, interpolated linearly (yaw unwrapped)."""
+
+    def __init__(self):
+        self._data = np.empty((256, 4))  # t, x, y, unwrapped yaw; grows by doubling
+        self._n = 0
+
+    def __len__(self) -> int:
+        return self._n
+
+    def append(self, t: float, pose: tuple[float, float, float]) -> None:
+        yaw = pose[2]
+        if self._n:  # unwrap against the previous sample
+            last = self._data[self._n - 1, 3]
+            yaw = last + math.remainder(yaw - last, 2 * math.pi)
+        if self._n == len(self._data):
+            self._data = np.concatenate([self._data, np.empty_like(self._data)])
+        self._data[self._n] = (t, pose[0], pose[1], yaw)
+        self._n += 1
+
+    @property
+    def times(self) -> np.ndarray:
+        return self._data[:self._n, 0]
+
+    def at(self, times: np.ndarray) -> np.ndarray:
+        """(N, 3) x, y, yaw at `times` (held constant outside the recorded span)."""
+        d = self._data[:self._n]
+        return np.stack([np.interp(times, d[:, 0], d[:, k]) for k in (1, 2, 3)], axis=1)
+
+    def relative(self, t_ref: float, times: np.ndarray) -> np.ndarray:
+        """(N, 3) planar motion from the pose at `t_ref` to the poses at `times`, in the frame
+        of the pose at `t_ref` (how the body moved since then)."""
+        ref = self.at(np.array([t_ref]))[0]
+        now = self.at(times)
+        c, s = math.cos(ref[2]), math.sin(ref[2])
+        dx, dy = now[:, 0] - ref[0], now[:, 1] - ref[1]
+        return np.stack([c * dx + s * dy, -s * dx + c * dy, now[:, 2] - ref[2]], axis=1)

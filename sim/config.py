@@ -44,7 +44,7 @@ class WheelConfig(_Section):
     radius_error: float = Field(0.005, ge=0, description="std of each wheel's true/nominal - 1")
     base_error: float = Field(0.01, ge=0, description="std of true/nominal wheel base - 1")
     slip: float = Field(0.01, ge=0, description="std of the per-step share of travel lost")
-    tick_noise: float = Field(0.3, ge=0, description="std of encoder noise, ticks per step")
+    tick_noise: float = Field(0.3, ge=0, description="std of each reading's jitter, ticks")
 
 
 class Lidar2DConfig(_Section):

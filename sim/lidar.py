@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from digitize.trajectory import PoseHistory
 from sim.config import Lidar2DConfig, Lidar3DConfig
 from sim.raycast import HIT_MATERIALS, RayCaster
 
@@ -38,36 +39,6 @@ class LidarFrame:
 
     def __len__(self) -> int:
         return len(self.points)
-
-
-class PoseHistory:
-    """Planar poses (x, y, yaw) over time, interpolated linearly (yaw unwrapped)."""
-
-    def __init__(self):
-        self._t: list[float] = []
-        self._xy: list[tuple[float, float]] = []
-        self._yaw: list[float] = []
-
-    def append(self, t: float, pose: tuple[float, float, float]) -> None:
-        yaw = pose[2]
-        if self._yaw:  # unwrap against the previous sample
-            yaw = self._yaw[-1] + math.remainder(yaw - self._yaw[-1], 2 * math.pi)
-        self._t.append(t)
-        self._xy.append((pose[0], pose[1]))
-        self._yaw.append(yaw)
-
-    def at(self, times: np.ndarray) -> np.ndarray:
-        """(N, 3) x, y, yaw at `times` (held constant outside the recorded span)."""
-        t = np.asarray(self._t)
-        xy = np.asarray(self._xy)
-        return np.stack([np.interp(times, t, xy[:, 0]), np.interp(times, t, xy[:, 1]),
-                         np.interp(times, t, np.asarray(self._yaw))], axis=1)
-
-    def trim_before(self, t: float) -> None:
-        """Forget samples older than `t` (keeping one before it for interpolation)."""
-        k = int(np.searchsorted(self._t, t)) - 1
-        if k > 0:
-            del self._t[:k], self._xy[:k], self._yaw[:k]
 
 
 def mount_transform(mount: tuple[float, float, float], pitch_down_deg: float) -> np.ndarray:
@@ -175,9 +146,3 @@ class DualLidar:
                 self._count[k] += 1
         frames.sort(key=lambda f: f.stamp)
         return frames
-
-    @property
-    def oldest_pending(self) -> float:
-        """Start of the earliest sweep not yet delivered: poses before it are no longer needed."""
-        pending = zip(self._count, self.sensors, strict=True)
-        return min(self._start + c * s.period for c, s in pending)

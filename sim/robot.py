@@ -50,7 +50,7 @@ class DiffDriveRobot:
         # The motor controller turns the wheels for the nominal geometry.
         turn = np.array([v - w * wh.base / 2, v + w * wh.base / 2]) / wh.radius * dt
         self._wheel_angle += turn
-        self._tick_noise += self.rng.normal(0, wh.tick_noise, 2)
+        self._tick_noise = self.rng.normal(0, wh.tick_noise, 2)  # jitter of this reading
         slip = np.clip(np.abs(self.rng.normal(0, wh.slip, 2)), 0, 0.5)
         ground = turn * self._true_radius * (1 - slip)
         ds, dyaw = ground.mean(), (ground[1] - ground[0]) / self._true_base

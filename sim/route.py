@@ -91,8 +91,8 @@ class RouteFollower:
         self.target = 1
         self.done = False
 
-    def command(self, pose: tuple[float, float, float]) -> tuple[float, float]:
-        """(v, w) for the robot at `pose`."""
+    def command(self, t: float, pose: tuple[float, float, float]) -> tuple[float, float]:
+        """(v, w) for the robot at `pose` (the time does not matter to a route)."""
         if self.done:
             return 0.0, 0.0
         x, y, yaw = pose
@@ -103,7 +103,7 @@ class RouteFollower:
             if self.target == len(self.route.waypoints):
                 self.done = True
                 return 0.0, 0.0
-            return self.command(pose)
+            return self.command(t, pose)
         error = math.remainder(math.atan2(ty - y, tx - x) - yaw, 2 * math.pi)
         w = float(np.clip(_GAIN * error, -self.robot.max_turn_rate, self.robot.max_turn_rate))
         if abs(error) > _TURN_IN_PLACE:

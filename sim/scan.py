@@ -1,36 +1,39 @@
-"""A scan run: one robot drives a route through a house; its dual LiDAR frames become a PCD.
+"""A scan run: one robot drives a route through a house and digitizes it.
 
-In this version the cloud is assembled at the true poses (each point at the pose of its own
-instant); the odometry issue switches it to the robot's estimated poses.
+The robot's own pipeline builds everything it writes: LiDAR odometry (or, to compare, wheel
+odometry alone, or the true poses), a voxel cloud and an occupancy grid. Ground truth is used
+after the run, for metrics.json only.
 """
 
 from __future__ import annotations
 
+import json
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import yaml
 
 from digitize.atomic import ensure_output_dir, replace_dir, temporary_dir_for, write_text
-from digitize.fusion import VoxelMap
+from digitize.frames import BaseFrame, FrameAssembler
+from digitize.mapping import RobotMapper
+from digitize.odometry import LidarOdometry, OdometryConfig, deskew, planar_matrix
 from digitize.pcd import write_pcd
-from digitize.trajectory import Trajectory, poses_from_planar, write_tum
+from digitize.trajectory import PoseHistory, Trajectory, poses_from_planar, write_tum
 from sim.config import SimConfig
-from sim.errors import RouteError
-from sim.lidar import DualLidar, LidarFrame, PoseHistory
-from sim.raycast import make_caster
-from sim.robot import DiffDriveRobot
+from sim.lidar import LidarFrame
 from sim.route import Route, RouteFollower, check_route
+from sim.run import simulate
 from sim.scene import Scene
-from sim.world import World, connect
 
 log = logging.getLogger(__name__)
 
-_STUCK_SECONDS = 1.0   # blocked this long without a break: the route cannot be followed
+PoseSource = Literal["lidar", "wheel", "truth"]
 
 
 @dataclass
@@ -42,22 +45,26 @@ class ScanResult:
     sim_time_s: float
     wall_time_s: float
     path_length_m: float
+    metrics: dict = field(default_factory=dict)
     files: list[Path] = field(default_factory=list)
 
 
 def run_scan(*, scene: Scene, route: Route, config: SimConfig, out: str | Path, seed: int = 0,
+             pose: PoseSource = "lidar", odometry: OdometryConfig | None = None,
              frames: bool = False, progress: Callable[[float, float], None] | None = None,
              sources: dict[str, str] | None = None) -> ScanResult:
-    """Drive `route` in `scene` and write scan.pcd, trajectory_gt.tum, config.yaml (+ frames/).
+    """Drive `route` in `scene`; write scan.pcd, trajectory_est/gt.tum, map.pgm/yaml,
+    metrics.json, config.yaml (and frames/ with `frames`).
 
     progress(sim_time, expected_total) is called as the simulation advances.
     sources: where the scene and route came from, recorded in config.yaml.
     """
     check_route(route, scene, config.robot)
     out = ensure_output_dir(out)
+    odometry = odometry or OdometryConfig()
     frames_tmp = temporary_dir_for(out / "frames") if frames else None
     try:
-        result = _drive(scene, route, config, seed, out, frames_tmp, progress)
+        result = _scan(scene, route, config, odometry, seed, pose, out, frames_tmp, progress)
         if frames_tmp is not None:
             replace_dir(frames_tmp, out / "frames")
             result.files.append(out / "frames")
@@ -66,78 +73,117 @@ def run_scan(*, scene: Scene, route: Route, config: SimConfig, out: str | Path, 
             import shutil
             shutil.rmtree(frames_tmp, ignore_errors=True)
         raise
-    used = {"seed": seed, **(sources or {}), "sim": config.model_dump(mode="json")}
+    used = {"seed": seed, "pose": pose, **(sources or {}), "sim": config.model_dump(mode="json"),
+            "odometry": odometry.model_dump(mode="json")}
     write_text(out / "config.yaml", yaml.safe_dump(used, sort_keys=False))
     result.files.append(out / "config.yaml")
     return result
 
 
-def _drive(scene, route, config: SimConfig, seed, out: Path, frames_dir, progress) -> ScanResult:
+class _PoseStep:
+    """Pose of each frame from the chosen source, and its points deskewed to the frame's stamp."""
+
+    def __init__(self, source: PoseSource, odometry: OdometryConfig):
+        self.source = source
+        self.lidar = LidarOdometry(odometry) if source == "lidar" else None
+        self.seconds = 0.0
+        self.frames = 0
+
+    def __call__(self, frame: BaseFrame, wheel: PoseHistory, truth: PoseHistory
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        start = time.perf_counter()
+        if self.lidar is not None:
+            step = self.lidar.register(frame, wheel)
+            pose, points = step.pose, step.points
+        else:
+            # Truth is in the world frame; make it relative to the start like the others.
+            history = wheel if self.source == "wheel" else truth
+            x, y, yaw = history.relative(0.0, np.array([frame.stamp]))[0]
+            pose, points = planar_matrix(x, y, yaw), deskew(frame, history)
+        self.seconds += time.perf_counter() - start
+        self.frames += 1
+        return pose, points
+
+
+def _scan(scene, route, config: SimConfig, odometry: OdometryConfig, seed, pose: PoseSource,
+          out: Path, frames_dir, progress) -> ScanResult:
     wall_start = time.perf_counter()
-    world = World(connect(), scene)
-    robot = DiffDriveRobot(world, route.start_pose(), config=config.robot, wheels=config.wheels,
-                           rng=np.random.default_rng([seed, 0, 0]))
-    caster = make_caster(world, config.raycast, threads=config.threads)
-    lidar = DualLidar(config.lidar_2d, config.lidar_3d)
-    lidar_rng = np.random.default_rng([seed, 0, 1])
-    follower = RouteFollower(route, config.robot)
-    history = PoseHistory()
-    history.append(0.0, robot.pose)
-    cloud = VoxelMap(config.map_voxel, robot=robot.index)
-    gt_t, gt_pose = [], []
-    counts = {"lidar_2d": 0, "lidar_3d": 0}
+    start = route.start_pose()
+    # The odometry frame starts at the route's start pose, which the user gave.
+    mapper = RobotMapper(robot=0, T_world_odom=planar_matrix(*start), voxel=config.map_voxel)
+    assembler = FrameAssembler()
+    pose_step = _PoseStep(pose, odometry)
+    written = [0]
+
+    def on_frame(frame: LidarFrame, wheel: PoseHistory, truth: PoseHistory) -> None:
+        if frames_dir is not None and frame.sensor == "lidar_3d":
+            _write_frame(frames_dir, written[0], frame)
+            written[0] += 1
+        for combined in assembler.add(frame):
+            mapper.integrate(combined, *pose_step(combined, wheel, truth))
+
     expected = route.length() / route.speed * 1.3 + 10.0
-    limit = 3 * expected + 60.0
-    t, blocked_for, step = 0.0, 0.0, 0
-    while not follower.done:
-        # 1. Drive one step and record where the robot truly went.
-        v, w = follower.command(robot.pose)
-        moved = robot.step(v, w, config.dt)
-        step += 1
-        t = step * config.dt
-        history.append(t, robot.pose)
-        blocked_for = blocked_for + config.dt if moved.blocked else 0.0
-        if blocked_for >= _STUCK_SECONDS or t > limit:
-            x, y, _ = robot.pose
-            why = "is stuck" if blocked_for >= _STUCK_SECONDS else "ran out of time"
-            raise RouteError(f"route: the robot {why} at ({x:.2f}, {y:.2f}) on the way to "
-                             f"waypoints[{follower.target}] after {t:.1f} s")
-        # 2. Collect finished sweeps; place their points in the world at their own instants.
-        for frame in lidar.poll(t, history, caster, robot=robot.index, rng=lidar_rng):
-            counts[frame.sensor] += 1
-            cloud.add(_to_world(frame, history), frame.intensity)
-            if frame.sensor == "lidar_3d":
-                gt_t.append(frame.stamp)
-                gt_pose.append(history.at(np.array([frame.stamp]))[0])
-                if frames_dir is not None:
-                    _write_frame(frames_dir, counts["lidar_3d"] - 1, frame)
-        history.trim_before(lidar.oldest_pending)
-        if progress is not None and step % 10 == 0:
-            progress(t, expected)
-    points, fields = cloud.cloud()
+    run = simulate(scene=scene, config=config, seed=seed, start=start,
+                   driver=RouteFollower(route, config.robot), on_frame=on_frame,
+                   max_time=3 * expected + 60.0,
+                   progress=None if progress is None else (lambda t: progress(t, expected)))
+    for combined in assembler.flush():
+        mapper.integrate(combined, *pose_step(combined, run.wheel, run.truth))
+
+    # Outputs of the robot's own pipeline.
+    points, fields = mapper.cloud.cloud()
     write_pcd(out / "scan.pcd", points, fields=fields)
-    gt = np.asarray(gt_pose).reshape(-1, 3)
-    trajectory = Trajectory(np.asarray(gt_t), poses_from_planar(gt[:, 0], gt[:, 1], gt[:, 2]))
-    write_tum(out / "trajectory_gt.tum", trajectory)
-    log.info("scan: %d points from %d 3D and %d 2D frames", len(points), counts["lidar_3d"],
-             counts["lidar_2d"])
+    estimate = mapper.trajectory()
+    write_tum(out / "trajectory_est.tum", estimate)
+    gt_planar = run.truth.at(estimate.stamps)
+    truth = Trajectory(estimate.stamps, poses_from_planar(*gt_planar.T))
+    write_tum(out / "trajectory_gt.tum", truth)
+    mapper.grid.to_grid().save(out)
+    # Evaluation against ground truth.
+    metrics = evaluate(scene=scene, config=config, estimate=estimate, truth=truth,
+                       cloud=points, grid=mapper.grid.to_grid())
+    metrics.update({"pose_source": pose, "frames": pose_step.frames,
+                    "odometry_hz": pose_step.frames / max(pose_step.seconds, 1e-9),
+                    "path_length_m": truth.path_length(), "sim_time_s": run.sim_time_s,
+                    "wall_time_s": time.perf_counter() - wall_start})
+    if pose_step.lidar is not None:
+        metrics["odometry_fallbacks"] = pose_step.lidar.fallbacks
+    write_text(out / "metrics.json", json.dumps(metrics, indent=2) + "\n")
+    log.info("scan: %d points from %d 3D and %d 2D frames", len(points), run.frames_3d,
+             run.frames_2d)
     if progress is not None:
-        progress(t, t)
-    return ScanResult(out=out, points=len(points), frames_2d=counts["lidar_2d"],
-                      frames_3d=counts["lidar_3d"], sim_time_s=t,
+        progress(run.sim_time_s, run.sim_time_s)
+    return ScanResult(out=out, points=len(points), frames_2d=run.frames_2d,
+                      frames_3d=run.frames_3d, sim_time_s=run.sim_time_s,
                       wall_time_s=time.perf_counter() - wall_start,
-                      path_length_m=trajectory.path_length(),
-                      files=[out / "scan.pcd", out / "trajectory_gt.tum"])
+                      path_length_m=truth.path_length(), metrics=metrics,
+                      files=[out / n for n in ("scan.pcd", "trajectory_est.tum",
+                                               "trajectory_gt.tum", "map.pgm", "map.yaml",
+                                               "metrics.json")])
 
 
-def _to_world(frame: LidarFrame, history: PoseHistory) -> np.ndarray:
-    """Each point through T_world_robot(t_i) @ T_robot_sensor."""
-    T = frame.T_robot_sensor
-    p_robot = frame.points.astype(np.float64) @ T[:3, :3].T + T[:3, 3]
-    x, y, yaw = history.at(frame.times).T
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.stack([x + c * p_robot[:, 0] - s * p_robot[:, 1],
-                     y + s * p_robot[:, 0] + c * p_robot[:, 1], p_robot[:, 2]], axis=1)
+def evaluate(*, scene: Scene, config: SimConfig, estimate: Trajectory, truth: Trajectory,
+             cloud: np.ndarray, grid) -> dict:
+    """Trajectory and map metrics (digitize.metrics) against the scene's ground truth."""
+    from digitize import metrics as m
+    from sim.lidar import mount_transform
+    from sim.scene import scene_mesh, truth_grid
+
+    out = {"ate_rmse_m": m.ate_rmse(estimate, truth), "rpe_percent": m.rpe_percent(estimate, truth),
+           "drift_percent": m.drift_percent(estimate, truth),
+           "yaw_drift_deg_per_10m": m.yaw_drift_deg_per_10m(estimate, truth)}
+    mesh = scene_mesh(scene)
+    lidar = config.lidar_3d
+    T_robot_sensor = mount_transform(lidar.mount, lidar.mount_pitch_deg)
+    keep = np.linspace(0, len(truth) - 1, min(len(truth), 80)).astype(int)
+    sensors = truth.poses[keep] @ T_robot_sensor
+    samples = m.observable_samples(mesh, sensors, vertical_fov_deg=lidar.vertical_fov_deg,
+                                   min_range=lidar.min_range)
+    if len(cloud) and len(samples):
+        out.update(m.map_scores(cloud, mesh, samples))
+    out.update(m.occupancy_iou(grid, truth_grid(scene, resolution=grid.resolution)))
+    return {k: (round(v, 6) if isinstance(v, float) and math.isfinite(v) else v)
+            for k, v in out.items()}
 
 
 def _write_frame(folder: Path, index: int, frame: LidarFrame) -> None:

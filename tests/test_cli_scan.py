@@ -1,5 +1,6 @@
 """`mustaksheef scan` end to end, in a small room with a short route."""
 
+import json
 import subprocess
 import sys
 
@@ -57,6 +58,33 @@ def test_scan_writes_a_cloud_of_the_room_and_the_true_trajectory(tmp_path, room)
     again = load_config(write_yaml(tmp_path / "again.yaml", used["sim"]))
     assert again.model_dump(mode="json") == used["sim"]
     assert not list(out.glob(".*"))  # no temporary files left
+    metrics = json.loads((out / "metrics.json").read_text())
+    for key in ("ate_rmse_m", "rpe_percent", "drift_percent", "map_accuracy_m",
+                "map_completeness_5cm", "map_completeness_20cm", "odometry_hz"):
+        assert np.isfinite(metrics[key]), key
+    assert metrics["pose_source"] == "lidar" and metrics["ate_rmse_m"] < 0.05
+    est = read_tum(out / "trajectory_est.tum")
+    assert np.array_equal(est.stamps, gt.stamps)
+    assert (out / "map.pgm").read_bytes().startswith(b"P5")
+    assert yaml.safe_load((out / "map.yaml").read_text())["image"] == "map.pgm"
+
+
+def test_pose_source_is_what_builds_the_map(tmp_path, room):
+    scene, route = room
+    ate = {}
+    for pose in ("truth", "wheel", "lidar"):
+        run = mustaksheef("scan", "--scene", scene, "--route", route, "--out", tmp_path / pose,
+                          "--pose", pose)
+        assert run.returncode == 0, run.stderr
+        metrics = json.loads((tmp_path / pose / "metrics.json").read_text())
+        assert metrics["pose_source"] == pose
+        ate[pose] = metrics["ate_rmse_m"]
+    assert ate["truth"] < 1e-9
+    est = read_tum(tmp_path / "truth" / "trajectory_est.tum")
+    gt = read_tum(tmp_path / "truth" / "trajectory_gt.tum")
+    assert np.allclose(est.poses, gt.poses, atol=1e-9)
+    _fails_cleanly(mustaksheef("scan", "--scene", scene, "--route", route, "--out",
+                               tmp_path / "x", "--pose", "gps"), "--pose")
 
 
 def test_same_seed_same_cloud(tmp_path, room):

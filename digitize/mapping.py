@@ -1,0 +1,54 @@
+"""One robot's maps: the voxel cloud and the 2D occupancy grid, built from posed frames."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from digitize.frames import SENSOR_2D, BaseFrame
+from digitize.fusion import VoxelMap
+from digitize.grid import LogOddsGrid
+from digitize.trajectory import Trajectory
+
+
+class RobotMapper:
+    """Fuses deskewed frames at their poses into `cloud` (world frame) and `grid`.
+
+    T_world_odom: where the odometry frame lies in the world (the robot's known start pose).
+    The grid takes the 2D scan and the 3D points in the obstacle band [band_low, band_high]
+    (base frame heights) as obstacles, and floor returns as free space; one ray per distinct
+    end cell keeps the tracing cheap.
+    """
+
+    def __init__(self, *, robot: int = 0, T_world_odom: np.ndarray | None = None,
+                 voxel: float = 0.03, grid_resolution: float = 0.05,
+                 band: tuple[float, float] = (0.05, 0.5)):
+        self.T_world_odom = np.eye(4) if T_world_odom is None else T_world_odom
+        self.cloud = VoxelMap(voxel, robot=robot)
+        self.grid = LogOddsGrid(resolution=grid_resolution)
+        self.band = band
+        self._stamps: list[float] = []
+        self._poses: list[np.ndarray] = []
+
+    def integrate(self, frame: BaseFrame, T_odom_base: np.ndarray, points: np.ndarray) -> None:
+        """Add a frame: `points` (N, 3) deskewed to the frame's stamp, in the base frame."""
+        T = self.T_world_odom @ T_odom_base
+        self._stamps.append(frame.stamp)
+        self._poses.append(T)
+        if len(points) == 0:
+            return
+        world = points @ T[:3, :3].T + T[:3, 3]
+        self.cloud.add(world, frame.intensity)
+        z = points[:, 2]
+        obstacle = (frame.sensor == SENSOR_2D) | ((z >= self.band[0]) & (z <= self.band[1]))
+        floor = (frame.sensor != SENSOR_2D) & (z < self.band[0])
+        use = obstacle | floor
+        origins = frame.origin[use] @ T[:3, :3].T + T[:3, 3]
+        ends, hits = world[use, :2], obstacle[use]
+        # One ray per distinct (end cell, kind): the grid cannot resolve more.
+        cell = np.floor(ends / self.grid.resolution).astype(np.int64) + (1 << 24)
+        key = (cell[:, 0] << 26) | (cell[:, 1] << 1) | hits
+        _, first = np.unique(key, return_index=True)
+        self.grid.update(origins[first, :2], ends[first], hits=hits[first])
+
+    def trajectory(self) -> Trajectory:
+        return Trajectory(np.asarray(self._stamps), np.asarray(self._poses).reshape(-1, 4, 4))

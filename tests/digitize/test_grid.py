@@ -1,0 +1,72 @@
+import numpy as np
+import yaml
+
+from digitize.grid import FREE, OCCUPIED, UNKNOWN, LogOddsGrid
+
+
+def _box_scan(grid, center=(2.0, 1.5), n=720, times=3):
+    """Rays from `center` to the walls of a 4 m x 3 m room (faces at 0.05 / 3.95 / 2.95)."""
+    a = np.linspace(0, 2 * np.pi, n, endpoint=False)
+    c, s = np.cos(a), np.sin(a)
+    with np.errstate(divide="ignore"):
+        tx = np.where(c > 0, (3.95 - center[0]) / c, (0.05 - center[0]) / c)
+        ty = np.where(s > 0, (2.95 - center[1]) / s, (0.05 - center[1]) / s)
+    r = np.minimum(np.abs(tx), np.abs(ty)) + 0.01  # just inside the wall
+    ends = np.stack([center[0] + r * c, center[1] + r * s], axis=1)
+    for _ in range(times):
+        grid.update(np.tile(center, (n, 1)), ends)
+
+
+def _value(occ, x, y):
+    (r, c), = occ.cell_of(np.array([[x, y]]))
+    return occ.data[r, c]
+
+
+def test_box_room_cells_are_free_inside_occupied_on_walls_unknown_outside():
+    grid = LogOddsGrid(resolution=0.05)
+    _box_scan(grid)
+    occ = grid.to_grid()
+    for x, y in [(1.0, 1.0), (3.5, 2.5), (2.0, 0.3), (0.3, 1.5)]:
+        assert _value(occ, x, y) == FREE, (x, y)
+    for x, y in [(3.97, 1.5), (0.03, 1.0), (2.0, 2.97), (1.0, 0.03)]:
+        assert _value(occ, x, y) == OCCUPIED, (x, y)
+    for x, y in [(4.5, 1.5), (-0.5, -0.5)]:
+        assert _value(occ, x, y) == UNKNOWN, (x, y)
+    assert (occ.data == FREE).sum() * 0.05 ** 2 > 0.9 * 3.8 * 2.8
+
+
+def test_one_look_is_not_certainty_and_the_grid_grows():
+    grid = LogOddsGrid(resolution=0.05, hit=0.4, miss=-0.3)
+    grid.update(np.array([[0.0, 0.0]]), np.array([[1.0, 0.0]]))
+    assert (grid.to_grid().data == OCCUPIED).sum() == 0  # 0.4 < the 0.6 threshold
+    grid.update(np.array([[0.0, 0.0]]), np.array([[1.0, 0.0]]))
+    assert (grid.to_grid().data == OCCUPIED).sum() == 1
+    shape = grid.log_odds.shape
+    grid.update(np.array([[0.0, 0.0]]), np.array([[30.0, -25.0]]))
+    assert grid.log_odds.shape[0] > shape[0] and grid.log_odds.shape[1] > shape[1]
+    assert (grid.to_grid().data == OCCUPIED).sum() == 1  # the old evidence moved with it
+
+
+def test_misses_free_the_ray_but_not_its_end():
+    grid = LogOddsGrid(resolution=0.1)
+    for _ in range(3):
+        grid.update(np.array([[0.0, 0.0]]), np.array([[2.0, 0.0]]), hits=np.array([False]))
+    occ = grid.to_grid()
+    assert _value(occ, 1.0, 0.05) == FREE and (occ.data == OCCUPIED).sum() == 0
+
+
+def test_save_writes_a_nav2_map(tmp_path):
+    grid = LogOddsGrid(resolution=0.05)
+    _box_scan(grid)
+    occ = grid.to_grid()
+    pgm, meta = occ.save(tmp_path)
+    info = yaml.safe_load(meta.read_text())
+    assert info["image"] == "map.pgm" and info["resolution"] == 0.05 and info["mode"] == "trinary"
+    assert info["origin"][:2] == list(occ.origin)
+    raw = pgm.read_bytes()
+    header = raw.split(b"\n", 3)
+    assert header[0] == b"P5" and header[1] == f"{occ.shape[1]} {occ.shape[0]}".encode()
+    image = np.frombuffer(header[3], np.uint8).reshape(occ.shape)
+    # The image's top row is the map's top (largest y).
+    assert np.array_equal(image[::-1] == 0, occ.data == OCCUPIED)
+    assert np.array_equal(image[::-1] == 254, occ.data == FREE)
