@@ -1,4 +1,16 @@
-"""Frontier task allocation (the paper's greedy Algorithm 1 and baselines): numpy/scipy only.
+"""Frontier task allocation: the paper's greedy Algorithm 1, its cost function, and baselines.
 
-Not built yet: see issue 5.
+Pure: numpy and scipy only, plain data in and out, usable on real robots' maps. Grids follow
+ROS values (-1 unknown, 0 free, 100 occupied); row index = y, column index = x.
 """
+
+from allocation.api import STRATEGIES, Allocation, allocate
+from allocation.cost import CostWeights, RobotState
+from allocation.errors import AllocationError
+from allocation.frontiers import Frontier, find_frontiers
+from allocation.geometry import points_in_polygon, polygon_mask
+from allocation.planning import GridGraph
+
+__all__ = ["STRATEGIES", "Allocation", "AllocationError", "CostWeights", "Frontier",
+           "GridGraph", "RobotState", "allocate", "find_frontiers", "points_in_polygon",
+           "polygon_mask"]

@@ -66,3 +66,13 @@ class VoxelMap:
         fields = {"intensity": means[:, 3].astype(np.float32),
                   "robot": np.full(len(means), self.robot, dtype=np.uint16)}
         return means[:, :3].astype(np.float32), fields
+
+    def to_open3d(self):
+        """The map as an Open3D tensor PointCloud with `intensity` and `robot` attributes."""
+        import open3d as o3d
+
+        points, fields = self.cloud()
+        cloud = o3d.t.geometry.PointCloud(o3d.core.Tensor(points))
+        cloud.point["intensity"] = o3d.core.Tensor(fields["intensity"][:, None])
+        cloud.point["robot"] = o3d.core.Tensor(fields["robot"].astype(np.int32)[:, None])
+        return cloud

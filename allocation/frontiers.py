@@ -1,0 +1,102 @@
+"""Frontiers: free cells next to unknown ones, clustered, with a goal and an information gain.
+
+Grids follow ROS values (-1 unknown, 0 free, 100 occupied); row index = y, column index = x;
+`origin` is the world (x, y) of the corner of cell (0, 0).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+
+from allocation.errors import AllocationError
+
+UNKNOWN, FREE, OCCUPIED = -1, 0, 100
+_EIGHT = np.ones((3, 3), dtype=bool)
+_RAYS = 48  # rays cast from a goal to count the unknown cells it would reveal
+
+
+@dataclass
+class Frontier:
+    """id: index in the list; cells: (K, 2) int (row, col); centroid and goal: world (x, y);
+    goal lies on a frontier cell (free, so reachable from the known free space next to it);
+    value: V, the unknown area (m^2) within sensor range visible from the goal."""
+
+    id: int
+    cells: np.ndarray
+    centroid: tuple[float, float]
+    goal: tuple[float, float]
+    value: float
+
+    @property
+    def size(self) -> int:
+        return len(self.cells)
+
+
+def check_grid(grid: np.ndarray, resolution: float, origin) -> np.ndarray:
+    grid = np.asarray(grid)
+    if grid.ndim != 2 or grid.size == 0:
+        raise AllocationError(f"grid must be a non-empty 2D array, got shape {grid.shape}")
+    if not ((grid == UNKNOWN) | (grid == FREE) | (grid == OCCUPIED)).all():
+        raise AllocationError("grid values must be -1 (unknown), 0 (free) or 100 (occupied)")
+    if not resolution > 0:
+        raise AllocationError(f"resolution must be positive, got {resolution}")
+    if len(origin) != 2 or not np.isfinite(origin).all():
+        raise AllocationError(f"origin must be a finite (x, y), got {origin}")
+    return grid
+
+
+def find_frontiers(grid: np.ndarray, *, resolution: float, origin: tuple[float, float],
+                   min_size: int = 5, sensor_range: float = 4.0) -> list[Frontier]:
+    """Frontier clusters (8-connected) of at least `min_size` cells, largest value first."""
+    grid = check_grid(grid, resolution, origin)
+    free = grid == FREE
+    if not free.any():
+        raise AllocationError("grid has no free cell: nothing is known yet")
+    near_unknown = ndimage.binary_dilation(grid == UNKNOWN, structure=_EIGHT)
+    frontier = free & near_unknown
+    labels, count = ndimage.label(frontier, structure=_EIGHT)
+    if count == 0:
+        return []
+    sizes = np.bincount(labels.ravel(), minlength=count + 1)
+    keep = np.nonzero(sizes[1:] >= min_size)[0] + 1
+    rows, cols = np.nonzero(labels)
+    order = np.argsort(labels[rows, cols], kind="stable")
+    rows, cols = rows[order], cols[order]
+    bounds = np.searchsorted(labels[rows, cols], np.arange(count + 2))
+    out = []
+    for label in keep:
+        cells = np.stack([rows[bounds[label]:bounds[label + 1]],
+                          cols[bounds[label]:bounds[label + 1]]], axis=1)
+        centre = cells.mean(axis=0)
+        # The goal: the cluster's cell nearest to its centroid (a centroid may lie in a wall).
+        g = cells[np.argmin(((cells - centre) ** 2).sum(axis=1))]
+        to_world = lambda rc: (float(origin[0] + (rc[1] + 0.5) * resolution),  # noqa: E731
+                               float(origin[1] + (rc[0] + 0.5) * resolution))
+        out.append(Frontier(id=0, cells=cells, centroid=to_world(centre), goal=to_world(g),
+                            value=_visible_unknown(grid, g, sensor_range / resolution)
+                            * resolution ** 2))
+    out.sort(key=lambda f: (-f.value, f.goal))
+    for i, f in enumerate(out):
+        f.id = i
+    return out
+
+
+def _visible_unknown(grid: np.ndarray, cell: np.ndarray, reach: float) -> int:
+    """Distinct unknown cells that rays from `cell` reach before an occupied cell."""
+    h, w = grid.shape
+    angles = np.linspace(0, 2 * np.pi, _RAYS, endpoint=False)
+    steps = np.arange(1, int(reach) + 1, dtype=np.float64) * 0.7
+    steps = steps[steps <= reach]
+    r = cell[0] + 0.5 + np.outer(np.sin(angles), steps)
+    c = cell[1] + 0.5 + np.outer(np.cos(angles), steps)
+    ri, ci = r.astype(np.int64), c.astype(np.int64)
+    inside = (ri >= 0) & (ri < h) & (ci >= 0) & (ci < w)
+    values = np.full(ri.shape, OCCUPIED, dtype=grid.dtype)
+    values[inside] = grid[ri[inside], ci[inside]]
+    # A ray stops at its first occupied cell (or the grid's edge).
+    blocked = np.cumsum(values == OCCUPIED, axis=1) > 0
+    seen = (values == UNKNOWN) & ~blocked
+    return int(np.unique(ri[seen] * w + ci[seen]).size)

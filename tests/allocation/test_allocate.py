@@ -1,0 +1,151 @@
+import numpy as np
+import pytest
+
+from allocation import (
+    STRATEGIES,
+    AllocationError,
+    CostWeights,
+    RobotState,
+    allocate,
+    find_frontiers,
+)
+from allocation.frontiers import FREE, OCCUPIED, UNKNOWN
+
+RES = 0.1
+
+
+def corridor_world():
+    """A 10 m x 1 m known corridor (walls above and below), unknown rooms off both ends and a
+    door in the middle of the top wall."""
+    g = np.full((40, 140), UNKNOWN, np.int8)
+    g[10:20, 20:120] = FREE
+    g[9, 20:120] = OCCUPIED
+    g[20, 20:120] = OCCUPIED
+    g[20, 68:72] = FREE  # a doorway: frontier at (7, 2.05)
+    return g
+
+
+def test_frontiers_in_a_hand_made_grid():
+    fronts = find_frontiers(corridor_world(), resolution=RES, origin=(0, 0), min_size=3)
+    goals = sorted(f.goal for f in fronts)
+    assert len(fronts) == 3
+    assert goals[0][0] == pytest.approx(2.05) and goals[-1][0] == pytest.approx(11.95)
+    door = [f for f in fronts if abs(f.goal[0] - 7.0) < 0.3][0]
+    assert door.goal[1] == pytest.approx(2.05)
+    for f in fronts:
+        r, c = f.cells.T
+        assert (corridor_world()[r, c] == FREE).all()
+        assert f.value > 0
+    assert [f.id for f in fronts] == list(range(3))
+    assert fronts[0].value >= fronts[-1].value
+
+
+def test_no_frontier_when_everything_is_known():
+    g = np.full((20, 20), OCCUPIED, np.int8)
+    g[1:-1, 1:-1] = FREE
+    assert find_frontiers(g, resolution=RES, origin=(0, 0)) == []
+
+
+def _robots(*positions, **kw):
+    return [RobotState(i, p, **kw) for i, p in enumerate(positions)]
+
+
+@pytest.mark.parametrize("strategy", ["greedy", "utility", "hungarian"])
+def test_no_task_is_held_twice(strategy):
+    rng = np.random.default_rng(0)
+    g = np.full((100, 100), UNKNOWN, np.int8)
+    g[rng.uniform(size=g.shape) < 0.6] = FREE
+    robots = _robots(*[tuple(rng.uniform(1, 9, 2)) for _ in range(8)])
+    a = allocate(g, robots, strategy=strategy, resolution=RES, origin=(0, 0), min_size=1)
+    held = [f.id for f in a.assignments.values() if f is not None]
+    assert len(held) == len(set(held)) == min(8, len(a.frontiers))
+
+
+@pytest.mark.parametrize("strategy", STRATEGIES)
+def test_the_order_robots_are_listed_in_does_not_matter(strategy):
+    rng = np.random.default_rng(3)
+    g = np.full((80, 80), UNKNOWN, np.int8)
+    g[rng.uniform(size=g.shape) < 0.55] = FREE
+    robots = _robots(*[tuple(rng.uniform(1, 7, 2)) for _ in range(6)])
+    ref = allocate(g, robots, strategy=strategy, resolution=RES, origin=(0, 0), min_size=1)
+    for perm in ([5, 4, 3, 2, 1, 0], [2, 0, 5, 1, 4, 3]):
+        other = allocate(g, [robots[i] for i in perm], strategy=strategy, resolution=RES,
+                         origin=(0, 0), min_size=1)
+        assert {k: v and v.id for k, v in other.assignments.items()} == \
+            {k: v and v.id for k, v in ref.assignments.items()}
+
+
+def test_an_encircled_robot_bids_in_the_others_areas():
+    g = corridor_world()
+    # Robot 0's area is a patch of corridor with no frontier in it; robot 1 has the rest.
+    areas = {0: np.zeros_like(g, bool), 1: g == FREE}
+    areas[0][12:18, 40:60] = True
+    areas[1][12:18, 40:60] = False
+    robots = _robots((5.0, 1.5), (9.0, 1.5))
+    a = allocate(g, robots, resolution=RES, origin=(0, 0), areas=areas, min_size=3)
+    assert a.assignments[0] is not None and a.assignments[1] is not None
+    assert a.assignments[0].id != a.assignments[1].id
+    assert not a.areas[0][tuple(np.floor(np.array(a.assignments[0].goal)[::-1] / RES)
+                                .astype(int))]
+
+
+def test_dead_battery_lost_link_or_missing_lidar_get_nothing():
+    g = corridor_world()
+    robots = [RobotState(0, (5.0, 1.5), battery=0.0), RobotState(1, (6.0, 1.5), link=0.0),
+              RobotState(2, (7.0, 1.5), resources={"lidar": False, "camera": True}),
+              RobotState(3, (8.0, 1.5))]
+    for strategy in STRATEGIES:
+        a = allocate(g, robots, strategy=strategy, resolution=RES, origin=(0, 0), min_size=3)
+        assert [a.assignments[i] is None for i in range(4)] == [True, True, True, False]
+    # Too little energy to reach a far frontier and come back is a hard constraint too.
+    tired = [RobotState(0, (2.5, 1.5), battery=0.05, energy_per_m=0.01)]
+    a = allocate(g, tired, resolution=RES, origin=(0, 0), min_size=3, access_point=(2.5, 1.5))
+    assert a.assignments[0] is not None and a.assignments[0].goal[0] < 3
+
+
+def test_greedy_prefers_high_value_per_distance_and_reports_eq11():
+    g = corridor_world()
+    robots = _robots((2.5, 1.5), (11.5, 1.5))
+    a = allocate(g, robots, resolution=RES, origin=(0, 0), min_size=3)
+    assert a.assignments[0].goal[0] < 3 and a.assignments[1].goal[0] > 11
+    assert a.objective == pytest.approx(a.scores[0] * a.scores[1])
+    assert a.log_objective == pytest.approx(np.log(a.scores[0]) + np.log(a.scores[1]))
+
+
+def test_path_distance_option_counts_walls():
+    g = corridor_world()
+    robots = _robots((7.0, 1.2))
+    eu = allocate(g, robots, resolution=RES, origin=(0, 0), min_size=3)
+    path = allocate(g, robots, resolution=RES, origin=(0, 0), min_size=3, distance="path")
+    assert eu.assignments[0] is not None and path.assignments[0] is not None
+
+
+def test_areas_partition_the_free_space_without_overlap():
+    g = corridor_world()
+    robots = _robots((3.0, 1.5), (10.0, 1.5), (6.5, 1.5))
+    a = allocate(g, robots, resolution=RES, origin=(0, 0), min_size=3)
+    stack = np.stack(list(a.areas.values()))
+    assert (stack.sum(axis=0) <= 1).all()
+    assert np.array_equal(stack.any(axis=0), g == FREE)
+
+
+def test_bad_input_raises_clear_errors():
+    g = corridor_world()
+    ok = _robots((5.0, 1.5))
+    with pytest.raises(AllocationError, match="sum to 1"):
+        CostWeights(0.5, 0.5, 0.5, 0.5)
+    with pytest.raises(AllocationError, match="battery"):
+        RobotState(0, (1, 1), battery=-0.1)
+    with pytest.raises(AllocationError, match="no free cell"):
+        allocate(np.full((100, 100), UNKNOWN, np.int8), ok, resolution=RES, origin=(0, 0))
+    with pytest.raises(AllocationError, match="non-empty"):
+        allocate(np.zeros((0, 0), np.int8), ok, resolution=RES, origin=(0, 0))
+    with pytest.raises(AllocationError, match="outside the grid"):
+        allocate(g, _robots((50.0, 1.5)), resolution=RES, origin=(0, 0))
+    with pytest.raises(AllocationError, match="strategy"):
+        allocate(g, ok, resolution=RES, origin=(0, 0), strategy="random")
+    with pytest.raises(AllocationError, match="values"):
+        allocate(np.full((10, 10), 7, np.int8), ok, resolution=RES, origin=(0, 0))
+    with pytest.raises(AllocationError, match="unique"):
+        allocate(g, [RobotState(0, (5, 1.5)), RobotState(0, (6, 1.5))], resolution=RES,
+                 origin=(0, 0))

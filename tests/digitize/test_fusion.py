@@ -1,0 +1,37 @@
+import numpy as np
+
+from digitize.fusion import VoxelMap
+
+
+def test_voxel_means_do_not_depend_on_batching():
+    rng = np.random.default_rng(0)
+    points = rng.uniform(0, 1, (5000, 3))
+    intensity = rng.uniform(0, 1, 5000)
+    whole, pieces = VoxelMap(0.1, robot=2), VoxelMap(0.1, robot=2)
+    whole.add(points, intensity)
+    for chunk in np.array_split(np.arange(5000), 7):
+        pieces.add(points[chunk], intensity[chunk])
+        pieces._fold()
+    a, fa = whole.cloud()
+    b, fb = pieces.cloud()
+    assert len(a) == len(whole) <= 1000
+    assert np.allclose(a, b) and np.allclose(fa["intensity"], fb["intensity"])
+    assert (fa["robot"] == 2).all()
+
+
+def test_each_voxel_holds_the_mean_of_its_points():
+    m = VoxelMap(0.5)
+    m.add(np.array([[0.1, 0.1, 0.1], [0.3, 0.2, 0.1], [2.2, 0.1, 0.1]]), np.array([0.2, 0.4, 1.0]))
+    points, fields = m.cloud()
+    order = np.argsort(points[:, 0])
+    assert np.allclose(points[order], [[0.2, 0.15, 0.1], [2.2, 0.1, 0.1]], atol=1e-6)
+    assert np.allclose(fields["intensity"][order], [0.3, 1.0])
+
+
+def test_open3d_cloud_keeps_intensity_and_robot():
+    m = VoxelMap(0.05, robot=1)
+    m.add(np.random.default_rng(1).uniform(0, 2, (1000, 3)), np.full(1000, 0.5))
+    cloud = m.to_open3d()
+    assert cloud.point.positions.shape[0] == len(m)
+    assert np.allclose(cloud.point["intensity"].numpy(), 0.5)
+    assert (cloud.point["robot"].numpy() == 1).all()
