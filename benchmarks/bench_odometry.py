@@ -1,7 +1,7 @@
 """Odometry and map accuracy on the default house loop, with same-run baselines, plus a
 failure suite.
 
-    .venv/bin/python benchmarks/bench_odometry.py [--seeds 0 1 2] [--no-failures]
+    .venv/bin/python benchmarks/bench_odometry.py [--seeds 0 1 2] [--no-failures | --failures-only]
 
 Every method sees the same frames (both LiDARs, one frame per 3D sweep) as the simulation
 produces them:
@@ -40,7 +40,7 @@ from digitize.odometry import (  # noqa: E402
 from digitize.trajectory import Trajectory, poses_from_planar  # noqa: E402
 from sim.config import SimConfig  # noqa: E402
 from sim.lidar import mount_transform  # noqa: E402
-from sim.route import RouteFollower, load_route  # noqa: E402
+from sim.route import Route, RouteFollower, load_route  # noqa: E402
 from sim.run import ScriptDriver, simulate  # noqa: E402
 from sim.scene import Scene, load_scene, scene_mesh  # noqa: E402
 
@@ -139,19 +139,27 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--no-failures", action="store_true")
+    parser.add_argument("--failures-only", action="store_true")
     args = parser.parse_args()
     house = load_scene(REPO / "data" / "scenes" / "house.yaml")
     route = load_route(REPO / "data" / "routes" / "house_loop.yaml")
 
+    if not args.failures_only:
+        summary(house, route, args.seeds)
+    if not args.no_failures:
+        failures(house, args.seeds[0])
+
+
+def summary(house, route, seeds) -> None:
     per_seed = []
-    for seed in args.seeds:
+    for seed in seeds:
         t0 = time.perf_counter()
         per_seed.append(run_case(house, route.start_pose(),
                                  RouteFollower(route, SimConfig().robot), seed=seed,
                                  with_variants=True, map_ours=True))
         print(f"seed {seed}: done in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     names = [n for n in per_seed[0] if not n.startswith("_")]
-    print(f"Odometry on the house loop ({per_seed[0]['_length_m']:.1f} m), seeds {args.seeds}: "
+    print(f"Odometry on the house loop ({per_seed[0]['_length_m']:.1f} m), seeds {seeds}: "
           "median (min-max) over seeds")
     print("method | ATE cm | RPE % | drift % | yaw deg/10 m | frames/s | vs stock fps | "
           "fallbacks")
@@ -172,23 +180,28 @@ def main() -> None:
     print("accuracy cm | completeness 5 cm | completeness 20 cm | Chamfer-L1 cm")
     print(f"{cell('ours', 'map_accuracy_m', 100)} | {cell('ours', 'map_completeness_5cm')} | "
           f"{cell('ours', 'map_completeness_20cm')} | {cell('ours', 'chamfer_l1_m', 100)}")
-    if args.no_failures:
-        return
 
+
+def failures(house, seed: int) -> None:
     start = tuple(house.robots[0])
+    robot = SimConfig().robot
+
+    def drive(speed, *waypoints):  # driven like a route (the true wheels are not the nominal)
+        return RouteFollower(Route(speed=speed, waypoints=list(waypoints)), robot)
+
     cases = [
         ("30 s standstill", house, start, ScriptDriver([(30, 0.0, 0.0)]), 0.0),
         ("spin in place", house, start, ScriptDriver([(1, 0, 0), (16, 0.0, 1.2)]), 0.0),
         ("featureless corridor, 20 m", corridor(), (1.0, 0.8, 0.0),
-         ScriptDriver([(80, 0.25, 0.0)]), 0.0),
-        ("0.05 m/s creep", house, start, ScriptDriver([(40, 0.05, 0.0)]), 0.0),
-        ("start while moving", house, start, ScriptDriver([(16, 0.25, 0.0)]), 4.0),
+         drive(0.25, (1.0, 0.8), (21.0, 0.8)), 0.0),
+        ("0.05 m/s creep, 2 m", house, start, drive(0.05, start[:2], (2.6, 4.7)), 0.0),
+        ("start while moving", house, start, drive(0.25, start[:2], (5.0, 4.7)), 4.0),
     ]
     print()
-    print(f"Failure suite (seed {args.seeds[0]}): ATE cm (target < 10) / fallbacks")
+    print(f"Failure suite (seed {seed}): ATE cm (target < 10) / fallbacks")
     print("case | ours | stock KISS-ICP | wheel only")
     for label, scene, pose, driver, skip in cases:
-        r = run_case(scene, pose, driver, seed=args.seeds[0], with_variants=False,
+        r = run_case(scene, pose, driver, seed=seed, with_variants=False,
                      skip_until=skip)
         print(f"{label} | " + " | ".join(f"{r[n]['ate'] * 100:.2f} / {r[n]['fallbacks']}"
                                          for n in ("ours", "stock KISS-ICP", "wheel only")))

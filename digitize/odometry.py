@@ -3,12 +3,12 @@
 KISS-ICP alone predicts each pose with a constant-velocity model and deskews with it. A wheeled
 robot knows better: its wheel odometry. So each step here
   1. deskews the frame with the wheel odometry's motion at each point's own time,
-  2. keeps the floor out of what is registered (a large flat floor biases point-to-point ICP in
-     x, y and yaw; DESIGN.md's measured lesson) but in what is mapped,
+  2. keeps the floor out of what is registered (a large flat floor gives point-to-point ICP
+     nothing in x, y or yaw; DESIGN.md measured it biasing bare KISS-ICP - with the wheel prior
+     it still costs accuracy and speed, see benchmarks/bench_odometry.py) but in the map,
   3. registers only once the wheels say the robot has moved 15 cm or turned 7 degrees since the
-     last registered frame (keyframe), chaining wheel increments in between: at a JetBot's 3 cm
-     per frame, point-to-point ICP against a map of the same sampling pattern locks onto it and
-     underestimates the motion (measured: 6 cm lost in the first 20 cm), and a standstill then
+     last registered frame (keyframe), chaining wheel increments in between: about 3x the
+     throughput of registering every frame for a few millimetres of ATE, and a standing robot
      cannot drift at all;
   4. starts ICP from the keyframe pose composed with the wheel increment, and falls back to
      the wheel increment when ICP disagrees with it beyond a bound or the frame is too sparse
