@@ -1,0 +1,423 @@
+"""Merging robots' maps: known or unknown start poses, and no wrong merges.
+
+For each pair of maps: a transform guess (the known start poses, or a global search), then ICP,
+then checks; a pair is accepted only when the evidence holds up.
+
+The global search uses the planar prior - the robots share the floor, so only x, y and yaw are
+unknown: the maps' occupancy images are correlated (by FFT) at every yaw step, which scores
+every translation at once, and the best distinct peaks are refined. (FPFH features with RANSAC,
+tried first, found the right transform for a third of overlapping pairs: indoor walls repeat,
+so features match ambiguously.) Deterministic: no random sampling. Refinement is point-to-plane
+ICP (Open3D), projected back onto the plane.
+
+Checks: ICP fitness and inlier RMSE; the occupancy grids, where a cell one map saw as clear
+floor and the other as a wall is a conflict; and the area both maps know, because long
+straight walls alone can line up in a wrong place (two halves of a house, shifted along its
+corridor) while a shared area of rooms hardly does.
+
+N maps are merged along the strongest accepted pairs (a maximum spanning tree) into the first
+map's frame; maps that no accepted pair joins to it are reported unmerged.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import ndimage
+from scipy.spatial import cKDTree
+
+from digitize.errors import MustaksheefError
+from digitize.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
+
+log = logging.getLogger(__name__)
+
+
+class MergeError(MustaksheefError):
+    """Maps that cannot be merged at all (empty, too small, not finite)."""
+
+
+@dataclass
+class RobotMap:
+    """A robot's map in its own frame: points (N, 3) with the floor at z = 0, optional
+    intensity (N,), optional occupancy grid (built from the points when absent)."""
+
+    points: np.ndarray
+    intensity: np.ndarray | None = None
+    grid: OccupancyGrid | None = None
+
+
+@dataclass
+class PairEvidence:
+    """How well map j fits map i under T_i_j (maps j's points into i's frame)."""
+
+    i: int
+    j: int
+    T_i_j: np.ndarray
+    fitness: float
+    inlier_rmse: float
+    overlap: float
+    conflicts: float
+    shared: float
+    accepted: bool
+    reason: str = ""
+
+
+@dataclass
+class MergeResult:
+    """transforms[k]: T_ref_input (4, 4) of input k into input 0's frame, or None (unmerged)."""
+
+    transforms: list[np.ndarray | None]
+    points: np.ndarray
+    fields: dict[str, np.ndarray]
+    grid: OccupancyGrid
+    pairs: list[PairEvidence] = field(default_factory=list)
+
+    @property
+    def merged(self) -> list[bool]:
+        return [t is not None for t in self.transforms]
+
+
+@dataclass(frozen=True)
+class MergeConfig:
+    voxel: float = 0.08            # ICP works on this thinning
+    floor_z: float = 0.05
+    max_height: float = 2.5
+    yaw_step_deg: float = 2.0      # the global search's yaw resolution (ICP takes up the rest)
+    icp_distance: float = 0.15
+    min_fitness: float = 0.3       # share of a map's points with a close neighbour in the other
+    max_rmse: float = 0.06
+    max_conflicts: float = 0.05    # share of jointly known cells where free meets occupied
+    min_shared: float = 0.15       # jointly known cells, share of the smaller map's known cells
+    candidates: int = 8            # best distinct peaks of the global search, coarse ICP each
+    refined: int = 2               # of those, the best few get the fine ICP
+    free_weight: float = 0.25      # free-on-free agreement, per cell, in the global search
+    grid_resolution: float = 0.1
+    search_resolution: float = 0.1
+    coarse_voxel: float = 0.2
+
+
+def merge_maps(maps: list[RobotMap], *, initial: list[np.ndarray | None] | None = None,
+               config: MergeConfig | None = None) -> MergeResult:
+    """Merge `maps` into the first one's frame. initial: known T_ref_input per map (None for
+    unknown; the first must be the identity or None)."""
+    cfg = config or MergeConfig()
+    if len(maps) < 2:
+        raise MergeError("merging needs at least two maps")
+    prepared = [_prepare(k, m, cfg) for k, m in enumerate(maps)]
+    if initial is not None and len(initial) != len(maps):
+        raise MergeError(f"initial has {len(initial)} poses for {len(maps)} maps")
+    pairs = []
+    for i in range(len(maps)):
+        for j in range(i + 1, len(maps)):
+            guess = None
+            if initial is not None and initial[i] is not None and initial[j] is not None:
+                guess = np.linalg.inv(initial[i]) @ initial[j]
+            pairs.append(_pair(prepared[i], prepared[j], guess, cfg))
+    transforms = _spanning_tree(len(maps), pairs)
+    return _assemble(maps, prepared, transforms, pairs, cfg)
+
+
+@dataclass
+class _Prepared:
+    index: int
+    points: np.ndarray        # thinned, without the floor: what is registered
+    normals: np.ndarray
+    coarse: np.ndarray        # thinned further, for the first ICP of every candidate
+    coarse_normals: np.ndarray
+    grid: OccupancyGrid       # for the conflict check and the merged grid
+    search_grid: OccupancyGrid  # coarser, for the global search
+
+
+def _prepare(k: int, m: RobotMap, cfg: MergeConfig) -> _Prepared:
+    import open3d as o3d
+
+    p = np.asarray(m.points, dtype=np.float64)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise MergeError(f"map {k}: points must be (N, 3), got {p.shape}")
+    if not np.isfinite(p).all():
+        raise MergeError(f"map {k}: points hold NaN or inf values")
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p))
+    thin = np.asarray(cloud.voxel_down_sample(cfg.voxel).points)
+    structure = thin[(thin[:, 2] >= cfg.floor_z) & (thin[:, 2] <= cfg.max_height)]
+    if len(structure) < 50:
+        raise MergeError(f"map {k}: {len(structure)} points above the floor after thinning to "
+                         f"{cfg.voxel} m; too few to register")
+    pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(structure))
+    pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=cfg.voxel * 3, max_nn=30))
+    coarse = pc.voxel_down_sample(cfg.coarse_voxel)
+    grid = m.grid if m.grid is not None else grid_from_points(thin, cfg.grid_resolution,
+                                                               cfg.floor_z)
+    search = grid_from_points(thin, cfg.search_resolution, cfg.floor_z)
+    return _Prepared(k, structure, np.asarray(pc.normals), np.asarray(coarse.points),
+                     np.asarray(coarse.normals), grid, search)
+
+
+def grid_from_points(points: np.ndarray, res: float, floor_z: float) -> OccupancyGrid:
+    """A coarse occupancy grid of a cloud: floor returns free, obstacle-band returns occupied."""
+    lo = points[:, :2].min(axis=0) - res
+    cells = np.floor((points[:, :2] - lo) / res).astype(np.int64)
+    h, w = cells[:, 1].max() + 1, cells[:, 0].max() + 1
+    data = np.full((h, w), UNKNOWN, dtype=np.int8)
+    floor = points[:, 2] < floor_z
+    band = (points[:, 2] >= floor_z) & (points[:, 2] <= 0.5)
+    data[cells[floor, 1], cells[floor, 0]] = FREE
+    data[cells[band, 1], cells[band, 0]] = OCCUPIED
+    return OccupancyGrid(data=data, resolution=res, origin=(float(lo[0]), float(lo[1])))
+
+
+def planar(x: float, y: float, yaw: float) -> np.ndarray:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0, x], [s, c, 0, y], [0, 0, 1, 0], [0, 0, 0, 1.0]])
+
+
+def _to_planar(T: np.ndarray) -> np.ndarray:
+    return planar(T[0, 3], T[1, 3], math.atan2(T[1, 0], T[0, 0]))
+
+
+def _global_guesses(a: _Prepared, b: _Prepared, cfg: MergeConfig) -> list[np.ndarray]:
+    """Candidate T_a_b, best first, from correlating the occupancy images over yaw.
+
+    For each yaw step, b's occupied and free cells are rotated and rasterized, and their
+    cross-correlation with a's image (by FFT) scores every translation at once: b's walls on
+    a's walls and (less, being plentiful) b's floor on a's floor count for a placement, walls on
+    the other's free floor count twice against it.
+    The best distinct peaks over all yaws go to ICP.
+    """
+    from scipy import fft
+
+    res = cfg.search_resolution
+    ga, gb = a.search_grid, b.search_grid
+    a_occ = (ga.data == OCCUPIED).astype(np.float64)
+    a_free = (ga.data == FREE).astype(np.float64)
+    b_occ_xy = _cell_centres(gb, OCCUPIED)
+    b_free_xy = _cell_centres(gb, FREE)
+    if len(b_occ_xy) == 0 or not a_occ.any():
+        return []
+    reach = float(np.linalg.norm(np.concatenate([b_occ_xy, b_free_xy]), axis=1).max()) + res
+    side = int(math.ceil(2 * reach / res)) + 3
+    shape = (fft.next_fast_len(a_occ.shape[0] + side, real=True),
+             fft.next_fast_len(a_occ.shape[1] + side, real=True))
+    FA_occ = fft.rfft2(a_occ - 2 * a_free, shape, workers=-1)
+    FA_free = fft.rfft2(cfg.free_weight * a_free - 2 * a_occ, shape, workers=-1)
+    peaks = []  # (score, yaw, tx, ty)
+    for yaw in np.radians(np.arange(0.0, 360.0, cfg.yaw_step_deg)):
+        c, s = math.cos(yaw), math.sin(yaw)
+        R = np.array([[c, -s], [s, c]])
+        lo = -reach - res  # b's rotated cells sit in a square image with this corner
+        images = []
+        for xy in (b_occ_xy, b_free_xy):
+            cells = np.floor(((xy @ R.T) - lo) / res).astype(np.int64)
+            img = np.zeros((side, side))
+            img[cells[:, 1], cells[:, 0]] = 1.0
+            images.append(img)
+        spectrum = FA_occ * np.conj(fft.rfft2(images[0], shape, workers=-1)) + \
+            FA_free * np.conj(fft.rfft2(images[1], shape, workers=-1))
+        score = fft.irfft2(spectrum, shape, workers=-1)
+        # Keep this yaw's best few translations.
+        for flat in np.argpartition(score.ravel(), -3)[-3:]:
+            row, col = np.unravel_index(flat, shape)
+            row = row - shape[0] if row > shape[0] - side else row
+            col = col - shape[1] if col > shape[1] - side else col
+            tx = ga.origin[0] + col * res - lo
+            ty = ga.origin[1] + row * res - lo
+            peaks.append((float(score[row % shape[0], col % shape[1]]), yaw, tx, ty))
+    peaks.sort(key=lambda p: -p[0])
+    out: list[np.ndarray] = []
+    for _, yaw, tx, ty in peaks:
+        distinct = all(np.hypot(tx - o[0, 3], ty - o[1, 3]) > 0.5 or
+                       abs(math.remainder(yaw - math.atan2(o[1, 0], o[0, 0]), 2 * math.pi))
+                       > math.radians(5) for o in out)
+        if distinct:
+            out.append(planar(tx, ty, yaw))
+        if len(out) == cfg.candidates:
+            break
+    return out
+
+
+def _cell_centres(grid: OccupancyGrid, value: int) -> np.ndarray:
+    rows, cols = np.nonzero(grid.data == value)
+    return np.stack([grid.origin[0] + (cols + 0.5) * grid.resolution,
+                     grid.origin[1] + (rows + 0.5) * grid.resolution], axis=1)
+
+
+def _pair(a: _Prepared, b: _Prepared, guess, cfg: MergeConfig) -> PairEvidence:
+    guesses = [guess] if guess is not None else _global_guesses(a, b, cfg)
+    if not guesses:
+        return PairEvidence(a.index, b.index, np.eye(4), 0.0, math.inf, 0.0, 1.0, 0.0, False,
+                            "the global search found no placement")
+    # Every candidate gets a coarse ICP; those whose grids do not clash are ranked by how much
+    # of b lands on a, and the best few get the fine ICP and the full checks.
+    tree = cKDTree(a.coarse)
+    ranked = []
+    for g in guesses:
+        T = _icp(a.coarse, a.coarse_normals, b.coarse, g, (cfg.icp_distance * 2,))
+        moved = b.coarse @ T[:3, :3].T + T[:3, 3]
+        fit = float(np.mean(tree.query(moved, workers=-1)[0] < cfg.icp_distance))
+        clash = _conflicts(a.grid, b.grid, T) > cfg.max_conflicts
+        ranked.append((clash, -fit, len(ranked), T))
+    ranked.sort(key=lambda r: r[:3])
+    fine = [_evidence(a, b, _icp(a.points, a.normals, b.points, T,
+                                 (cfg.icp_distance, cfg.icp_distance / 2)), cfg)
+            for *_, T in ranked[:cfg.refined]]
+    accepted = [e for e in fine if e.accepted]
+    return max(accepted or fine, key=lambda e: (e.fitness, -e.conflicts))
+
+
+def _icp(target_points, target_normals, source_points, guess, distances) -> np.ndarray:
+    """Point-to-plane ICP from `guess` at each correspondence distance in turn, on the plane."""
+    import open3d as o3d
+
+    target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(target_points))
+    target.normals = o3d.utility.Vector3dVector(target_normals)
+    source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(source_points))
+    reg = o3d.pipelines.registration
+    T = guess
+    for distance in distances:
+        result = reg.registration_icp(source, target, distance, T,
+                                      reg.TransformationEstimationPointToPlane(),
+                                      reg.ICPConvergenceCriteria(max_iteration=30))
+        T = _to_planar(result.transformation)
+    return T
+
+
+def _evidence(a: _Prepared, b: _Prepared, T: np.ndarray, cfg: MergeConfig) -> PairEvidence:
+    """How much of each map finds the other close by under T, and the grids' agreement."""
+    moved = b.points @ T[:3, :3].T + T[:3, 3]
+    d_ba, _ = cKDTree(a.points).query(moved, workers=-1)
+    d_ab, _ = cKDTree(moved).query(a.points, workers=-1)
+    close = cfg.icp_distance / 2
+    # fitness: the larger share of either map's points near the other (a small map inside a
+    # big one scores high); overlap: the smaller share.
+    near_b, near_a = float(np.mean(d_ba < close)), float(np.mean(d_ab < close))
+    fitness, overlap = max(near_a, near_b), min(near_a, near_b)
+    inl = np.concatenate([d_ba[d_ba < close], d_ab[d_ab < close]])
+    rmse = float(np.sqrt(np.mean(inl ** 2))) if len(inl) else math.inf
+    conflicts, shared = _grid_agreement(a.grid, b.grid, T)
+    reasons = []
+    if shared < cfg.min_shared:
+        reasons.append(f"shared area {shared:.0%} < {cfg.min_shared:.0%}")
+    if fitness < cfg.min_fitness:
+        reasons.append(f"fitness {fitness:.2f} < {cfg.min_fitness}")
+    if rmse > cfg.max_rmse:
+        reasons.append(f"inlier RMSE {rmse:.3f} m > {cfg.max_rmse}")
+    if conflicts > cfg.max_conflicts:
+        reasons.append(f"free/occupied conflicts {conflicts:.1%} > {cfg.max_conflicts:.0%}")
+    return PairEvidence(a.index, b.index, T, fitness, rmse, overlap, conflicts, shared,
+                        not reasons, "; ".join(reasons))
+
+
+def _conflicts(ga: OccupancyGrid, gb: OccupancyGrid, T_a_b: np.ndarray) -> float:
+    return _grid_agreement(ga, gb, T_a_b)[0]
+
+
+def _grid_agreement(ga: OccupancyGrid, gb: OccupancyGrid, T_a_b: np.ndarray
+                    ) -> tuple[float, float]:
+    """(conflicts, shared) of b's grid moved into a's.
+
+    conflicts: share of the cells both grids know where one saw a wall and the other clear
+    floor (floor within a cell of a wall does not count: walls are a cell thick, so at a wall's
+    edge two correct maps disagree by discretization alone). shared: the cells both know, as a
+    share of the smaller grid's known cells - long walls alone can line up in a wrong place,
+    a shared area of rooms hardly does."""
+    rows, cols = np.nonzero(gb.data != UNKNOWN)
+    if len(rows) == 0:
+        return 0.0, 0.0
+    xy = np.stack([gb.origin[0] + (cols + 0.5) * gb.resolution,
+                   gb.origin[1] + (rows + 0.5) * gb.resolution], axis=1)
+    moved = xy @ T_a_b[:2, :2].T + T_a_b[:2, 3]
+    cells = ga.cell_of(moved)
+    h, w = ga.shape
+    inside = (cells[:, 0] >= 0) & (cells[:, 0] < h) & (cells[:, 1] >= 0) & (cells[:, 1] < w)
+    va = np.full(len(rows), UNKNOWN, dtype=np.int8)
+    va[inside] = ga.data[cells[inside, 0], cells[inside, 1]]
+    a_clear = np.zeros(len(rows), dtype=bool)
+    a_clear[inside] = _clear_floor(ga)[cells[inside, 0], cells[inside, 1]]
+    vb = gb.data[rows, cols]
+    b_clear = _clear_floor(gb)[rows, cols]
+    both = (va != UNKNOWN)
+    if both.sum() == 0:
+        return 0.0, 0.0
+    clash = (a_clear & (vb == OCCUPIED)) | ((va == OCCUPIED) & b_clear)
+    smaller = min(len(rows), int((ga.data != UNKNOWN).sum()))
+    return float(clash[both].sum() / both.sum()), float(both.sum() / smaller)
+
+
+def _clear_floor(grid: OccupancyGrid) -> np.ndarray:
+    """Free cells with no occupied cell among their 8 neighbours."""
+    near_wall = ndimage.binary_dilation(grid.data == OCCUPIED, structure=np.ones((3, 3), bool))
+    return (grid.data == FREE) & ~near_wall
+
+
+def _spanning_tree(n: int, pairs: list[PairEvidence]) -> list[np.ndarray | None]:
+    """T_ref_input for each map, composing the accepted pairs of a maximum spanning tree (by
+    fitness) grown from map 0."""
+    transforms: list[np.ndarray | None] = [None] * n
+    transforms[0] = np.eye(4)
+    accepted = sorted((p for p in pairs if p.accepted), key=lambda p: (-p.fitness, p.i, p.j))
+    grown = True
+    while grown:
+        grown = False
+        for p in accepted:
+            if transforms[p.i] is not None and transforms[p.j] is None:
+                transforms[p.j] = transforms[p.i] @ p.T_i_j
+            elif transforms[p.j] is not None and transforms[p.i] is None:
+                transforms[p.i] = transforms[p.j] @ np.linalg.inv(p.T_i_j)
+            else:
+                continue
+            grown = True
+            break  # restart: always extend by the strongest edge available (Prim's order)
+    return transforms
+
+
+def _assemble(maps, prepared, transforms, pairs, cfg: MergeConfig) -> MergeResult:
+    parts, robot, intensity, grids = [], [], [], []
+    for k, (m, T) in enumerate(zip(maps, transforms, strict=True)):
+        if T is None:
+            continue
+        p = np.asarray(m.points, dtype=np.float64)
+        parts.append((p @ T[:3, :3].T + T[:3, 3]).astype(np.float32))
+        robot.append(np.full(len(p), k, dtype=np.uint16))
+        intensity.append(np.zeros(len(p), np.float32) if m.intensity is None
+                         else np.asarray(m.intensity, np.float32))
+        grids.append((prepared[k].grid, T))
+    fields = {"intensity": np.concatenate(intensity), "robot": np.concatenate(robot)}
+    return MergeResult(transforms, np.concatenate(parts), fields, merge_grids(grids), pairs)
+
+
+def merge_grids(grids: list[tuple[OccupancyGrid, np.ndarray]], *, evidence: float = 1.0
+                ) -> OccupancyGrid:
+    """Combine grids (each with its T_ref_grid) in log-odds: free and occupied cells add
+    -evidence and +evidence, so agreeing maps reinforce and disagreeing ones cancel, unlike a
+    per-cell maximum."""
+    res = min(g.resolution for g, _ in grids)
+    corners = []
+    for g, T in grids:
+        h, w = g.shape
+        box = np.array([[0, 0], [w, 0], [0, h], [w, h]]) * g.resolution + g.origin
+        corners.append(box @ T[:2, :2].T + T[:2, 3])
+    corners = np.concatenate(corners)
+    lo = np.floor(corners.min(axis=0) / res) * res
+    shape = tuple((np.ceil((corners.max(axis=0) - lo) / res).astype(int) + 1)[::-1])
+    log_odds = np.zeros(shape, dtype=np.float32)
+    out = OccupancyGrid(np.zeros(shape, np.int8), res, (float(lo[0]), float(lo[1])))
+    xs, ys = out.centers()
+    gx, gy = np.meshgrid(xs, ys)
+    centres = np.stack([gx.ravel(), gy.ravel()], axis=1)
+    for g, T in grids:
+        # Each output cell looks up the input cell under it (nearest, in the input's frame).
+        back = (centres - T[:2, 3]) @ T[:2, :2]
+        cells = g.cell_of(back)
+        h, w = g.shape
+        inside = (cells[:, 0] >= 0) & (cells[:, 0] < h) & (cells[:, 1] >= 0) & \
+            (cells[:, 1] < w)
+        v = np.full(len(centres), UNKNOWN, dtype=np.int8)
+        v[inside] = g.data[cells[inside, 0], cells[inside, 1]]
+        log_odds.ravel()[v == FREE] -= evidence
+        log_odds.ravel()[v == OCCUPIED] += evidence
+    data = np.full(shape, UNKNOWN, dtype=np.int8)
+    data[log_odds < 0] = FREE
+    data[log_odds > 0] = OCCUPIED
+    return OccupancyGrid(data, res, out.origin)

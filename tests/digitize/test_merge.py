@@ -1,0 +1,99 @@
+import math
+
+import numpy as np
+import pytest
+import trimesh
+
+from digitize.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
+from digitize.merge import MergeError, RobotMap, merge_grids, merge_maps, planar
+from sim.scene import load_scene, scene_mesh
+from tests.helpers import HOUSE
+
+
+@pytest.fixture(scope="module")
+def house_points():
+    mesh = scene_mesh(load_scene(HOUSE))
+    points, _ = trimesh.sample.sample_surface(mesh, 400_000, seed=3)
+    inside = (points[:, 0] > -0.1) & (points[:, 0] < 12.1) & (points[:, 1] > -0.1) & \
+        (points[:, 1] < 9.1)
+    return points[inside].astype(np.float32)
+
+
+def _part(points, lo, hi, T_world_robot):
+    """The points with lo <= x < hi, seen in a robot frame placed at T_world_robot."""
+    part = points[(points[:, 0] >= lo) & (points[:, 0] < hi)]
+    return RobotMap(((part - T_world_robot[:3, 3]) @ T_world_robot[:3, :3]).astype(np.float32))
+
+
+def _error(T_est, T_true):
+    d = np.linalg.inv(T_true) @ T_est
+    return math.hypot(d[0, 3], d[1, 3]), abs(math.degrees(math.atan2(d[1, 0], d[0, 0])))
+
+
+@pytest.mark.parametrize("yaw", [0.4, 2.5, -1.9])
+def test_unknown_poses_overlapping_maps_merge_accurately(house_points, yaw):
+    T_a = planar(0.5, 4.7, 0.0)
+    T_b = planar(9.0, 1.0, yaw)
+    a = _part(house_points, -1, 7.5, T_a)
+    b = _part(house_points, 4.0, 13, T_b)
+    result = merge_maps([a, b])
+    assert result.merged == [True, True]
+    dt, dyaw = _error(result.transforms[1], np.linalg.inv(T_a) @ T_b)
+    assert dt < 0.05 and dyaw < 1.0
+    pair = result.pairs[0]
+    assert pair.accepted and pair.conflicts < 0.05 and pair.fitness > 0.3
+    assert len(result.points) == len(a.points) + len(b.points)
+    assert set(np.unique(result.fields["robot"])) == {0, 1}
+
+
+def test_maps_without_overlap_are_not_merged(house_points):
+    a = _part(house_points, -1, 4.0, planar(0.5, 4.7, 0.0))
+    b = _part(house_points, 8.5, 13, planar(10.0, 6.0, 1.0))
+    result = merge_maps([a, b])
+    assert result.merged == [True, False]
+    assert not result.pairs[0].accepted and result.pairs[0].reason
+    assert len(result.points) == len(a.points)  # the merged cloud holds the rest
+
+
+def test_known_poses_are_refined(house_points):
+    T_a, T_b = planar(0.5, 4.7, 0.0), planar(9.0, 1.0, 2.0)
+    a = _part(house_points, -1, 7.5, T_a)
+    b = _part(house_points, 4.0, 13, T_b)
+    rough = planar(*(np.array([9.0, 1.0, 2.0]) + [0.08, -0.06, math.radians(2)]))
+    result = merge_maps([a, b], initial=[T_a, rough])
+    dt, dyaw = _error(result.transforms[1], np.linalg.inv(T_a) @ T_b)
+    assert result.merged == [True, True] and dt < 0.03 and dyaw < 0.5
+
+
+def test_three_maps_join_through_the_middle_one(house_points):
+    T = [planar(0.5, 4.7, 0.0), planar(6.0, 4.7, 1.2), planar(11.0, 4.7, -2.0)]
+    maps = [_part(house_points, -1, 5.0, T[0]), _part(house_points, 3.0, 9.0, T[1]),
+            _part(house_points, 7.5, 13, T[2])]
+    result = merge_maps(maps)
+    assert result.merged == [True, True, True]
+    for k in (1, 2):
+        dt, dyaw = _error(result.transforms[k], np.linalg.inv(T[0]) @ T[k])
+        assert dt < 0.05 and dyaw < 1.0, k
+
+
+def test_bad_maps_are_refused():
+    good = RobotMap(np.random.default_rng(0).uniform(0, 3, (5000, 3)).astype(np.float32))
+    with pytest.raises(MergeError, match="at least two"):
+        merge_maps([good])
+    with pytest.raises(MergeError, match="NaN"):
+        merge_maps([good, RobotMap(np.full((10, 3), np.nan, np.float32))])
+    with pytest.raises(MergeError, match="too few"):
+        merge_maps([good, RobotMap(np.zeros((1, 3), np.float32))])
+    with pytest.raises(MergeError, match=r"\(N, 3\)"):
+        merge_maps([good, RobotMap(np.zeros((10, 2), np.float32))])
+
+
+def test_grids_combine_in_log_odds_not_by_maximum():
+    one = OccupancyGrid(np.array([[FREE, OCCUPIED, UNKNOWN]], np.int8), 1.0, (0, 0))
+    two = OccupancyGrid(np.array([[FREE, FREE, OCCUPIED]], np.int8), 1.0, (0, 0))
+    three = OccupancyGrid(np.array([[UNKNOWN, FREE, UNKNOWN]], np.int8), 1.0, (0, 0))
+    merged = merge_grids([(one, np.eye(4)), (two, np.eye(4)), (three, np.eye(4))])
+    (r, c), = merged.cell_of(np.array([[1.5, 0.5]]))
+    assert merged.data[r, c] == FREE  # two "free" outweigh one "occupied"
+    (r, c), = merged.cell_of(np.array([[2.5, 0.5]]))
+    assert merged.data[r, c] == OCCUPIED
