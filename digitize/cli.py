@@ -10,6 +10,7 @@ import logging
 import sys
 from pathlib import Path
 
+import numpy as np
 import typer
 
 try:  # typer >= 0.20 carries its own copy of click
@@ -24,6 +25,7 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_
                   help="Multi-robot search and 3D digitization: simulated houses, dual LiDAR, PCD.")
 
 EXIT_BAD_INPUT = 2
+EXIT_UNMERGED = 3
 _NO_ARGS_IS_HELP = getattr(_click, "NoArgsIsHelpError", ())
 
 
@@ -84,6 +86,78 @@ def scan(
           f"{m.get('map_completeness_5cm', float('nan')):.0%} at 5 cm "
           f"(ground truth, {result.out / 'metrics.json'})")
     print(f"PCD: {result.out / 'scan.pcd'}")
+
+
+@app.command()
+def merge(
+    inputs: list[Path] = typer.Argument(..., help="two or more robot maps (PCD)"),
+    output: Path = typer.Option(..., "--output", "-o", help="merged cloud (PCD)"),
+    init: Path = typer.Option(None, "--init", help="YAML of known start poses, one per input"),
+    report_path: Path = typer.Option(None, "--report", help="write the merge report (JSON)"),
+):
+    """Merge robot maps into the first one's frame. Exit 0: all merged; 3: some could not be."""
+    import json
+
+    with _bad_input_is_one_line():
+        from digitize.atomic import write_text
+        from digitize.merge import MergeError, RobotMap, merge_maps, report
+        from digitize.pcd import read_pcd, write_pcd
+
+        if len(inputs) < 2:
+            raise MergeError("merge needs at least two input PCD files")
+        maps = []
+        for path in inputs:
+            cloud = read_pcd(path)
+            if len(cloud) < 2:
+                what = "an empty cloud" if len(cloud) == 0 else "a single point"
+                raise MergeError(f"{path}: {what} cannot be merged")
+            if not np.isfinite(cloud.points).all():
+                raise MergeError(f"{path}: holds NaN or inf points")
+            intensity = cloud.fields.get("intensity")
+            maps.append(RobotMap(cloud.points, None if intensity is None else
+                                 np.asarray(intensity, np.float32).reshape(-1)))
+        initial = _load_poses(init, len(inputs)) if init is not None else None
+        names = [str(p) for p in inputs]
+        result = merge_maps(maps, initial=initial, names=names)
+        write_pcd(output, result.points, fields=result.fields)
+        if report_path is not None:
+            write_text(report_path, json.dumps(report(result, names), indent=2) + "\n")
+    unmerged = [n for n, ok in zip(names, result.merged, strict=True) if not ok]
+    print(f"merged {len(inputs) - len(unmerged)} of {len(inputs)} maps into {output} "
+          f"({len(result.points)} points)")
+    if unmerged:
+        print("not merged (no evidence of overlap): " + ", ".join(unmerged), file=sys.stderr)
+        raise typer.Exit(EXIT_UNMERGED)
+
+
+def _load_poses(path: Path, count: int) -> list:
+    """poses.yaml: a list with one entry per input: [x, y, yaw], a 4x4 matrix, or null."""
+    from digitize.merge import MergeError, planar
+    from sim.yamlio import load_yaml
+
+    raw = load_yaml(path, MergeError)
+    poses = raw.get("poses") if isinstance(raw, dict) else raw
+    if not isinstance(poses, list) or len(poses) != count:
+        raise MergeError(f"{path}: poses: expected a list of {count} poses (one per input)")
+    out = []
+    for k, pose in enumerate(poses):
+        try:
+            if pose is None:
+                out.append(None)
+                continue
+            m = np.asarray(pose, dtype=np.float64)
+            if m.shape == (3,):
+                out.append(planar(*m))
+            elif m.shape == (4, 4):
+                out.append(m)
+            else:
+                raise ValueError
+            if not np.isfinite(out[-1]).all():
+                raise ValueError
+        except (ValueError, TypeError):
+            raise MergeError(f"{path}: poses[{k}]: expected [x, y, yaw], a 4x4 matrix or "
+                             "null") from None
+    return out
 
 
 @contextlib.contextmanager

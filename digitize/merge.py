@@ -100,13 +100,15 @@ class MergeConfig:
 
 
 def merge_maps(maps: list[RobotMap], *, initial: list[np.ndarray | None] | None = None,
-               config: MergeConfig | None = None) -> MergeResult:
+               config: MergeConfig | None = None, names: list[str] | None = None
+               ) -> MergeResult:
     """Merge `maps` into the first one's frame. initial: known T_ref_input per map (None for
-    unknown; the first must be the identity or None)."""
+    unknown); names: what to call each map in error messages (default "map k")."""
     cfg = config or MergeConfig()
     if len(maps) < 2:
         raise MergeError("merging needs at least two maps")
-    prepared = [_prepare(k, m, cfg) for k, m in enumerate(maps)]
+    names = names or [f"map {k}" for k in range(len(maps))]
+    prepared = [_prepare(k, names[k], m, cfg) for k, m in enumerate(maps)]
     if initial is not None and len(initial) != len(maps):
         raise MergeError(f"initial has {len(initial)} poses for {len(maps)} maps")
     pairs = []
@@ -131,19 +133,19 @@ class _Prepared:
     search_grid: OccupancyGrid  # coarser, for the global search
 
 
-def _prepare(k: int, m: RobotMap, cfg: MergeConfig) -> _Prepared:
+def _prepare(k: int, name: str, m: RobotMap, cfg: MergeConfig) -> _Prepared:
     import open3d as o3d
 
     p = np.asarray(m.points, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 3:
-        raise MergeError(f"map {k}: points must be (N, 3), got {p.shape}")
+        raise MergeError(f"{name}: points must be (N, 3), got {p.shape}")
     if not np.isfinite(p).all():
-        raise MergeError(f"map {k}: points hold NaN or inf values")
+        raise MergeError(f"{name}: points hold NaN or inf values")
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p))
     thin = np.asarray(cloud.voxel_down_sample(cfg.voxel).points)
     structure = thin[(thin[:, 2] >= cfg.floor_z) & (thin[:, 2] <= cfg.max_height)]
     if len(structure) < 50:
-        raise MergeError(f"map {k}: {len(structure)} points above the floor after thinning to "
+        raise MergeError(f"{name}: {len(structure)} points above the floor after thinning to "
                          f"{cfg.voxel} m; too few to register")
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(structure))
     pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=cfg.voxel * 3, max_nn=30))
@@ -421,3 +423,22 @@ def merge_grids(grids: list[tuple[OccupancyGrid, np.ndarray]], *, evidence: floa
     data[log_odds < 0] = FREE
     data[log_odds > 0] = OCCUPIED
     return OccupancyGrid(data, res, out.origin)
+
+
+def report(result: MergeResult, names: list[str]) -> dict:
+    """The merge as plain data: per input its status and T_ref_input (row-major 4x4), and the
+    evidence of every pair."""
+    def matrix(T):
+        return [[round(float(v), 9) for v in row] for row in T]
+
+    return {
+        "reference": names[0],
+        "inputs": [{"file": name, "status": "merged" if T is not None else "unmerged",
+                    "T_ref_input": matrix(T) if T is not None else None}
+                   for name, T in zip(names, result.transforms, strict=True)],
+        "pairs": [{"files": [names[p.i], names[p.j]], "accepted": p.accepted,
+                   "fitness": round(p.fitness, 4), "inlier_rmse_m": round(p.inlier_rmse, 4),
+                   "overlap": round(p.overlap, 4), "conflicts": round(p.conflicts, 4),
+                   "shared_area": round(p.shared, 4), "reason": p.reason,
+                   "T_i_j": matrix(p.T_i_j)} for p in result.pairs],
+    }

@@ -80,7 +80,7 @@ def test_bad_maps_are_refused():
     good = RobotMap(np.random.default_rng(0).uniform(0, 3, (5000, 3)).astype(np.float32))
     with pytest.raises(MergeError, match="at least two"):
         merge_maps([good])
-    with pytest.raises(MergeError, match="NaN"):
+    with pytest.raises(MergeError, match="map 1: points hold NaN"):
         merge_maps([good, RobotMap(np.full((10, 3), np.nan, np.float32))])
     with pytest.raises(MergeError, match="too few"):
         merge_maps([good, RobotMap(np.zeros((1, 3), np.float32))])

@@ -1,0 +1,100 @@
+"""`mustaksheef merge` end to end on maps sampled from the default house."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import trimesh
+import yaml
+
+from digitize.merge import planar
+from digitize.pcd import read_pcd, write_pcd
+from sim.scene import load_scene, scene_mesh
+from tests.helpers import HOUSE
+from tests.test_cli_scan import _fails_cleanly, mustaksheef
+
+
+@pytest.fixture(scope="module")
+def maps(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("maps")
+    points, _ = trimesh.sample.sample_surface(scene_mesh(load_scene(HOUSE)), 300_000, seed=5)
+    points = points[(points[:, 0] > -0.1) & (points[:, 0] < 12.1) & (points[:, 1] > -0.1) &
+                    (points[:, 1] < 9.1)]
+    T = {"a": planar(0.5, 4.7, 0.0), "b": planar(9.0, 1.0, 2.2), "c": planar(11.0, 8.0, -1.0)}
+    ranges = {"a": (-1, 7.5), "b": (4.0, 13), "c": (9.0, 13)}
+    ranges_far = {"c": (9.0, 13), "a_west": (-1, 3.5)}
+    out = {}
+    for name, (lo, hi) in {**ranges, **ranges_far}.items():
+        part = points[(points[:, 0] >= lo) & (points[:, 0] < hi)]
+        pose = T.get(name, T["a"])
+        local = (part - pose[:3, 3]) @ pose[:3, :3]
+        write_pcd(folder / f"{name}.pcd", local.astype(np.float32),
+                  fields={"intensity": np.full(len(local), 0.5, np.float32)})
+        out[name] = folder / f"{name}.pcd"
+    return folder, out, T
+
+
+def test_merge_with_unknown_poses_reports_transforms(maps, tmp_path):
+    _, files, T = maps
+    run = mustaksheef("merge", files["a"], files["b"], "-o", tmp_path / "m.pcd", "--report",
+                      tmp_path / "r.json")
+    assert run.returncode == 0, run.stderr
+    r = json.loads((tmp_path / "r.json").read_text())
+    assert [i["status"] for i in r["inputs"]] == ["merged", "merged"]
+    got = np.array(r["inputs"][1]["T_ref_input"])
+    err = np.linalg.inv(np.linalg.inv(T["a"]) @ T["b"]) @ got
+    assert math.hypot(err[0, 3], err[1, 3]) < 0.05
+    assert abs(math.degrees(math.atan2(err[1, 0], err[0, 0]))) < 1.0
+    assert r["pairs"][0]["accepted"] and r["pairs"][0]["conflicts"] < 0.05
+    merged = read_pcd(tmp_path / "m.pcd")
+    assert set(np.unique(merged.fields["robot"])) == {0, 1}
+
+
+def test_an_unmergeable_input_exits_3_and_the_cloud_holds_the_rest(maps, tmp_path):
+    _, files, _ = maps
+    run = mustaksheef("merge", files["a_west"], files["c"], "-o", tmp_path / "m.pcd",
+                      "--report", tmp_path / "r.json")
+    assert run.returncode == 3, (run.stdout, run.stderr)
+    r = json.loads((tmp_path / "r.json").read_text())
+    assert [i["status"] for i in r["inputs"]] == ["merged", "unmerged"]
+    assert r["inputs"][1]["T_ref_input"] is None and r["pairs"][0]["reason"]
+    assert len(read_pcd(tmp_path / "m.pcd")) == len(read_pcd(files["a_west"]))
+
+
+def test_known_poses_file(maps, tmp_path):
+    _, files, T = maps
+    rough = np.linalg.inv(T["a"]) @ T["b"] @ planar(0.05, -0.05, math.radians(1.5))
+    poses = tmp_path / "poses.yaml"
+    poses.write_text(yaml.safe_dump({"poses": [[0, 0, 0], rough.tolist()]}))
+    run = mustaksheef("merge", files["a"], files["b"], "-o", tmp_path / "m.pcd", "--init",
+                      poses, "--report", tmp_path / "r.json")
+    assert run.returncode == 0, run.stderr
+    got = np.array(json.loads((tmp_path / "r.json").read_text())["inputs"][1]["T_ref_input"])
+    err = np.linalg.inv(np.linalg.inv(T["a"]) @ T["b"]) @ got
+    assert math.hypot(err[0, 3], err[1, 3]) < 0.03
+
+
+def test_bad_input_is_one_line_and_exit_2(maps, tmp_path):
+    folder, files, _ = maps
+    out = tmp_path / "x.pcd"
+    write_pcd(tmp_path / "one.pcd", np.zeros((1, 3), np.float32))
+    write_pcd(tmp_path / "empty.pcd", np.zeros((0, 3), np.float32))
+    nan = np.zeros((10, 3), np.float32)
+    nan[3] = np.nan
+    write_pcd(tmp_path / "nan.pcd", nan)
+    (tmp_path / "broken.pcd").write_bytes(b"VERSION 0.7\nFIELDS x y\n")
+    (tmp_path / "bad.yaml").write_text("poses: [[0, 0, 0], [1, 2]]\n")
+    cases = [
+        ((files["a"], tmp_path / "one.pcd"), "a single point"),
+        ((files["a"], tmp_path / "empty.pcd"), "an empty cloud"),
+        ((files["a"], tmp_path / "nan.pcd"), "NaN"),
+        ((files["a"], tmp_path / "broken.pcd"), "broken.pcd"),
+        ((files["a"],), "at least two"),
+        ((files["a"], tmp_path / "missing.pcd"), "cannot read"),
+    ]
+    for args, needle in cases:
+        _fails_cleanly(mustaksheef("merge", *args, "-o", out), needle)
+    _fails_cleanly(mustaksheef("merge", files["a"], files["b"], "-o", out, "--init",
+                               tmp_path / "bad.yaml"), "poses[1]")
+    assert not out.exists()
