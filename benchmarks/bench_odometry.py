@@ -31,13 +31,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from digitize import metrics  # noqa: E402
 from digitize.frames import FrameAssembler  # noqa: E402
 from digitize.fusion import VoxelMap  # noqa: E402
-from digitize.odometry import (  # noqa: E402
-    LidarOdometry,
-    OdometryConfig,
-    StockKissICP,
-    planar_matrix,
-)
-from digitize.trajectory import Trajectory, poses_from_planar  # noqa: E402
+from digitize.odometry import LidarOdometry, OdometryConfig, StockKissICP  # noqa: E402
+from digitize.trajectory import Trajectory, planar_matrix, poses_from_planar  # noqa: E402
 from sim.config import SimConfig  # noqa: E402
 from sim.lidar import mount_transform  # noqa: E402
 from sim.route import Route, RouteFollower, load_route  # noqa: E402

@@ -132,7 +132,8 @@ def merge(
 
 def _load_poses(path: Path, count: int) -> list:
     """poses.yaml: a list with one entry per input: [x, y, yaw], a 4x4 matrix, or null."""
-    from digitize.merge import MergeError, planar
+    from digitize.merge import MergeError
+    from digitize.trajectory import planar_matrix
     from sim.yamlio import load_yaml
 
     raw = load_yaml(path, MergeError)
@@ -147,7 +148,7 @@ def _load_poses(path: Path, count: int) -> list:
                 continue
             m = np.asarray(pose, dtype=np.float64)
             if m.shape == (3,):
-                out.append(planar(*m))
+                out.append(planar_matrix(*m))
             elif m.shape == (4, 4):
                 out.append(m)
             else:

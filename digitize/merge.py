@@ -8,12 +8,13 @@ unknown: the maps' occupancy images are correlated (by FFT) at every yaw step, w
 every translation at once, and the best distinct peaks are refined. (FPFH features with RANSAC,
 tried first, found the right transform for a third of overlapping pairs: indoor walls repeat,
 so features match ambiguously.) Deterministic: no random sampling. Refinement is point-to-plane
-ICP (Open3D), projected back onto the plane.
+ICP in x, y and yaw.
 
 Checks: ICP fitness and inlier RMSE; the occupancy grids, where a cell one map saw as clear
-floor and the other as a wall is a conflict; and the area both maps know, because long
-straight walls alone can line up in a wrong place (two halves of a house, shifted along its
-corridor) while a shared area of rooms hardly does.
+floor and the other as a wall is a conflict; the area both maps know, because long straight
+walls alone can line up in a wrong place (two halves of a house, shifted along its corridor)
+while a shared area of rooms hardly does; and whether the matched walls fix the position in
+every direction (in a corridor, ICP slides along it).
 
 N maps are merged along the strongest accepted pairs (a maximum spanning tree) into the first
 map's frame; maps that no accepted pair joins to it are reported unmerged.
@@ -31,6 +32,7 @@ from scipy.spatial import cKDTree
 
 from digitize.errors import MustaksheefError
 from digitize.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
+from digitize.trajectory import planar_matrix
 
 log = logging.getLogger(__name__)
 
@@ -61,6 +63,7 @@ class PairEvidence:
     overlap: float
     conflicts: float
     shared: float
+    constraint: float
     accepted: bool
     reason: str = ""
 
@@ -89,8 +92,9 @@ class MergeConfig:
     icp_distance: float = 0.15
     min_fitness: float = 0.3       # share of a map's points with a close neighbour in the other
     max_rmse: float = 0.06
-    max_conflicts: float = 0.05    # share of jointly known cells where free meets occupied
+    max_conflicts: float = 0.02    # share of jointly known cells where free meets occupied
     min_shared: float = 0.15       # jointly known cells, share of the smaller map's known cells
+    min_constraint: float = 0.25   # weakest direction of the matched wall normals (0 to 0.5)
     candidates: int = 8            # best distinct peaks of the global search, coarse ICP each
     refined: int = 2               # of those, the best few get the fine ICP
     free_weight: float = 0.25      # free-on-free agreement, per cell, in the global search
@@ -170,15 +174,6 @@ def grid_from_points(points: np.ndarray, res: float, floor_z: float) -> Occupanc
     return OccupancyGrid(data=data, resolution=res, origin=(float(lo[0]), float(lo[1])))
 
 
-def planar(x: float, y: float, yaw: float) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s, 0, x], [s, c, 0, y], [0, 0, 1, 0], [0, 0, 0, 1.0]])
-
-
-def _to_planar(T: np.ndarray) -> np.ndarray:
-    return planar(T[0, 3], T[1, 3], math.atan2(T[1, 0], T[0, 0]))
-
-
 def _global_guesses(a: _Prepared, b: _Prepared, cfg: MergeConfig) -> list[np.ndarray]:
     """Candidate T_a_b, best first, from correlating the occupancy images over yaw.
 
@@ -233,7 +228,7 @@ def _global_guesses(a: _Prepared, b: _Prepared, cfg: MergeConfig) -> list[np.nda
                        abs(math.remainder(yaw - math.atan2(o[1, 0], o[0, 0]), 2 * math.pi))
                        > math.radians(5) for o in out)
         if distinct:
-            out.append(planar(tx, ty, yaw))
+            out.append(planar_matrix(tx, ty, yaw))
         if len(out) == cfg.candidates:
             break
     return out
@@ -248,8 +243,8 @@ def _cell_centres(grid: OccupancyGrid, value: int) -> np.ndarray:
 def _pair(a: _Prepared, b: _Prepared, guess, cfg: MergeConfig) -> PairEvidence:
     guesses = [guess] if guess is not None else _global_guesses(a, b, cfg)
     if not guesses:
-        return PairEvidence(a.index, b.index, np.eye(4), 0.0, math.inf, 0.0, 1.0, 0.0, False,
-                            "the global search found no placement")
+        return PairEvidence(a.index, b.index, np.eye(4), 0.0, math.inf, 0.0, 1.0, 0.0, 0.0,
+                            False, "the global search found no placement")
     # Every candidate gets a coarse ICP; those whose grids do not clash are ranked by how much
     # of b lands on a, and the best few get the fine ICP and the full checks.
     tree = cKDTree(a.coarse)
@@ -268,21 +263,40 @@ def _pair(a: _Prepared, b: _Prepared, guess, cfg: MergeConfig) -> PairEvidence:
     return max(accepted or fine, key=lambda e: (e.fitness, -e.conflicts))
 
 
-def _icp(target_points, target_normals, source_points, guess, distances) -> np.ndarray:
-    """Point-to-plane ICP from `guess` at each correspondence distance in turn, on the plane."""
-    import open3d as o3d
-
-    target = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(target_points))
-    target.normals = o3d.utility.Vector3dVector(target_normals)
-    source = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(source_points))
-    reg = o3d.pipelines.registration
-    T = guess
+def _icp(target_points, target_normals, source_points, guess, distances,
+         iterations: int = 25) -> np.ndarray:
+    """Point-to-plane ICP in x, y and yaw only (the robots share the floor), from `guess`, at
+    each correspondence distance in turn. Solving the planar problem itself, rather than
+    projecting a 6-DoF solution onto the plane, is what keeps the yaw right (about 1 degree
+    better on partial maps). Targets with near-vertical normals (table tops) constrain nothing
+    in the plane and are left out."""
+    keep = np.abs(target_normals[:, 2]) < 0.7
+    tp, tn = target_points[keep, :2], target_normals[keep, :2]
+    tn = tn / np.maximum(np.linalg.norm(tn, axis=1, keepdims=True), 1e-9)
+    tree = cKDTree(target_points[keep])
+    src = source_points.astype(np.float64)
+    x, y, yaw = guess[0, 3], guess[1, 3], math.atan2(guess[1, 0], guess[0, 0])
     for distance in distances:
-        result = reg.registration_icp(source, target, distance, T,
-                                      reg.TransformationEstimationPointToPlane(),
-                                      reg.ICPConvergenceCriteria(max_iteration=30))
-        T = _to_planar(result.transformation)
-    return T
+        for _ in range(iterations):
+            c, s = math.cos(yaw), math.sin(yaw)
+            p = np.stack([c * src[:, 0] - s * src[:, 1] + x, s * src[:, 0] + c * src[:, 1] + y,
+                          src[:, 2]], axis=1)
+            d, idx = tree.query(p, distance_upper_bound=distance, workers=-1)
+            ok = np.isfinite(d)
+            if ok.sum() < 10:
+                break
+            n, q, m = tn[idx[ok]], p[ok, :2], tp[idx[ok]]
+            r = np.einsum("ij,ij->i", n, q - m)
+            # Increments applied on the left: q' = R(d_yaw) q + d_t, linearized.
+            J = np.stack([n[:, 0], n[:, 1], n[:, 1] * q[:, 0] - n[:, 0] * q[:, 1]], axis=1)
+            w = 1.0 / (1.0 + (r / (distance / 3)) ** 2)  # Cauchy weights against outliers
+            step = np.linalg.solve((J * w[:, None]).T @ J + 1e-9 * np.eye(3), -(J.T @ (w * r)))
+            dc, ds = math.cos(step[2]), math.sin(step[2])
+            x, y = dc * x - ds * y + step[0], ds * x + dc * y + step[1]
+            yaw += step[2]
+            if np.abs(step).max() < 1e-6:
+                break
+    return planar_matrix(x, y, yaw)
 
 
 def _evidence(a: _Prepared, b: _Prepared, T: np.ndarray, cfg: MergeConfig) -> PairEvidence:
@@ -298,7 +312,11 @@ def _evidence(a: _Prepared, b: _Prepared, T: np.ndarray, cfg: MergeConfig) -> Pa
     inl = np.concatenate([d_ba[d_ba < close], d_ab[d_ab < close]])
     rmse = float(np.sqrt(np.mean(inl ** 2))) if len(inl) else math.inf
     conflicts, shared = _grid_agreement(a.grid, b.grid, T)
+    constraint = _constraint(a, moved, close)
     reasons = []
+    if constraint < cfg.min_constraint:
+        reasons.append(f"the shared walls do not fix the position in every direction "
+                       f"(weakest {constraint:.2f} < {cfg.min_constraint})")
     if shared < cfg.min_shared:
         reasons.append(f"shared area {shared:.0%} < {cfg.min_shared:.0%}")
     if fitness < cfg.min_fitness:
@@ -308,11 +326,25 @@ def _evidence(a: _Prepared, b: _Prepared, T: np.ndarray, cfg: MergeConfig) -> Pa
     if conflicts > cfg.max_conflicts:
         reasons.append(f"free/occupied conflicts {conflicts:.1%} > {cfg.max_conflicts:.0%}")
     return PairEvidence(a.index, b.index, T, fitness, rmse, overlap, conflicts, shared,
-                        not reasons, "; ".join(reasons))
+                        constraint, not reasons, "; ".join(reasons))
 
 
 def _conflicts(ga: OccupancyGrid, gb: OccupancyGrid, T_a_b: np.ndarray) -> float:
     return _grid_agreement(ga, gb, T_a_b)[0]
+
+
+def _constraint(a: _Prepared, moved: np.ndarray, close: float) -> float:
+    """How well the matched walls pin down x and y: the smaller eigenvalue of the wall normals'
+    scatter over the correspondences (0: all walls parallel, as in a corridor, where ICP can
+    slide; 0.5: walls in every direction)."""
+    d, idx = cKDTree(a.points).query(moved, distance_upper_bound=close, workers=-1)
+    ok = np.isfinite(d)
+    n = a.normals[idx[ok], :2]
+    n = n[np.linalg.norm(n, axis=1) > 0.7]  # walls, not table tops
+    if len(n) < 10:
+        return 0.0
+    n = n / np.linalg.norm(n, axis=1, keepdims=True)
+    return float(np.linalg.eigvalsh(n.T @ n / len(n))[0])
 
 
 def _grid_agreement(ga: OccupancyGrid, gb: OccupancyGrid, T_a_b: np.ndarray
@@ -439,6 +471,7 @@ def report(result: MergeResult, names: list[str]) -> dict:
         "pairs": [{"files": [names[p.i], names[p.j]], "accepted": p.accepted,
                    "fitness": round(p.fitness, 4), "inlier_rmse_m": round(p.inlier_rmse, 4),
                    "overlap": round(p.overlap, 4), "conflicts": round(p.conflicts, 4),
-                   "shared_area": round(p.shared, 4), "reason": p.reason,
+                   "shared_area": round(p.shared, 4), "constraint": round(p.constraint, 4),
+                   "reason": p.reason,
                    "T_i_j": matrix(p.T_i_j)} for p in result.pairs],
     }

@@ -31,7 +31,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 from digitize.frames import BaseFrame
-from digitize.trajectory import PoseHistory
+from digitize.trajectory import PoseHistory, planar_matrix, to_planar
 
 log = logging.getLogger(__name__)
 
@@ -67,16 +67,6 @@ class OdometryStep:
     points: np.ndarray
     icp: bool
     reason: str = ""
-
-
-def planar_matrix(x: float, y: float, yaw: float) -> np.ndarray:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.array([[c, -s, 0, x], [s, c, 0, y], [0, 0, 1, 0], [0, 0, 0, 1.0]])
-
-
-def to_planar(T: np.ndarray) -> np.ndarray:
-    """The nearest pose on the floor plane: keep x, y and yaw; z, roll and pitch to zero."""
-    return planar_matrix(T[0, 3], T[1, 3], math.atan2(T[1, 0], T[0, 0]))
 
 
 def deskew(frame: BaseFrame, motion: PoseHistory) -> np.ndarray:

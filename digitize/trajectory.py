@@ -44,6 +44,17 @@ def poses_from_planar(x: np.ndarray, y: np.ndarray, yaw: np.ndarray, z: float = 
     return T
 
 
+def planar_matrix(x: float, y: float, yaw: float) -> np.ndarray:
+    """The (4, 4) pose at (x, y) on the floor plane, heading `yaw`."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0, x], [s, c, 0, y], [0, 0, 1, 0], [0, 0, 0, 1.0]])
+
+
+def to_planar(T: np.ndarray) -> np.ndarray:
+    """The nearest pose on the floor plane: keep x, y and yaw; z, roll and pitch to zero."""
+    return planar_matrix(T[0, 3], T[1, 3], math.atan2(T[1, 0], T[0, 0]))
+
+
 def write_tum(path: str | os.PathLike, trajectory: Trajectory) -> None:
     q = Rotation.from_matrix(trajectory.poses[:, :3, :3]).as_quat()  # x y z w
     t = trajectory.poses[:, :3, 3]

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import shutil
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -22,9 +23,15 @@ import yaml
 from digitize.atomic import ensure_output_dir, replace_dir, temporary_dir_for, write_text
 from digitize.frames import BaseFrame, FrameAssembler
 from digitize.mapping import RobotMapper
-from digitize.odometry import LidarOdometry, OdometryConfig, deskew, planar_matrix
+from digitize.odometry import LidarOdometry, OdometryConfig, deskew
 from digitize.pcd import write_pcd
-from digitize.trajectory import PoseHistory, Trajectory, poses_from_planar, write_tum
+from digitize.trajectory import (
+    PoseHistory,
+    Trajectory,
+    planar_matrix,
+    poses_from_planar,
+    write_tum,
+)
 from sim.config import SimConfig
 from sim.lidar import LidarFrame
 from sim.route import Route, RouteFollower, check_route
@@ -70,7 +77,6 @@ def run_scan(*, scene: Scene, route: Route, config: SimConfig, out: str | Path, 
             result.files.append(out / "frames")
     except BaseException:
         if frames_tmp is not None and frames_tmp.exists():
-            import shutil
             shutil.rmtree(frames_tmp, ignore_errors=True)
         raise
     used = {"seed": seed, "pose": pose, **(sources or {}), "sim": config.model_dump(mode="json"),

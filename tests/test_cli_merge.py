@@ -8,8 +8,8 @@ import pytest
 import trimesh
 import yaml
 
-from digitize.merge import planar
 from digitize.pcd import read_pcd, write_pcd
+from digitize.trajectory import planar_matrix as planar
 from sim.scene import load_scene, scene_mesh
 from tests.helpers import HOUSE
 from tests.test_cli_scan import _fails_cleanly, mustaksheef

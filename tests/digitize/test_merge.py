@@ -5,7 +5,8 @@ import pytest
 import trimesh
 
 from digitize.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
-from digitize.merge import MergeError, RobotMap, merge_grids, merge_maps, planar
+from digitize.merge import MergeError, RobotMap, merge_grids, merge_maps
+from digitize.trajectory import planar_matrix as planar
 from sim.scene import load_scene, scene_mesh
 from tests.helpers import HOUSE
 
