@@ -28,6 +28,9 @@ lint: venv
 bench: venv
 	$(BIN)/python benchmarks/bench_lidar.py
 	$(BIN)/python benchmarks/bench_scan.py
+	$(BIN)/python benchmarks/bench_allocation.py
+	$(BIN)/python benchmarks/bench_merge.py
+	$(BIN)/python benchmarks/bench_odometry.py
 
 clean:
 	rm -rf $(VENV) out
