@@ -22,7 +22,6 @@ map's frame; maps that no accepted pair joins to it are reported unmerged.
 
 from __future__ import annotations
 
-import logging
 import math
 from dataclasses import dataclass, field
 
@@ -33,8 +32,6 @@ from scipy.spatial import cKDTree
 from digitize.errors import MustaksheefError
 from digitize.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 from digitize.trajectory import planar_matrix
-
-log = logging.getLogger(__name__)
 
 
 class MergeError(MustaksheefError):
@@ -123,7 +120,7 @@ def merge_maps(maps: list[RobotMap], *, initial: list[np.ndarray | None] | None 
                 guess = np.linalg.inv(initial[i]) @ initial[j]
             pairs.append(_pair(prepared[i], prepared[j], guess, cfg))
     transforms = _spanning_tree(len(maps), pairs)
-    return _assemble(maps, prepared, transforms, pairs, cfg)
+    return _assemble(maps, prepared, transforms, pairs)
 
 
 @dataclass
@@ -134,7 +131,7 @@ class _Prepared:
     coarse: np.ndarray        # thinned further, for the first ICP of every candidate
     coarse_normals: np.ndarray
     grid: OccupancyGrid       # for the conflict check and the merged grid
-    search_grid: OccupancyGrid  # coarser, for the global search
+    search_grid: OccupancyGrid  # made from the points, for the global search
 
 
 def _prepare(k: int, name: str, m: RobotMap, cfg: MergeConfig) -> _Prepared:
@@ -156,7 +153,10 @@ def _prepare(k: int, name: str, m: RobotMap, cfg: MergeConfig) -> _Prepared:
     coarse = pc.voxel_down_sample(cfg.coarse_voxel)
     grid = m.grid if m.grid is not None else grid_from_points(thin, cfg.grid_resolution,
                                                                cfg.floor_z)
-    search = grid_from_points(thin, cfg.search_resolution, cfg.floor_z)
+    # The global search always works on a grid made from the points (a given grid may be of
+    # another kind); when that is what `grid` already is, it is reused.
+    same = m.grid is None and cfg.search_resolution == cfg.grid_resolution
+    search = grid if same else grid_from_points(thin, cfg.search_resolution, cfg.floor_z)
     return _Prepared(k, structure, np.asarray(pc.normals), np.asarray(coarse.points),
                      np.asarray(coarse.normals), grid, search)
 
@@ -406,7 +406,7 @@ def _spanning_tree(n: int, pairs: list[PairEvidence]) -> list[np.ndarray | None]
     return transforms
 
 
-def _assemble(maps, prepared, transforms, pairs, cfg: MergeConfig) -> MergeResult:
+def _assemble(maps, prepared, transforms, pairs) -> MergeResult:
     parts, robot, intensity, grids = [], [], [], []
     for k, (m, T) in enumerate(zip(maps, transforms, strict=True)):
         if T is None:
