@@ -82,17 +82,18 @@ def allocate(grid: np.ndarray, robots: list[RobotState], *, strategy: Strategy =
     # Distances (eq. 9), f_cost (eqs. 12-17) and the task scores t = f V / d (eq. 10).
     goals = np.array([f.goal for f in frontiers])
     positions = np.array([r.position for r in robots], dtype=np.float64)
-    home = positions if access_point is None else np.asarray(access_point, float)[None, :]
     if distance == "path":
         graph = GridGraph(grid, resolution=resolution, origin=origin)
         gcells = _cells(goals, resolution, origin)
         d = graph.distances(list(positions))[:, gcells[:, 0], gcells[:, 1]]
-        d_home = graph.distances([tuple(home[0])])[0, gcells[:, 0], gcells[:, 1]] \
-            if access_point is not None else d.min(axis=0)
+        if access_point is not None:
+            d_home = graph.distances([tuple(access_point)])[0, gcells[:, 0], gcells[:, 1]]
     else:
         d = np.linalg.norm(positions[:, None, :] - goals[None, :, :], axis=2)
-        d_home = np.linalg.norm(goals - home[0], axis=1) if access_point is not None else \
-            d.min(axis=0)
+        if access_point is not None:
+            d_home = np.linalg.norm(goals - np.asarray(access_point, float), axis=1)
+    if access_point is None:
+        d_home = d  # back to where each robot is now
     value = np.array([f.value for f in frontiers])
     f_cost, feasible = cost_matrix(robots, d, d_home, weights=weights, link_ref=link_ref)
     score = f_cost * value[None, :] / np.maximum(d, resolution)

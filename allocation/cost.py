@@ -69,13 +69,14 @@ def cost_matrix(robots: list[RobotState], d_task: np.ndarray, d_task_ap: np.ndar
                 weights: CostWeights, link_ref: float = 0.5, resource: str = "lidar",
                 reserve: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
     """(R, T) f_cost and (R, T) feasibility, from robot-to-task distances d_task (R, T) and
-    task-to-access-point distances d_task_ap (T,)."""
+    the distances of the way back from each task, d_task_ap: (T,) to the access point, or
+    (R, T) per robot."""
     battery = np.array([r.battery for r in robots])[:, None]
     link = np.array([r.link for r in robots])[:, None]
     per_m = np.array([r.energy_per_m for r in robots])[:, None]
     has_res = np.array([bool(r.resources.get(resource, False)) for r in robots])[:, None]
     all_res = np.array([all(r.resources.values()) for r in robots])[:, None]
-    need = per_m * (d_task + d_task_ap[None, :]) + reserve
+    need = per_m * (d_task + np.broadcast_to(d_task_ap, d_task.shape)) + reserve
     with np.errstate(divide="ignore", invalid="ignore"):
         f_auton = np.where(battery > 0, np.clip((battery - need) / battery, 0, 1), 0.0)
     f_con = np.clip(link / link_ref, 0, 1)

@@ -92,7 +92,7 @@ def quality(quick: bool) -> None:
         pos = np.array([rb.position for rb in robots])
         d = np.maximum(np.linalg.norm(pos[:, None] - goals[None], axis=2), RES)
         from allocation.cost import CostWeights, cost_matrix
-        f, feasible = cost_matrix(robots, d, d.min(axis=0), weights=CostWeights())
+        f, feasible = cost_matrix(robots, d, d, weights=CostWeights())
         score = np.where(feasible, f * np.array([x.value for x in fronts])[None] / d, 0)
         rows, cols = linear_sum_assignment(-score)
         best = score[rows, cols].sum()
