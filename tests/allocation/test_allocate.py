@@ -112,14 +112,6 @@ def test_greedy_prefers_high_value_per_distance_and_reports_eq11():
     assert a.log_objective == pytest.approx(np.log(a.scores[0]) + np.log(a.scores[1]))
 
 
-def test_path_distance_option_counts_walls():
-    g = corridor_world()
-    robots = _robots((7.0, 1.2))
-    eu = allocate(g, robots, resolution=RES, origin=(0, 0), min_size=3)
-    path = allocate(g, robots, resolution=RES, origin=(0, 0), min_size=3, distance="path")
-    assert eu.assignments[0] is not None and path.assignments[0] is not None
-
-
 def test_areas_partition_the_free_space_without_overlap():
     g = corridor_world()
     robots = _robots((3.0, 1.5), (10.0, 1.5), (6.5, 1.5))

@@ -1,0 +1,67 @@
+import math
+
+import numpy as np
+import pytest
+
+from allocation import GridGraph, RobotState, allocate
+from allocation.frontiers import FREE, OCCUPIED, UNKNOWN
+
+RES = 0.1
+
+
+def two_rooms():
+    """Two 3 m x 3 m rooms side by side; the wall between them has a door at its top end."""
+    g = np.full((32, 64), OCCUPIED, np.int8)
+    g[1:31, 1:63] = FREE
+    g[1:31, 31:33] = OCCUPIED
+    g[26:30, 31:33] = FREE  # the door, y 2.6-3.0
+    return g
+
+
+def test_paths_stay_on_free_cells_and_detour_around_walls():
+    graph = GridGraph(two_rooms(), resolution=RES, origin=(0, 0))
+    start, goal = (2.0, 0.5), (4.3, 0.5)  # either side of the wall, low down
+    path, length = graph.path(start, goal)
+    door = (3.2, 2.8)
+    via_door = math.dist(start, door) + math.dist(door, goal)  # 4.9 m, against 2.3 straight
+    assert 0.95 * via_door < length < 1.1 * via_door
+    cells = np.floor(path / RES).astype(int)
+    assert (two_rooms()[cells[:, 1], cells[:, 0]] == FREE).all()
+    steps = np.linalg.norm(np.diff(path, axis=0), axis=1)
+    assert steps.max() <= RES * math.sqrt(2) + 1e-9
+    assert steps.sum() == pytest.approx(length)
+    field = graph.distances([start])[0]
+    assert field[cells[-1, 1], cells[-1, 0]] == pytest.approx(length)
+    # Within one room the path is the straight line (8-connected: within ~8 %).
+    _, same_room = graph.path((0.5, 0.5), (2.5, 2.5))
+    assert math.dist((0.5, 0.5), (2.5, 2.5)) <= same_room < 1.09 * math.dist((0.5, 0.5),
+                                                                              (2.5, 2.5))
+
+
+def test_inflation_closes_gaps_narrower_than_the_robot():
+    g = two_rooms()
+    narrow = GridGraph(g, resolution=RES, origin=(0, 0), inflate=0.25)  # the door is 0.4 m
+    _, length = narrow.path((2.0, 0.5), (4.3, 0.5))
+    assert math.isinf(length)
+    # Unknown cells are not driven through: a goal in them snaps to the nearest free cell.
+    unknown_beyond = g.copy()
+    unknown_beyond[:, 40:] = UNKNOWN
+    path, length = GridGraph(unknown_beyond, resolution=RES, origin=(0, 0)).path((2.0, 0.5),
+                                                                                (5.0, 0.5))
+    assert math.isfinite(length) and 3.8 < path[-1][0] < 4.0
+    cells = np.floor(path / RES).astype(int)
+    assert (unknown_beyond[cells[:, 1], cells[:, 0]] == FREE).all()
+
+
+def test_path_distance_changes_which_frontier_is_nearest():
+    # Frontier A is 2.3 m away through the wall but ~7 m by path; frontier B is 2.9 m away in
+    # the same room. Euclidean d prefers A; path length prefers B.
+    g = two_rooms()
+    g[2:6, 62] = UNKNOWN    # frontier A: right room, bottom right
+    g[28:31, 1] = UNKNOWN   # frontier B: left room, top left
+    robot = [RobotState(0, (2.8, 0.5))]
+    eu = allocate(g, robot, strategy="nearest", resolution=RES, origin=(0, 0), min_size=2)
+    path = allocate(g, robot, strategy="nearest", resolution=RES, origin=(0, 0), min_size=2,
+                    distance="path")
+    assert eu.assignments[0].goal[0] > 3.2
+    assert path.assignments[0].goal[0] < 3.0
