@@ -1,4 +1,3 @@
-import numpy as np
 import pytest
 
 from digitize.grid import FREE
@@ -50,4 +49,3 @@ def test_rooms_are_separated_by_walls_with_doors():
     big = 0.9  # a disc this wide fits through no doorway
     assert reachability(truth_grid(outline), big).components == 1
     assert reachability(truth_grid(interior), big).components >= 5
-    assert np.isfinite(RADIUS)

@@ -7,6 +7,7 @@ from digitize.grid import FREE, OCCUPIED, UNKNOWN
 from sim.config import RobotConfig
 from sim.errors import SceneError
 from sim.scene import (
+    MATERIALS,
     Furniture,
     load_scene,
     reachability,
@@ -50,9 +51,16 @@ def test_truth_grid_of_a_box_room():
 def test_truth_mesh_covers_walls_furniture_floor():
     scene = box_room(furniture=[Furniture(center=(1, 1), size=(0.5, 0.5, 0.5))])
     mesh = scene_mesh(scene)
-    assert mesh.is_volume or len(mesh.faces) == 12 * 6
-    top = mesh.bounds[1]
-    assert top[2] == pytest.approx(1.2)
+    material = mesh.face_attributes["material"]
+    counts = np.bincount(material, minlength=len(MATERIALS))
+    # One box (12 triangles) of floor, four of walls, one piece of furniture, no victim.
+    assert dict(zip(MATERIALS, counts.tolist(), strict=True)) == \
+        {"floor": 12, "wall": 48, "furniture": 12, "victim": 0}
+    assert mesh.bounds[1][2] == pytest.approx(1.2)
+    assert mesh.bounds[0][2] == pytest.approx(-0.05)
+    furniture = mesh.vertices[mesh.faces[material == MATERIALS.index("furniture")].ravel()]
+    assert np.allclose(furniture.min(axis=0), [0.75, 0.75, 0.0])
+    assert np.allclose(furniture.max(axis=0), [1.25, 1.25, 0.5])
 
 
 def test_reachability_finds_a_sealed_room_and_a_pocket():
