@@ -23,12 +23,13 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from digitize.trajectory import PoseHistory  # noqa: E402
 from sim.config import Lidar2DConfig, Lidar3DConfig, RobotConfig, SimConfig  # noqa: E402
-from sim.lidar import PoseHistory, SpinningLidar  # noqa: E402
+from sim.lidar import SpinningLidar  # noqa: E402
 from sim.raycast import BATCH, make_caster  # noqa: E402
 from sim.route import load_route  # noqa: E402
 from sim.scene import load_scene  # noqa: E402
-from sim.world import World, connect, robot_group  # noqa: E402
+from sim.world import World, connect, ray_mask  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -76,7 +77,7 @@ def main() -> None:
         batches = [(np.ascontiguousarray(o[i:i + BATCH]),
                     np.ascontiguousarray((o + d * sensor.max_range)[i:i + BATCH]))
                    for o, d in rays for i in range(0, len(o), BATCH)]
-        mask = ~robot_group(0) & 0x7FFFFFFF
+        mask = ray_mask(0)
 
         def raw(batches=batches, mask=mask):
             for origins, targets in batches:

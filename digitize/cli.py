@@ -111,8 +111,6 @@ def merge(
             if len(cloud) < 2:
                 what = "an empty cloud" if len(cloud) == 0 else "a single point"
                 raise MergeError(f"{path}: {what} cannot be merged")
-            if not np.isfinite(cloud.points).all():
-                raise MergeError(f"{path}: holds NaN or inf points")
             intensity = cloud.fields.get("intensity")
             maps.append(RobotMap(cloud.points, None if intensity is None else
                                  np.asarray(intensity, np.float32).reshape(-1)))

@@ -123,7 +123,6 @@ class LogOddsGrid:
         if h == 0:
             self.origin = np.floor(lo / self.resolution) * self.resolution - \
                 self._chunk * self.resolution
-            h = w = 0
         cells_lo = np.floor((lo - self.origin) / self.resolution).astype(int)
         cells_hi = np.floor((hi - self.origin) / self.resolution).astype(int)
         pad_lo = np.where(cells_lo < 0, (-cells_lo // self._chunk + 1) * self._chunk, 0)

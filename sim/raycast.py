@@ -19,7 +19,7 @@ from typing import Literal, Protocol
 import numpy as np
 
 from sim.scene import MATERIALS
-from sim.world import World, robot_group
+from sim.world import World, ray_mask
 
 HIT_MATERIALS = (*MATERIALS, "robot")
 ROBOT_MATERIAL = HIT_MATERIALS.index("robot")
@@ -59,7 +59,7 @@ class PyBulletCaster:
     def cast(self, origins, directions, *, max_range, robot=None) -> RayHits:
         origins = np.asarray(origins, dtype=np.float64)
         targets = origins + np.asarray(directions, dtype=np.float64) * max_range
-        mask = -1 if robot is None else ~robot_group(robot) & 0x7FFFFFFF
+        mask = -1 if robot is None else ray_mask(robot)
         n = len(origins)
         body = np.empty(n, dtype=np.int64)
         fraction = np.empty(n)

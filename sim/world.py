@@ -129,3 +129,8 @@ class World:
 
 def robot_group(index: int) -> int:
     return 1 << (1 + index)
+
+
+def ray_mask(index: int) -> int:
+    """The rayTestBatch collision-filter mask of robot `index`'s rays: everything but itself."""
+    return ~robot_group(index) & 0x7FFFFFFF

@@ -3,8 +3,9 @@ import math
 import numpy as np
 import pytest
 
+from digitize.trajectory import PoseHistory
 from sim.config import Lidar2DConfig, Lidar3DConfig, RobotConfig
-from sim.lidar import DualLidar, PoseHistory, SpinningLidar
+from sim.lidar import DualLidar, SpinningLidar
 from sim.raycast import BATCH, HIT_MATERIALS, make_caster
 from sim.scene import Furniture
 from sim.world import World
