@@ -36,6 +36,7 @@ class GridGraph:
         index = np.full(free.shape, -1, dtype=np.int64)
         index[free] = np.arange(free.sum())
         self.index = index
+        self.cells = np.argwhere(free)  # (row, col) of each node, in node order
         src, dst, weight = [], [], []
         for dr, dc in _STEPS:
             a = index[max(dr, 0):h + min(dr, 0), max(dc, 0):w + min(dc, 0)]
@@ -55,11 +56,9 @@ class GridGraph:
         h, w = self.free.shape
         if 0 <= row < h and 0 <= col < w and self.index[row, col] >= 0:
             return int(self.index[row, col])
-        rows, cols = np.nonzero(self.free)
-        if len(rows) == 0:
+        if len(self.cells) == 0:
             raise AllocationError("the grid has no free cell to plan on")
-        k = int(np.argmin((rows - row) ** 2 + (cols - col) ** 2))
-        return int(self.index[rows[k], cols[k]])
+        return int(np.argmin(((self.cells - (row, col)) ** 2).sum(axis=1)))
 
     def distances(self, sources: list) -> np.ndarray:
         """(S, H, W) path lengths from each source (x, y) to every cell; inf where unreachable."""
@@ -69,17 +68,62 @@ class GridGraph:
         out[:, self.free] = dist
         return out
 
+    def tree(self, start) -> PathTree:
+        """Shortest paths from `start` to every free cell, to read many goals off one search."""
+        a = self.node(start)
+        dist, pred = dijkstra(self.graph, directed=False, indices=a, return_predecessors=True)
+        return PathTree(self, a, dist, pred)
+
     def path(self, start, goal) -> tuple[np.ndarray, float]:
         """World waypoints (K, 2) of a shortest path from start to goal, and its length."""
-        a, b = self.node(start), self.node(goal)
-        dist, pred = dijkstra(self.graph, directed=False, indices=a, return_predecessors=True)
-        if not np.isfinite(dist[b]):
+        return self.tree(start).path(tuple(self.cells[self.node(goal)]))
+
+
+class PathTree:
+    """The result of `GridGraph.tree`: distances (metres) and paths from one start."""
+
+    def __init__(self, graph: GridGraph, start: int, dist: np.ndarray, pred: np.ndarray):
+        self.graph, self.start, self._dist, self._pred = graph, start, dist, pred
+        self.distance = np.full(graph.free.shape, np.inf)
+        self.distance[graph.free] = dist
+
+    def nearest(self, xy, *, within: float, beyond: float = 0.0, by: str = "path"
+                ) -> tuple[int, int] | None:
+        """The reachable free cell (row, col) closest by path (`by="path"`) or to `xy` itself
+        (`by="gap"`) among those whose centres lie between `beyond` and `within` metres of
+        `xy`; None when there is none."""
+        g = self.graph
+        r = int(math.ceil(within / g.resolution)) + 1
+        col = int(math.floor((xy[0] - g.origin[0]) / g.resolution))
+        row = int(math.floor((xy[1] - g.origin[1]) / g.resolution))
+        h, w = g.free.shape
+        r0, r1, c0, c1 = max(row - r, 0), min(row + r + 1, h), max(col - r, 0), min(col + r + 1, w)
+        if r0 >= r1 or c0 >= c1:
+            return None
+        rows, cols = np.mgrid[r0:r1, c0:c1]
+        cx = g.origin[0] + (cols + 0.5) * g.resolution
+        cy = g.origin[1] + (rows + 0.5) * g.resolution
+        gap = np.hypot(cx - xy[0], cy - xy[1])
+        cost = self.distance[r0:r1, c0:c1]
+        if by == "gap":
+            cost = np.where(np.isfinite(cost), gap, np.inf)
+        d = np.where((gap <= within) & (gap >= beyond), cost, np.inf)
+        k = int(np.argmin(d))
+        if not np.isfinite(d.flat[k]):
+            return None
+        return int(rows.flat[k]), int(cols.flat[k])
+
+    def path(self, cell: tuple[int, int]) -> tuple[np.ndarray, float]:
+        """World waypoints (K, 2) from the start to free `cell`, and the length; empty and inf
+        when unreachable."""
+        g = self.graph
+        b = int(g.index[cell])
+        if b < 0 or not np.isfinite(self._dist[b]):
             return np.empty((0, 2)), math.inf
         chain = [b]
-        while chain[-1] != a:
-            chain.append(pred[chain[-1]])
-        rows, cols = np.nonzero(self.free)
-        cells = np.stack([rows, cols], axis=1)[chain[::-1]]
-        xy = np.stack([self.origin[0] + (cells[:, 1] + 0.5) * self.resolution,
-                       self.origin[1] + (cells[:, 0] + 0.5) * self.resolution], axis=1)
-        return xy, float(dist[b])
+        while chain[-1] != self.start:
+            chain.append(self._pred[chain[-1]])
+        cells = g.cells[chain[::-1]]
+        xy = np.stack([g.origin[0] + (cells[:, 1] + 0.5) * g.resolution,
+                       g.origin[1] + (cells[:, 0] + 0.5) * g.resolution], axis=1)
+        return xy, float(self._dist[b])

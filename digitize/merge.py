@@ -427,6 +427,8 @@ def merge_grids(grids: list[tuple[OccupancyGrid, np.ndarray]], *, evidence: floa
     -evidence and +evidence, so agreeing maps reinforce and disagreeing ones cancel, unlike a
     per-cell maximum."""
     res = min(g.resolution for g, _ in grids)
+    if all(_on_lattice(g, T, res) for g, T in grids):
+        return _merge_aligned([g for g, _ in grids], res, evidence)
     corners = []
     for g, T in grids:
         h, w = g.shape
@@ -455,6 +457,30 @@ def merge_grids(grids: list[tuple[OccupancyGrid, np.ndarray]], *, evidence: floa
     data[log_odds < 0] = FREE
     data[log_odds > 0] = OCCUPIED
     return OccupancyGrid(data, res, out.origin)
+
+
+def _on_lattice(g: OccupancyGrid, T: np.ndarray, res: float) -> bool:
+    """Is the grid already in the output frame, on the same cells (only shifted by whole cells)?"""
+    cells = np.asarray(g.origin) / res
+    return (np.allclose(T, np.eye(4)) and abs(g.resolution - res) < 1e-9 and
+            np.allclose(cells, np.round(cells), atol=1e-4))
+
+
+def _merge_aligned(grids: list[OccupancyGrid], res: float, evidence: float) -> OccupancyGrid:
+    """merge_grids for grids that share one lattice: add the votes by whole-cell offsets."""
+    lo = np.min([np.round(np.asarray(g.origin) / res) for g in grids], axis=0).astype(np.int64)
+    hi = np.max([np.round(np.asarray(g.origin) / res) + g.shape[::-1] for g in grids],
+                axis=0).astype(np.int64)
+    votes = np.zeros((hi[1] - lo[1], hi[0] - lo[0]), dtype=np.float32)
+    for g in grids:
+        c, r = np.round(np.asarray(g.origin) / res).astype(np.int64) - lo
+        h, w = g.shape
+        votes[r:r + h, c:c + w] += np.where(g.data == FREE, -evidence,
+                                            np.where(g.data == OCCUPIED, evidence, 0.0))
+    data = np.full(votes.shape, UNKNOWN, dtype=np.int8)
+    data[votes < 0] = FREE
+    data[votes > 0] = OCCUPIED
+    return OccupancyGrid(data, res, (float(lo[0] * res), float(lo[1] * res)))
 
 
 def report(result: MergeResult, names: list[str]) -> dict:

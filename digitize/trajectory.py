@@ -114,13 +114,33 @@ class PoseHistory:
 
     def at(self, times: np.ndarray) -> np.ndarray:
         """(N, 3) x, y, yaw at `times` (held constant outside the recorded span)."""
+        times = np.asarray(times, dtype=np.float64)
         d = self._data[:self._n]
+        if self._n and times.size == 1:
+            return self._at_one(float(times.reshape(-1)[0]))[None, :]
+        if self._n and times.size:
+            # Interpolate on the span the queries need: lookups near the end stay O(log N).
+            lo = max(int(np.searchsorted(d[:, 0], times.min(), side="right")) - 1, 0)
+            hi = int(np.searchsorted(d[:, 0], times.max(), side="left")) + 1
+            d = d[lo:hi]
         return np.stack([np.interp(times, d[:, 0], d[:, k]) for k in (1, 2, 3)], axis=1)
+
+    def _at_one(self, t: float) -> np.ndarray:
+        """`at` for one time, without numpy's per-call overhead (the mission asks every step)."""
+        d, n = self._data, self._n
+        k = int(np.searchsorted(d[:n, 0], t, side="right"))
+        if k == 0:
+            return d[0, 1:].copy()
+        if k == n:
+            return d[n - 1, 1:].copy()
+        a, b = d[k - 1], d[k]
+        f = (t - a[0]) / (b[0] - a[0]) if b[0] > a[0] else 0.0
+        return a[1:] + f * (b[1:] - a[1:])
 
     def relative(self, t_ref: float, times: np.ndarray) -> np.ndarray:
         """(N, 3) planar motion from the pose at `t_ref` to the poses at `times`, in the frame
         of the pose at `t_ref` (how the body moved since then)."""
-        ref = self.at(np.array([t_ref]))[0]
+        ref = self._at_one(float(t_ref)) if self._n else self.at(np.array([t_ref]))[0]
         now = self.at(times)
         c, s = math.cos(ref[2]), math.sin(ref[2])
         dx, dy = now[:, 0] - ref[0], now[:, 1] - ref[1]
