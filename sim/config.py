@@ -24,7 +24,8 @@ class RobotConfig(_Section):
 
     length: float = Field(0.315, gt=0)
     width: float = Field(0.21, gt=0)
-    height: float = Field(0.12, gt=0, description="body height above the ground clearance")
+    height: float = Field(0.18, gt=0, description="body height above the ground clearance, "
+                          "up to the top of the 2D LiDAR's housing")
     ground_clearance: float = Field(0.02, ge=0)
     max_speed: float = Field(0.3, gt=0, description="m/s")
     max_turn_rate: float = Field(1.5, gt=0, description="rad/s")
@@ -86,6 +87,57 @@ class Lidar3DConfig(_Section):
         return self
 
 
+class CameraConfig(_Section):
+    """The JetBot's front camera, rendered small and slowly with PyBullet's TinyRenderer."""
+
+    width: int = Field(160, ge=16, description="pixels")
+    height: int = Field(120, ge=12, description="pixels")
+    fov_deg: float = Field(60.0, gt=0, lt=170, description="vertical field of view")
+    rate_hz: float = Field(2.0, gt=0)
+    mount: tuple[float, float, float] = (0.12, 0.0, 0.22)
+    mount_pitch_deg: float = Field(8.0, description="tilt down, degrees")
+    near: float = Field(0.05, gt=0)
+    far: float = Field(8.0, gt=0)
+    max_range: float = Field(5.0, gt=0, description="detections farther than this are dropped")
+    min_pixels: int = Field(6, ge=1, description="smallest blob that counts as a victim")
+
+    @model_validator(mode="after")
+    def _planes(self):
+        if self.near >= self.far:
+            raise ValueError("near must be below far")
+        return self
+
+
+class RadioConfig(_Section):
+    """Log-distance path loss with a loss per wall crossed (a 2.4 GHz indoor link)."""
+
+    tx_power_dbm: float = 20.0
+    loss_1m_db: float = Field(40.0, ge=0, description="path loss at 1 m")
+    exponent: float = Field(2.5, gt=0, description="path-loss exponent")
+    wall_loss_db: float = Field(6.0, ge=0, description="per wall crossed")
+    sensitivity_dbm: float = Field(-85.0, description="link level 0 at or below this")
+    good_dbm: float = Field(-55.0, description="link level 1 at or above this")
+    latency_s: float = Field(0.02, ge=0)
+    bandwidth_bps: float = Field(2e6, gt=0, description="bytes per second at link level 1")
+    reliable_above: float = Field(0.3, gt=0, le=1,
+                                  description="link level from which no message is lost")
+
+    @model_validator(mode="after")
+    def _levels(self):
+        if self.sensitivity_dbm >= self.good_dbm:
+            raise ValueError("sensitivity_dbm must be below good_dbm")
+        return self
+
+
+class BatteryConfig(_Section):
+    """Energy: a constant draw (computer, sensors) plus the motors' draw while driving."""
+
+    capacity_wh: float = Field(30.0, gt=0, description="three 18650 cells")
+    idle_w: float = Field(6.0, ge=0)
+    drive_w: float = Field(3.0, ge=0, description="extra draw at full speed")
+    reserve: float = Field(0.05, ge=0, lt=1, description="share kept for the way back")
+
+
 class SimConfig(_Section):
     """Everything a simulated scan run needs besides the scene and the route."""
 
@@ -97,6 +149,9 @@ class SimConfig(_Section):
     wheels: WheelConfig = WheelConfig()
     lidar_2d: Lidar2DConfig = Lidar2DConfig()
     lidar_3d: Lidar3DConfig = Lidar3DConfig()
+    camera: CameraConfig = CameraConfig()
+    radio: RadioConfig = RadioConfig()
+    battery: BatteryConfig = BatteryConfig()
 
 
 def load_config(path: str | os.PathLike | None) -> SimConfig:

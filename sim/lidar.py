@@ -130,8 +130,12 @@ class SpinningLidar:
 class DualLidar:
     """The paper's improved JetBot: a 2D RPLiDAR and a tilted 3D LiDAR on one robot."""
 
-    def __init__(self, lidar_2d: Lidar2DConfig, lidar_3d: Lidar3DConfig, *, start: float = 0.0):
-        self.sensors = [SpinningLidar.rplidar(lidar_2d), SpinningLidar.multibeam(lidar_3d)]
+    def __init__(self, lidar_2d: Lidar2DConfig, lidar_3d: Lidar3DConfig | None, *,
+                 start: float = 0.0):
+        """lidar_3d None: the 2D LiDAR alone (the fast fidelity)."""
+        self.sensors = [SpinningLidar.rplidar(lidar_2d)]
+        if lidar_3d is not None:
+            self.sensors.append(SpinningLidar.multibeam(lidar_3d))
         self._start = start
         self._count = [0, 0]
 

@@ -19,6 +19,7 @@ from sim.world import RobotBody, World
 @dataclass
 class StepResult:
     blocked: bool
+    by_robot: int | None = None  # the other robot the step would have run into
 
 
 class DiffDriveRobot:
@@ -58,9 +59,10 @@ class DiffDriveRobot:
         mid = yaw + dyaw / 2
         proposal = (x + ds * math.cos(mid), y + ds * math.sin(mid), _wrap(yaw + dyaw))
         self.world.place(self.body, proposal)
-        if self.world.collides(self.body):
+        hit = self.world.touching(self.body)
+        if hit is not None:
             self.world.place(self.body, self.pose)
-            return StepResult(blocked=True)
+            return StepResult(blocked=True, by_robot=hit if isinstance(hit, int) else None)
         self.pose = proposal
         return StepResult(blocked=False)
 

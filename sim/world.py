@@ -120,11 +120,19 @@ class World:
 
     def collides(self, robot: RobotBody) -> bool:
         """Does the robot's body touch the house or another robot where it stands now?"""
-        others = list(self.material_of) + [r.body for r in self.robots if r is not robot]
-        for other in others:
-            if self.client.getClosestPoints(robot.body, other, distance=0.0):
-                return True
-        return False
+        return self.touching(robot) is not None
+
+    def touching(self, robot: RobotBody) -> str | int | None:
+        """What the robot's body touches first: a material name, another robot's index, or
+        None."""
+        for body, material in self.material_of.items():
+            if self.client.getClosestPoints(robot.body, body, distance=0.0):
+                return material
+        for other in self.robots:
+            if other is not robot and self.client.getClosestPoints(robot.body, other.body,
+                                                                   distance=0.0):
+                return other.index
+        return None
 
 
 def robot_group(index: int) -> int:
