@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 OUT ?= out/demo
 
-.PHONY: venv demo test lint bench clean
+.PHONY: venv demo demo-scan test lint bench clean
 
 venv: $(STAMP)
 
@@ -17,7 +17,10 @@ $(STAMP): pyproject.toml scripts/system-deps.sh
 	touch $(STAMP)
 
 demo: venv
-	$(BIN)/mustaksheef scan --scene data/scenes/house.yaml --route data/routes/house_loop.yaml --out $(OUT)
+	$(BIN)/mustaksheef mission --scene data/scenes/house.yaml --robots 3 --collab --fidelity full --out $(OUT)
+
+demo-scan: venv
+	$(BIN)/mustaksheef scan --scene data/scenes/house.yaml --route data/routes/house_loop.yaml --out out/scan
 
 test: venv
 	$(BIN)/python -m pytest -q

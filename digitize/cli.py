@@ -128,6 +128,107 @@ def merge(
         raise typer.Exit(EXIT_UNMERGED)
 
 
+@app.command()
+def mission(
+    scene: Path = typer.Option(..., "--scene", help="scene YAML file"),
+    robots: int = typer.Option(3, "--robots", help="how many robots (numbered from 0)"),
+    collab: bool = typer.Option(True, "--collab/--no-collab",
+                                help="share maps, bids and victims, or each robot alone"),
+    out: Path = typer.Option(..., "--out", help="output folder"),
+    seed: int = typer.Option(0, "--seed", help="same seed, same mission"),
+    fidelity: str = typer.Option("full", "--fidelity",
+                                 help="full (dual LiDAR, KISS-ICP) or fast (2D, true poses)"),
+    strategy: str = typer.Option("greedy", "--strategy",
+                                 help="greedy, nearest, utility, hungarian or explore_lite"),
+    max_minutes: float = typer.Option(30.0, "--max-minutes", help="simulated time limit"),
+    fail: list[str] = typer.Option([], "--fail",
+                                   help="ROBOT@SECONDS[:camera]: kill a robot (or its camera)"),
+    explore_all: bool = typer.Option(False, "--explore-all",
+                                     help="keep exploring after every victim is reached"),
+    config: Path = typer.Option(None, "--config", help="YAML overriding the simulation config"),
+):
+    """Search a house for its victims with 1-N robots; write OUT/summary.json, clouds, maps."""
+    with _bad_input_is_one_line():
+        from pydantic import ValidationError
+
+        from sim.config import load_config
+        from sim.errors import ConfigError
+        from sim.mission import Failure, MissionConfig, run_mission
+        from sim.scene import load_scene
+
+        cfg = load_config(config)
+        failures = [Failure.parse(f) for f in fail]
+        try:
+            plan = MissionConfig(robots=robots, collab=collab, seed=seed, fidelity=fidelity,
+                                 strategy=strategy, max_minutes=max_minutes,
+                                 explore_all=explore_all, failures=failures)
+        except ValidationError as exc:
+            error = exc.errors()[0]
+            flag = "--" + str(error["loc"][0]).replace("_", "-")
+            raise ConfigError(f"{flag}: {error['msg']}") from None
+        the_scene = load_scene(scene, robot_radius=cfg.robot.radius)
+        with _mission_progress() as progress:
+            result = run_mission(scene=the_scene, mission=plan, sim=cfg, out=out,
+                                 progress=progress, sources={"scene": str(scene)})
+    _print_summary(result)
+
+
+def _print_summary(result) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    s = result.summary
+    table = Table(title=f"{s['scene']}: {s['robots']} robot(s), "
+                  f"{'collaborating' if s['collab'] else 'alone'}, {s['fidelity']} fidelity")
+    for column in ("victim", "found at", "reached at", "by", "detected at", "error"):
+        table.add_column(column)
+    for k, v in enumerate(s["victims"]):
+        table.add_row(str(k), _seconds(v["found_time_s"]), _seconds(v["time_s"]),
+                      "-" if v["robot"] is None else f"robot_{v['robot']}",
+                      "-" if v["position"] is None else
+                      f"({v['position'][0]:.2f}, {v['position'][1]:.2f})",
+                      "-" if v["error_m"] is None else f"{v['error_m'] * 100:.0f} cm")
+    console = Console()
+    console.print(table)
+    print(f"ended: {s['ended_because']} after {s['sim_time_s']:.1f} s simulated "
+          f"({s['wall_time_s']:.1f} s wall, {s['real_time_factor']:.2f}x real time)")
+    print(f"max duration {_seconds(s['max_duration_s'])}, coverage {s['coverage']:.1%}, "
+          f"T90 {_seconds(s['t90_s'])}, overlap rate {s['overlap_rate']:.2f}, paths "
+          + ", ".join(f"{m:.1f} m" for m in s["path_length_m"]))
+    m = s["messages"]
+    print(f"radio: {m['sent']} sent, {m['delivered']} delivered, {m['lost']} lost")
+    print(f"PCD: {result.out / 'merged.pcd'} and robot_<k>.pcd; pictures: "
+          f"{result.out / 'partition.png'}, {result.out / 'map.pgm'}; "
+          f"summary: {result.out / 'summary.json'}")
+
+
+def _seconds(value) -> str:
+    return "-" if value is None else f"{value:.1f} s"
+
+
+@contextlib.contextmanager
+def _mission_progress():
+    """Simulated time, coverage and victims reached, on a terminal; nothing otherwise."""
+    if not sys.stderr.isatty():
+        yield None
+        return
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    columns = (TextColumn("mission"), BarColumn(), TextColumn("{task.fields[state]}"),
+               TimeElapsedColumn())
+    with Progress(*columns, console=Console(stderr=True), transient=True) as bar:
+        task = bar.add_task("mission", total=1.0, state="")
+
+        def update(state: dict) -> None:
+            bar.update(task, completed=state["sim_time_s"] / state["max_time_s"],
+                       state=f"{state['sim_time_s']:.0f} s simulated, coverage "
+                             f"{state['coverage']:.0%}, victims {state['victims_reached']}/"
+                             f"{state['victims']}")
+
+        yield update
+
+
 def _load_poses(path: Path, count: int) -> list:
     """poses.yaml: a list with one entry per input: [x, y, yaw], a 4x4 matrix, or null."""
     from digitize.merge import MergeError

@@ -1,0 +1,617 @@
+"""One robot's own software in a mission: what it knows, what it decides, how it drives.
+
+An Agent gets only what a real robot would: its LiDAR frames and wheel odometry, its camera
+images, its battery and link readings, and the messages the radio delivers. From them it
+keeps a pose estimate, its maps, what it has heard from teammates and the victims it knows
+of; it picks a goal (a victim to reach, else a frontier by the chosen allocator), plans a path
+on the inflated grid and follows it. The simulator's truth is never handed to it, except as
+the pose source of the `fast` fidelity, which says so in every output.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field
+from scipy import ndimage
+
+from allocation import CostWeights, RobotState, allocate
+from allocation.frontiers import FREE, OCCUPIED, Frontier, find_frontiers
+from allocation.planning import GridGraph
+from digitize.frames import SENSOR_2D, BaseFrame, FrameAssembler
+from digitize.grid import OccupancyGrid
+from digitize.mapping import RobotMapper
+from digitize.merge import merge_grids
+from digitize.odometry import LidarOdometry, deskew
+from digitize.trajectory import PoseHistory, planar_matrix, to_planar
+from sim.camera import Detection
+from sim.config import SimConfig
+
+log = logging.getLogger(__name__)
+
+Fidelity = Literal["full", "fast"]
+
+
+class NavConfig(BaseModel):
+    """How a robot explores: replanning, path following, safety and victims."""
+
+    model_config = ConfigDict(extra="forbid")
+    replan_s: float = Field(2.0, gt=0, description="re-check the goal this often")
+    inflate: float = Field(0.22, ge=0, description="paths keep this far from obstacles, m")
+    lookahead: float = Field(0.35, gt=0)
+    speed: float = Field(0.3, gt=0, description="cruise speed, m/s")
+    goal_tolerance: float = Field(0.3, gt=0)
+    frontier_min_cells: int = Field(8, ge=1)
+    speck_cells: int = Field(12, ge=0, description="unknown specks up to this size in open "
+                             "space count as free")
+    sensor_range: float = Field(4.0, gt=0, description="for a frontier's information gain")
+    stuck_s: float = Field(6.0, gt=0, description="no progress this long: give the goal up")
+    blacklist_radius: float = Field(0.5, gt=0)
+    safety_gap: float = Field(0.12, gt=0, description="stop when something is this close ahead")
+    victim_approach: float = Field(0.6, gt=0, description="stop this far from a victim, m")
+    victim_merge: float = Field(1.2, gt=0, description="sightings closer than this are one victim")
+    teammate_radius: float = Field(0.12, gt=0, description="a teammate's body, planned around "
+                                   "(plus `inflate`) in collaboration")
+    state_period_s: float = Field(0.5, gt=0)
+    map_period_s: float = Field(2.0, gt=0)
+    stale_s: float = Field(5.0, gt=0, description="a teammate unheard this long is gone")
+
+
+@dataclass
+class VictimTrack:
+    """A victim as this robot knows it: world (x, y), from its own sightings or a report."""
+
+    id: int
+    position: np.ndarray
+    weight: float
+    seen_at: float
+    seen_by: int
+    reached: bool = False
+    reached_by: int | None = None
+
+
+@dataclass
+class Teammate:
+    id: int
+    heard: float
+    position: tuple[float, float]
+    battery: float
+    link: float
+    resources: dict[str, bool]
+    goal: tuple[float, float] | None
+    grid: OccupancyGrid | None = None
+
+
+@dataclass
+class Plan:
+    kind: Literal["frontier", "victim", "home"]
+    goal: tuple[float, float]
+    path: np.ndarray
+    victim: int | None = None
+    since: float = 0.0
+
+
+@dataclass
+class Status:
+    """What the robot says about itself (also what the mission records)."""
+
+    idle: bool = True          # no task it can reach
+    retired: bool = False      # back home on a low battery
+    frontiers: int = 0
+    allocations: int = 0
+    replans: int = 0
+    blacklisted: int = 0
+    events: list[str] = field(default_factory=list)
+
+
+class Agent:
+    """Robot `id`'s software. T_world_odom: its known start pose in the world."""
+
+    def __init__(self, id: int, *, start: tuple[float, float, float], sim: SimConfig,
+                 nav: NavConfig, fidelity: Fidelity, collab: bool, strategy: str,
+                 weights: CostWeights, access_point: tuple[float, float],
+                 energy_per_m: float, motion: PoseHistory):
+        self.id = id
+        # Dead reckoning between mapped poses: the wheel odometry (in the fast fidelity, the
+        # true motion, which is also its pose source).
+        self.motion = motion
+        self.start = start
+        self.sim, self.nav = sim, nav
+        self.fidelity, self.collab, self.strategy = fidelity, collab, strategy
+        self.weights = weights
+        self.access_point = access_point
+        self.energy_per_m = energy_per_m
+        T_world_odom = planar_matrix(*start)
+        self.T_world_odom = T_world_odom
+        self.mapper = RobotMapper(robot=id, T_world_odom=T_world_odom, voxel=sim.map_voxel)
+        self.assembler = FrameAssembler()
+        self.odometry = LidarOdometry() if fidelity == "full" else None
+        # The latest pose estimate: T_odom_base at `_pose_stamp`; moved on by the wheels.
+        self._pose_odom = np.eye(4)
+        self._pose_stamp = 0.0
+        self._pose_cache: tuple = (None, None)
+        self._scan_base = np.empty((0, 2))   # the last 2D scan, base frame, for the safety stop
+        self.victims: list[VictimTrack] = []
+        self.teammates: dict[int, Teammate] = {}
+        self.battery = 1.0
+        self.link = 1.0
+        self.resources = {"lidar": True, "camera": True}
+        self.plan: Plan | None = None
+        self.status = Status()
+        self.blacklist: list[tuple[float, float]] = []   # given up; cleared on progress
+        self.visited: list[tuple[float, float]] = []     # frontier goals reached
+        self._next_replan = 0.0
+        self._progress = (0.0, math.inf)   # (time, path left) at the last progress to the goal
+        self._backing_until = -1.0
+        self._last_state = -math.inf
+        self._last_map = -math.inf
+        self._victims_dirty = False
+        self._victim_news = False     # a victim this robot has not planned for yet
+        self.last_allocation = None
+        self.last_grid: OccupancyGrid | None = None
+
+    # --- Perception -------------------------------------------------------------------------
+
+    def on_sweep(self, sweep) -> None:
+        """A finished LiDAR sweep. The full fidelity registers frames with KISS-ICP (wheel
+        prior); the fast one takes its 2D scans at the poses of `motion`."""
+        if sweep.sensor == "lidar_2d":
+            T = sweep.T_robot_sensor
+            xy = sweep.points[:, :2] @ T[:2, :2].T + T[:2, 3]
+            self._scan_base = xy.astype(np.float64)
+        if self.fidelity == "full":
+            for frame in self.assembler.add(sweep):
+                step = self.odometry.register(frame, self.motion)
+                self._integrate(frame, step.pose, step.points)
+        else:
+            frame = _frame_2d(sweep)
+            x, y, yaw = self.motion.at(np.array([frame.stamp]))[0]
+            self._integrate(frame, planar_matrix(x, y, yaw), deskew(frame, self.motion))
+
+    def _integrate(self, frame: BaseFrame, T_odom_base: np.ndarray, points: np.ndarray) -> None:
+        if self.collab and self.teammates and len(points):
+            points = self._without_teammates(frame, T_odom_base, points)
+        self.mapper.integrate(frame, T_odom_base, points)
+        if frame.stamp >= self._pose_stamp:
+            self._pose_odom, self._pose_stamp = T_odom_base, frame.stamp
+
+    def _without_teammates(self, frame, T_odom_base, points):
+        """Drop returns from teammates' bodies, where they said they are: they are not walls."""
+        T = self.T_world_odom @ T_odom_base
+        world = points[:, :2] @ T[:2, :2].T + T[:2, 3]
+        keep = np.ones(len(points), bool)
+        for mate in self.teammates.values():
+            keep &= np.hypot(*(world - mate.position).T) > self.sim.robot.radius + 0.05
+        frame.points, frame.times = frame.points[keep], frame.times[keep]
+        frame.intensity, frame.sensor = frame.intensity[keep], frame.sensor[keep]
+        frame.origin = frame.origin[keep]
+        return points[keep]
+
+    def pose(self, now: float) -> tuple[float, float, float]:
+        """World (x, y, yaw) at `now`: the last mapped pose moved on by dead reckoning."""
+        key = (now, self._pose_stamp, len(self.motion))
+        if self._pose_cache[0] != key:
+            dx, dy, dyaw = self.motion.relative(self._pose_stamp, np.array([now]))[0]
+            T = self.T_world_odom @ self._pose_odom @ planar_matrix(dx, dy, dyaw)
+            self._pose_cache = (key, to_planar_xyyaw(T))
+        return self._pose_cache[1]
+
+    def on_detections(self, stamp: float, detections: list[Detection]) -> list[int]:
+        """Place camera detections in the world with the pose estimate at the image's time;
+        returns the ids of victims seen for the first time."""
+        if not self.resources["camera"]:
+            return []
+        x, y, yaw = self.pose(stamp)
+        c, s = math.cos(yaw), math.sin(yaw)
+        new = []
+        for d in detections:
+            p = np.array([x + c * d.position[0] - s * d.position[1],
+                          y + s * d.position[0] + c * d.position[1]])
+            track = self._track_near(p)
+            if track is None:
+                track = VictimTrack(len(self.victims), p, float(d.pixels), stamp, self.id)
+                self.victims.append(track)
+                new.append(track.id)
+                self._victim_news = True
+                self.status.events.append(f"{stamp:.1f} s: victim seen at "
+                                          f"({p[0]:.2f}, {p[1]:.2f})")
+            else:
+                w = track.weight + d.pixels
+                track.position = (track.position * track.weight + p * d.pixels) / w
+                track.weight = w
+            self._victims_dirty = True
+        return new
+
+    def _track_near(self, p: np.ndarray) -> VictimTrack | None:
+        near = [v for v in self.victims
+                if np.linalg.norm(v.position - p) < self.nav.victim_merge]
+        return min(near, key=lambda v: np.linalg.norm(v.position - p)) if near else None
+
+    # --- Radio --------------------------------------------------------------------------------
+
+    def outbox(self, now: float, position) -> list[tuple[str, object, int]]:
+        """(kind, payload, bytes) to broadcast now. Without collaboration, nothing."""
+        if not self.collab:
+            return []
+        out = []
+        if now - self._last_state >= self.nav.state_period_s:
+            self._last_state = now
+            goal = self.plan.goal if self.plan is not None else None
+            out.append(("state", {"id": self.id, "t": now, "position": tuple(position[:2]),
+                                  "battery": self.battery, "link": self.link,
+                                  "resources": dict(self.resources), "goal": goal,
+                                  "retired": self.status.retired}, 96))
+        if self._victims_dirty:
+            self._victims_dirty = False
+            out.append(("victims", [(v.position.copy(), v.weight, v.seen_at, v.seen_by,
+                                     v.reached, v.reached_by) for v in self.victims],
+                        32 * len(self.victims) + 16))
+        if now - self._last_map >= self.nav.map_period_s and len(self.mapper.grid.log_odds):
+            self._last_map = now
+            grid = _crop_known(self.mapper.grid.to_grid())
+            out.append(("map", grid, grid.data.size + 32))
+        return out
+
+    def on_message(self, src: int, kind: str, payload, now: float) -> None:
+        if not self.collab:
+            return
+        if kind == "state":
+            mate = self.teammates.get(payload["id"])
+            if payload["retired"]:
+                self.teammates.pop(payload["id"], None)
+                return
+            if mate is None:
+                mate = self.teammates[payload["id"]] = Teammate(
+                    payload["id"], now, payload["position"], payload["battery"],
+                    payload["link"], payload["resources"], payload["goal"])
+            mate.heard, mate.position = now, payload["position"]
+            mate.battery, mate.link = payload["battery"], payload["link"]
+            mate.resources, mate.goal = payload["resources"], payload["goal"]
+        elif kind == "map" and src in self.teammates:
+            self.teammates[src].grid = payload
+        elif kind == "victims":
+            for position, weight, seen_at, seen_by, reached, reached_by in payload:
+                track = self._track_near(position)
+                if track is None:
+                    track = VictimTrack(len(self.victims), np.asarray(position), weight,
+                                        seen_at, seen_by)
+                    self.victims.append(track)
+                    self._victim_news = True
+                if reached and not track.reached:
+                    track.reached, track.reached_by = True, reached_by
+
+    def forget_stale(self, now: float) -> None:
+        for k in [k for k, m in self.teammates.items() if now - m.heard > self.nav.stale_s]:
+            self.status.events.append(f"{now:.1f} s: lost contact with robot_{k}")
+            del self.teammates[k]
+
+    # --- Decisions ----------------------------------------------------------------------------
+
+    def team_grid(self) -> OccupancyGrid | None:
+        if not len(self.mapper.grid.log_odds):
+            return None
+        own = _crop_known(self.mapper.grid.to_grid(), margin=3)
+        grids = [own] + [m.grid for m in self.teammates.values() if m.grid is not None]
+        team = own if len(grids) == 1 else \
+            _crop_known(merge_grids([(g, np.eye(4)) for g in grids]), margin=3)
+        return _fill_specks(team, self.nav.speck_cells)
+
+    def decide(self, now: float, pose: tuple[float, float, float]) -> None:
+        """Keep, or replace, the current plan. Cheap unless a new plan is needed."""
+        if self.status.retired:
+            return
+        xy = np.array(pose[:2])
+        if self.plan is not None and (self._arrived(xy, now) or self._stuck(xy, now)):
+            self.plan, self._next_replan = None, now
+        if now < self._next_replan or self.status.retired:
+            return
+        self._next_replan = now + self.nav.replan_s
+        grid = self.team_grid()
+        if grid is None:
+            return
+        self.last_grid = grid
+        cells = self._planning_cells(grid)
+        if self.plan is not None and self._still_valid(grid, cells):
+            return
+        self._victim_news = False
+        graph = GridGraph(cells, resolution=grid.resolution, origin=grid.origin,
+                          inflate=self.nav.inflate)
+        tree = graph.tree(tuple(xy))
+        self.status.replans += 1
+        plan = self._victim_plan(xy, tree, now) or self._frontier_plan(grid, xy, tree, now)
+        if plan is None:
+            self.status.idle = True
+            self.plan = None
+            return
+        if self._must_go_home(plan, xy):
+            self.status.events.append(f"{now:.1f} s: battery {self.battery:.0%}, going home")
+            cell = tree.nearest(self.start[:2], within=0.5, by="gap")
+            if cell is None:
+                self.status.retired, self.plan = True, None
+                return
+            path, _ = tree.path(cell)
+            plan = Plan("home", tuple(self.start[:2]), path, since=now)
+        self.status.idle = False
+        self.plan = plan
+        self._progress = (now, _remaining(plan.path, xy))
+
+    def _planning_cells(self, grid: OccupancyGrid) -> np.ndarray:
+        """The grid to plan on: with collaboration, teammates' bodies (where they last said
+        they were) are obstacles too, so paths go around a robot that has stopped."""
+        if not self.collab or not self.teammates:
+            return grid.data
+        data = grid.data.copy()
+        xs, ys = grid.centers()
+        gx, gy = np.meshgrid(xs, ys)
+        for m in self.teammates.values():
+            data[np.hypot(gx - m.position[0], gy - m.position[1]) < self.nav.teammate_radius] \
+                = OCCUPIED
+        return data
+
+    def _arrived(self, xy, now) -> bool:
+        plan = self.plan
+        if np.linalg.norm(xy - plan.goal) > self.nav.goal_tolerance and len(plan.path) and \
+                np.linalg.norm(xy - plan.path[-1]) > self.nav.goal_tolerance:
+            if plan.kind != "victim" or not self._victim_close(xy, plan.victim):
+                return False
+        if plan.kind == "victim":
+            v = self.victims[plan.victim]
+            v.reached, v.reached_by = True, self.id
+            self._victims_dirty = True
+            self.status.events.append(f"{now:.1f} s: reached victim at "
+                                      f"({v.position[0]:.2f}, {v.position[1]:.2f})")
+        elif plan.kind == "home":
+            self.status.retired = True
+            self.status.events.append(f"{now:.1f} s: home, retired")
+        else:
+            # Been there: whatever is still unknown there cannot be seen from it.
+            self.visited.append(tuple(plan.goal))
+        # Progress resumed: goals given up earlier may be reachable now.
+        self.blacklist.clear()
+        return True
+
+    def _victim_close(self, xy, victim: int) -> bool:
+        return np.linalg.norm(xy - self.victims[victim].position) <= \
+            self.nav.victim_approach + 0.15
+
+    def _stuck(self, xy, now) -> bool:
+        t0, remaining0 = self._progress
+        remaining = _remaining(self.plan.path, xy)
+        if remaining < remaining0 - 0.1:
+            self._progress = (now, remaining)
+            return False
+        if now - t0 < self.nav.stuck_s:
+            return False
+        self._give_up(self.plan.goal, now, "no progress")
+        self._backing_until = now + 1.0
+        return True
+
+    def _give_up(self, goal, now, why: str) -> None:
+        self.blacklist.append(tuple(goal))
+        self.status.blacklisted += 1
+        self.status.events.append(f"{now:.1f} s: gave up goal ({goal[0]:.2f}, {goal[1]:.2f}): "
+                                  f"{why}")
+
+    def _still_valid(self, grid: OccupancyGrid, cells: np.ndarray) -> bool:
+        """Keep the plan while its path is clear on the newer grid and, for a frontier, while
+        the goal is still next to the unknown and no victim waits; for a victim, until a
+        teammate reaches it."""
+        plan = self.plan
+        if plan.kind == "frontier":
+            if self._victim_news:
+                return False
+            (r, c), = grid.cell_of(np.array([plan.goal]))
+            h, w = grid.shape
+            patch = grid.data[max(r - 2, 0):r + 3, max(c - 2, 0):c + 3]
+            if not (0 <= r < h and 0 <= c < w) or not (patch == -1).any():
+                return False
+        elif plan.kind == "victim" and self.victims[plan.victim].reached:
+            return False
+        on_path = grid.cell_of(plan.path)
+        h, w = grid.shape
+        inside = (on_path[:, 0] >= 0) & (on_path[:, 0] < h) & (on_path[:, 1] >= 0) & \
+            (on_path[:, 1] < w)
+        return not (cells[on_path[inside, 0], on_path[inside, 1]] == OCCUPIED).any()
+
+    def _victim_plan(self, xy, tree, now) -> Plan | None:
+        """The nearest victim not yet reached that this robot is the team's closest to."""
+        if not self.resources["camera"]:
+            return None
+        open_victims = [v for v in self.victims if not v.reached]
+        for v in sorted(open_victims, key=lambda v: np.linalg.norm(v.position - xy)):
+            if self.collab and self._teammate_closer(v, xy):
+                continue
+            cell = tree.nearest(v.position, within=self.nav.victim_approach + 0.1,
+                                beyond=0.3)
+            if cell is None:
+                continue
+            path, _ = tree.path(cell)
+            return Plan("victim", tuple(path[-1]), path, victim=v.id, since=now)
+        return None
+
+    def _teammate_closer(self, v: VictimTrack, xy) -> bool:
+        mine = np.linalg.norm(v.position - xy)
+        for m in self.teammates.values():
+            if not m.resources.get("camera", False):
+                continue
+            d = np.linalg.norm(v.position - m.position)
+            if d < mine or (d == mine and m.id < self.id):
+                return True
+        return False
+
+    def _frontier_plan(self, grid: OccupancyGrid, xy, tree, now) -> Plan | None:
+        """Frontiers of the (team) grid, minus given-up ones and those teammates hold (P),
+        allocated by the strategy; alone, the nearest reachable one."""
+        frontiers = find_frontiers(grid.data, resolution=grid.resolution, origin=grid.origin,
+                                   min_size=self.nav.frontier_min_cells,
+                                   sensor_range=self.nav.sensor_range)
+        held = [m.goal for m in self.teammates.values() if m.goal is not None]
+        reachable = []
+        for f in frontiers:
+            if any(math.dist(f.goal, b) < self.nav.blacklist_radius
+                   for b in (*self.blacklist, *self.visited)):
+                continue
+            if any(math.dist(f.goal, g) < 1.0 for g in held):
+                continue
+            cell = tree.nearest(f.goal, within=0.5)
+            if cell is not None:
+                reachable.append((f, cell))
+        self.status.frontiers = len(reachable)
+        if not reachable:
+            return None
+        for i, (f, _) in enumerate(reachable):
+            f.id = i
+        choice = self._allocate(grid, xy, [f for f, _ in reachable], tree) \
+            if self.collab else None
+        if choice is None:
+            # Alone (or the allocator gave this robot nothing): the nearest by path.
+            choice = min(range(len(reachable)), key=lambda i: tree.distance[reachable[i][1]])
+        f, cell = reachable[choice]
+        path, _ = tree.path(cell)
+        return Plan("frontier", f.goal, path, since=now)
+
+    def _allocate(self, grid, xy, frontiers: list[Frontier], tree) -> int | None:
+        robots = [RobotState(self.id, tuple(xy), battery=self.battery, link=self.link,
+                             resources=dict(self.resources), energy_per_m=self.energy_per_m)]
+        for m in sorted(self.teammates.values(), key=lambda m: m.id):
+            if _inside(grid, m.position):
+                robots.append(RobotState(m.id, tuple(m.position), battery=m.battery,
+                                         link=m.link, resources=dict(m.resources),
+                                         energy_per_m=self.energy_per_m))
+        alloc = allocate(grid.data, robots, strategy=self.strategy,
+                         resolution=grid.resolution, origin=grid.origin,
+                         weights=self.weights, frontiers=frontiers,
+                         access_point=self.access_point, sensor_range=self.nav.sensor_range)
+        self.status.allocations += 1
+        self.last_allocation = alloc
+        mine = alloc.assignments.get(self.id)
+        return None if mine is None else mine.id
+
+    def _must_go_home(self, plan: Plan, xy) -> bool:
+        """Can the battery still pay for the task and the way back to the start?"""
+        if plan.kind == "home":
+            return False
+        there = _remaining(plan.path, xy)
+        back = math.dist(plan.goal, self.start[:2]) * 1.5
+        return self.battery - self.energy_per_m * (there + back) < self.sim.battery.reserve
+
+    # --- Driving ------------------------------------------------------------------------------
+
+    def command(self, now: float, pose: tuple[float, float, float]) -> tuple[float, float]:
+        """(v, w): follow the plan's path (pure pursuit), stop short of what the 2D LiDAR sees
+        ahead, back off for a moment after giving a goal up."""
+        cfg = self.sim.robot
+        if now < self._backing_until:
+            return (-0.1 if self._clear(behind=True) else 0.0), 0.0
+        plan = self.plan
+        if plan is None or len(plan.path) == 0 or self.status.retired:
+            return 0.0, 0.0
+        x, y, yaw = pose
+        target = _lookahead(plan.path, np.array([x, y]), self.nav.lookahead)
+        heading = math.atan2(target[1] - y, target[0] - x)
+        err = math.remainder(heading - yaw, 2 * math.pi)
+        w = float(np.clip(2.5 * err, -cfg.max_turn_rate, cfg.max_turn_rate))
+        if abs(err) > 0.6:
+            # Turn towards the path first, if the body has room to sweep round.
+            return 0.0, (w if self._room_to_turn() else 0.0)
+        v = min(self.nav.speed, cfg.max_speed) * math.cos(err)
+        v *= min(1.0, 0.3 + math.dist((x, y), plan.path[-1]) / 0.5)
+        if not self._clear(behind=False):
+            return 0.0, 0.0
+        return v, w
+
+    def _clear(self, *, behind: bool) -> bool:
+        """No 2D return in the strip the robot is about to drive into."""
+        cfg = self.sim.robot
+        p = self._scan_base
+        if len(p) == 0:
+            return True
+        ahead = -p[:, 0] if behind else p[:, 0]
+        front = cfg.length / 2
+        hit = (ahead > 0) & (ahead < front + self.nav.safety_gap) & \
+            (np.abs(p[:, 1]) < cfg.width / 2 + 0.04)
+        return not hit.any()
+
+    def _room_to_turn(self) -> bool:
+        p = self._scan_base
+        reach = self.sim.robot.radius + 0.03
+        return len(p) == 0 or not (np.hypot(p[:, 0], p[:, 1]) < reach).any()
+
+    def state(self, position) -> RobotState:
+        return RobotState(self.id, tuple(position[:2]), battery=self.battery, link=self.link,
+                          resources=dict(self.resources), energy_per_m=self.energy_per_m)
+
+
+def to_planar_xyyaw(T: np.ndarray) -> tuple[float, float, float]:
+    T = to_planar(T)
+    return float(T[0, 3]), float(T[1, 3]), math.atan2(T[1, 0], T[0, 0])
+
+
+def _frame_2d(sweep) -> BaseFrame:
+    """A 2D sweep alone as a frame in the base frame (the fast fidelity has no 3D LiDAR)."""
+    T = np.asarray(sweep.T_robot_sensor)
+    points = np.asarray(sweep.points, np.float64) @ T[:3, :3].T + T[:3, 3]
+    n = len(points)
+    return BaseFrame(stamp=sweep.stamp, period=sweep.period, points=points,
+                     times=np.asarray(sweep.times, np.float64), intensity=sweep.intensity,
+                     sensor=np.full(n, SENSOR_2D, np.uint8), origin=np.tile(T[:3, 3], (n, 1)))
+
+
+def _fill_specks(grid: OccupancyGrid, max_cells: int) -> OccupancyGrid:
+    """Unknown specks in open space (gaps between the diverging rays of a far scan) are free:
+    otherwise every gap between two rays is a frontier, and a wall to the planner. A speck
+    that touches an obstacle may be part of it and stays unknown."""
+    unknown = grid.data == -1
+    labels, count = ndimage.label(unknown)
+    if count == 0:
+        return grid
+    sizes = np.bincount(labels.ravel(), minlength=count + 1)
+    sizes[0] = max_cells + 1
+    speck = (sizes <= max_cells)[labels]
+    near_obstacle = ndimage.binary_dilation(grid.data == OCCUPIED, structure=np.ones((3, 3)))
+    speck &= ~np.isin(labels, np.unique(labels[near_obstacle & speck]))
+    if not speck.any():
+        return grid
+    data = grid.data.copy()
+    data[speck] = FREE
+    return OccupancyGrid(data, grid.resolution, grid.origin)
+
+
+def _crop_known(grid: OccupancyGrid, *, margin: int = 0) -> OccupancyGrid:
+    """The grid cut down to its known cells' bounding box, plus `margin` cells of unknown."""
+    known = grid.data != -1
+    if not known.any():
+        return grid
+    rows, cols = np.nonzero(known.any(axis=1))[0], np.nonzero(known.any(axis=0))[0]
+    h, w = grid.shape
+    r0, r1 = max(rows[0] - margin, 0), min(rows[-1] + 1 + margin, h)
+    c0, c1 = max(cols[0] - margin, 0), min(cols[-1] + 1 + margin, w)
+    return OccupancyGrid(grid.data[r0:r1, c0:c1].copy(), grid.resolution,
+                         (grid.origin[0] + c0 * grid.resolution,
+                          grid.origin[1] + r0 * grid.resolution))
+
+
+def _inside(grid: OccupancyGrid, xy) -> bool:
+    (r, c), = grid.cell_of(np.array([xy]))
+    return 0 <= r < grid.shape[0] and 0 <= c < grid.shape[1]
+
+
+def _remaining(path: np.ndarray, xy) -> float:
+    """Path length left from the waypoint nearest to `xy` to the end."""
+    if len(path) == 0:
+        return 0.0
+    k = int(np.argmin(np.hypot(*(path - xy).T)))
+    rest = path[k:]
+    return float(np.linalg.norm(rest[0] - xy) + np.hypot(*np.diff(rest, axis=0).T).sum())
+
+
+def _lookahead(path: np.ndarray, xy: np.ndarray, distance: float) -> np.ndarray:
+    k = int(np.argmin(np.hypot(*(path - xy).T)))
+    rest = path[k:]
+    far = np.nonzero(np.hypot(*(rest - xy).T) >= distance)[0]
+    return rest[far[0]] if len(far) else rest[-1]
+

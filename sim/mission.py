@@ -1,0 +1,630 @@
+"""The search-and-rescue mission: N robots explore a house until every victim is reached.
+
+The loop is the world's: it moves the robots, runs their sensors and the radio, and hands each
+robot's software (`sim.agent.Agent`) only what that robot would get. Ground truth is read
+here for evaluation only (`_Evaluator`): when a victim counts as found and reached, coverage,
+path lengths, contacts between robots.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, field_validator
+from scipy import ndimage
+
+from allocation import STRATEGIES, CostWeights
+from digitize.atomic import atomic_open, ensure_output_dir, write_text
+from digitize.grid import FREE, UNKNOWN, OccupancyGrid
+from digitize.merge import merge_grids
+from digitize.trajectory import PoseHistory, Trajectory, poses_from_planar
+from sim.agent import Agent, Fidelity, NavConfig
+from sim.camera import Camera
+from sim.config import SimConfig
+from sim.errors import ConfigError, SceneError
+from sim.lidar import DualLidar
+from sim.radio import MessageBus, Radio
+from sim.raycast import make_caster
+from sim.robot import DiffDriveRobot, WheelOdometry
+from sim.scene import (
+    VICTIM_LENGTH,
+    VICTIM_WIDTH,
+    Scene,
+    clearance,
+    reachability,
+    truth_grid,
+)
+from sim.world import MAX_ROBOTS, World, connect, ray_mask
+
+log = logging.getLogger(__name__)
+
+EndReason = Literal["all_victims_reached", "no_reachable_frontier", "time_limit",
+                    "no_robots_left"]
+
+
+class Failure(BaseModel):
+    """Robot `robot` loses `what` at `at_s`: everything (it stops dead) or its camera."""
+
+    model_config = ConfigDict(extra="forbid")
+    robot: int = Field(ge=0)
+    at_s: float = Field(ge=0)
+    what: Literal["robot", "camera"] = "robot"
+
+    @classmethod
+    def parse(cls, text: str) -> Failure:
+        """'ROBOT@SECONDS' or 'ROBOT@SECONDS:camera'."""
+        head, _, what = text.partition(":")
+        robot, at, seconds = head.partition("@")
+        if not at:
+            raise ConfigError(f"--fail {text!r}: expected ROBOT@SECONDS, e.g. 1@60")
+        try:
+            return cls(robot=int(robot), at_s=float(seconds), what=what or "robot")
+        except ValueError as exc:
+            raise ConfigError(f"--fail {text!r}: expected ROBOT@SECONDS[:camera] with ROBOT "
+                              f">= 0 and SECONDS >= 0 ({_first_error(exc)})") from None
+
+
+class MissionConfig(BaseModel):
+    """What a mission is asked to do; saved with its outputs."""
+
+    model_config = ConfigDict(extra="forbid")
+    robots: int = Field(3, ge=1, le=MAX_ROBOTS)
+    collab: bool = True
+    strategy: str = "greedy"
+    fidelity: Fidelity = "full"
+    seed: int = 0
+    max_minutes: float = Field(30.0, gt=0)
+    explore_all: bool = Field(False, description="keep exploring after every victim is reached")
+    reach_m: float = Field(1.0, gt=0, description="a victim is reached this close, in sight")
+    weights: tuple[float, float, float, float] = (0.25, 0.25, 0.25, 0.25)
+    failures: list[Failure] = []
+    nav: NavConfig = NavConfig()
+    fast_dt: float = Field(0.05, gt=0, le=0.05)
+    fast_samples_2d: int = Field(360, gt=0, description="2D samples per turn, fast fidelity")
+    fast_lidar_hz: float = Field(5.5, gt=0, description="2D turns per second, fast fidelity")
+    fast_camera_hz: float = Field(1.0, gt=0)
+
+    @field_validator("strategy")
+    @classmethod
+    def _known(cls, v):
+        if v not in STRATEGIES:
+            raise ValueError(f"must be one of {', '.join(STRATEGIES)}")
+        return v
+
+
+@dataclass
+class MissionResult:
+    summary: dict
+    out: Path
+    files: list[Path] = field(default_factory=list)
+
+
+@dataclass
+class _Robot:
+    """The world's side of one robot, and its software."""
+
+    index: int
+    body: DiffDriveRobot
+    agent: Agent
+    lidar: DualLidar
+    camera: Camera
+    wheel_odometry: WheelOdometry
+    truth: PoseHistory = field(default_factory=PoseHistory)    # world frame, evaluation only
+    wheel: PoseHistory = field(default_factory=PoseHistory)    # odometry frame
+    motion: PoseHistory | None = None                          # what the agent dead-reckons on
+    energy_j: float = 0.0
+    alive: bool = True
+    next_image: float = 0.0
+    idle_since: float | None = None
+    path_m: float = 0.0
+    contacts: int = 0
+
+
+def run_mission(*, scene: Scene, mission: MissionConfig, sim: SimConfig, out: str | Path,
+                progress: Callable[[dict], None] | None = None,
+                sources: dict[str, str] | None = None) -> MissionResult:
+    """Run one mission and write its outputs into `out` (see DESIGN.md, "Outputs of a run").
+
+    progress(state) is called about once per simulated second with sim_time_s, max_time_s,
+    coverage, victims_reached and victims.
+    """
+    _check(scene, mission)
+    out = ensure_output_dir(out)
+    wall_start = time.perf_counter()
+    if mission.fidelity == "fast":
+        sim = sim.model_copy(update={
+            "dt": mission.fast_dt,
+            "lidar_2d": sim.lidar_2d.model_copy(update={"samples": mission.fast_samples_2d,
+                                                        "rate_hz": mission.fast_lidar_hz}),
+            "camera": sim.camera.model_copy(update={
+                "rate_hz": mission.fast_camera_hz, "width": sim.camera.width // 2,
+                "height": sim.camera.height // 2, "min_pixels": 3})})
+    starts = start_poses(scene, mission.robots, radius=sim.robot.radius, seed=mission.seed)
+    world = World(connect(), scene)
+    rng = np.random.default_rng([mission.seed, 1])
+    robots = [_make_robot(k, world, start, scene, mission, sim) for k, start in enumerate(starts)]
+    caster = make_caster(world, sim.raycast, threads=sim.threads)
+    bus = MessageBus(Radio(scene, sim.radio), scene.access_point,
+                     rng=np.random.default_rng([mission.seed, 2]))
+    evaluator = _Evaluator(scene, world, robots, mission, sim)
+    replay = _Replay()
+    run = _loop(robots, world, caster, bus, evaluator, replay, mission, sim, rng, progress)
+    summary = evaluator.summary(run, bus, starts, wall_start, sources)
+    files = _write_outputs(out, robots, evaluator, summary, replay, mission, sim, sources)
+    summary["wall_time_s"] = round(time.perf_counter() - wall_start, 2)
+    write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    files.append(out / "summary.json")
+    return MissionResult(summary, out, files)
+
+
+def _check(scene: Scene, mission: MissionConfig) -> None:
+    if not scene.victims and not mission.explore_all:
+        raise SceneError(f"scene {scene.name!r} has no victims to search for (map it with "
+                         "--explore-all)")
+    for f in mission.failures:
+        if f.robot >= mission.robots:
+            raise ConfigError(f"--fail {f.robot}@{f.at_s:g}: there is no robot_{f.robot} "
+                              f"(robots are numbered 0-{mission.robots - 1})")
+
+
+def start_poses(scene: Scene, n: int, *, radius: float, seed: int
+                ) -> list[tuple[float, float, float]]:
+    """The scene's start poses, and for more robots, free places near them: at least 0.5 m
+    from every other start, with room to turn, nearest to the given ones first."""
+    given = [tuple(map(float, p)) for p in scene.robots[:n]]
+    if n <= len(given):
+        return given
+    grid = truth_grid(scene)
+    room = clearance(grid)
+    rows, cols = np.nonzero(room >= radius + 0.05)
+    xs, ys = grid.centers()
+    candidates = np.stack([xs[cols], ys[rows]], axis=1)
+    rng = np.random.default_rng([seed, 3])
+    candidates = candidates[rng.permutation(len(candidates))]  # ties broken by the seed
+    anchor = np.array([p[:2] for p in given])
+    order = np.argsort(np.min(np.linalg.norm(candidates[:, None] - anchor[None], axis=2),
+                              axis=1), kind="stable")
+    out = list(given)
+    for c in candidates[order]:
+        if all(math.dist(c, p[:2]) >= 0.5 for p in out):
+            out.append((float(c[0]), float(c[1]), given[len(out) % len(given)][2]))
+            if len(out) == n:
+                return out
+    raise SceneError(f"scene {scene.name!r}: no room for {n} robots to start")
+
+
+def _make_robot(k, world, start, scene, mission: MissionConfig, sim: SimConfig) -> _Robot:
+    body = DiffDriveRobot(world, start, config=sim.robot, wheels=sim.wheels,
+                          rng=np.random.default_rng([mission.seed, 10, k]))
+    odometry = WheelOdometry(sim.wheels)
+    odometry.update(body.encoder_ticks())
+    truth, wheel = PoseHistory(), PoseHistory()
+    truth.append(0.0, body.pose)
+    wheel.append(0.0, odometry.pose)
+    if mission.fidelity == "full":
+        motion = wheel
+    else:
+        motion = PoseHistory()   # the true motion in the odometry frame: fast fidelity's pose
+        motion.append(0.0, (0.0, 0.0, 0.0))
+    battery = sim.battery
+    energy_per_m = (battery.idle_w + battery.drive_w) / mission.nav.speed / \
+        (battery.capacity_wh * 3600)
+    agent = Agent(k, start=start, sim=sim, nav=mission.nav, fidelity=mission.fidelity,
+                  collab=mission.collab, strategy=mission.strategy,
+                  weights=CostWeights(*mission.weights), access_point=scene.access_point,
+                  energy_per_m=energy_per_m, motion=motion)
+    lidar = DualLidar(sim.lidar_2d, sim.lidar_3d if mission.fidelity == "full" else None)
+    camera = Camera(world.client, sim.camera)
+    return _Robot(k, body, agent, lidar, camera, odometry, truth, wheel, motion,
+                  energy_j=battery.capacity_wh * 3600,
+                  next_image=k * 0.1 / sim.camera.rate_hz)
+
+
+@dataclass
+class _Run:
+    sim_time_s: float
+    ended_because: EndReason
+
+
+def _loop(robots: list[_Robot], world, caster, bus: MessageBus, evaluator: _Evaluator,
+          replay: _Replay, mission: MissionConfig, sim: SimConfig, rng, progress) -> _Run:
+    dt, max_time = sim.dt, mission.max_minutes * 60
+    failures = sorted(mission.failures, key=lambda f: f.at_s)
+    battery = sim.battery
+    step, t = 0, 0.0
+    while True:
+        # 1. Drive: each robot's software steers on its own pose estimate.
+        step += 1
+        t_next = step * dt
+        for r in robots:
+            if not r.alive:
+                continue
+            pose_est = r.agent.pose(t)
+            v, w = r.agent.command(t, pose_est)
+            before = r.body.pose
+            moved = r.body.step(v, w, dt)
+            r.wheel_odometry.update(r.body.encoder_ticks())
+            r.truth.append(t_next, r.body.pose)
+            r.wheel.append(t_next, r.wheel_odometry.pose)
+            if r.motion is not r.wheel:
+                r.motion.append(t_next, _relative(r.agent.start, r.body.pose))
+            r.path_m += math.dist(before[:2], r.body.pose[:2])
+            if moved.by_robot is not None:
+                r.contacts += 1
+            r.energy_j -= (battery.idle_w + battery.drive_w * abs(v) / sim.robot.max_speed) * dt
+            r.agent.battery = max(r.energy_j, 0.0) / (battery.capacity_wh * 3600)
+        t = t_next
+        # 2. Sense: LiDAR sweeps as they finish, camera images at the camera's rate.
+        for r in robots:
+            if not r.alive:
+                continue
+            for sweep in r.lidar.poll(t, r.truth, caster, robot=r.index, rng=rng):
+                r.agent.on_sweep(sweep)
+            if t >= r.next_image:
+                r.next_image += 1.0 / sim.camera.rate_hz
+                image = r.camera.capture(t, r.body.pose)
+                r.agent.on_detections(t, r.camera.detect(image))
+        # 3. Radio: where everyone is, the links they measure, what arrives, what they send.
+        if step % max(int(round(0.25 / dt)), 1) == 0:
+            for r in robots:
+                if r.alive:
+                    bus.move(r.index, r.body.pose[:2])
+                    r.agent.link = bus.uplink(r.index)
+        for message in bus.receive(t):
+            if isinstance(message.dst, int) and robots[message.dst].alive:
+                robots[message.dst].agent.on_message(message.src, message.kind,
+                                                     message.payload, t)
+        # 4. Decide: keep or replace each robot's goal.
+        for r in robots:
+            if not r.alive:
+                continue
+            pose_est = r.agent.pose(t)
+            for kind, payload, size in r.agent.outbox(t, pose_est):
+                bus.broadcast(t, r.index, kind, payload, size=size)
+            r.agent.forget_stale(t)
+            r.agent.decide(t, pose_est)
+            busy = r.agent.plan is not None or r.agent.status.retired
+            r.idle_since = None if busy else (r.idle_since if r.idle_since is not None else t)
+        # 5. The world's events and the evaluation.
+        while failures and failures[0].at_s <= t:
+            _fail(failures.pop(0), robots, bus, t)
+        evaluator.step(t)
+        if step % max(int(round(0.5 / dt)), 1) == 0:
+            replay.record(t, robots, evaluator)
+        if progress is not None and step % max(int(round(1.0 / dt)), 1) == 0:
+            progress(evaluator.progress(t, max_time))
+        ended = _ended(robots, evaluator, mission, t, max_time)
+        if ended is not None:
+            if progress is not None:
+                progress(evaluator.progress(t, max_time))
+            return _Run(t, ended)
+
+
+def _fail(failure: Failure, robots: list[_Robot], bus: MessageBus, t: float) -> None:
+    r = robots[failure.robot]
+    if failure.what == "robot":
+        r.alive = False          # stops where it is, an obstacle; silent on the radio
+        r.agent.plan = None
+        bus.silence(r.index)
+    else:
+        r.agent.resources["camera"] = False
+    r.agent.status.events.append(f"{t:.1f} s: {failure.what} failed")
+    log.info("robot_%d: %s failed at %.1f s", r.index, failure.what, t)
+
+
+def _ended(robots: list[_Robot], evaluator: _Evaluator, mission: MissionConfig, t: float,
+           max_time: float) -> EndReason | None:
+    if not mission.explore_all and evaluator.all_reached():
+        return "all_victims_reached"
+    active = [r for r in robots if r.alive and not r.agent.status.retired]
+    if not active:
+        return "no_robots_left"
+    # Exhausted: every working robot has had nothing it can reach for a while.
+    patience = 2.5 * mission.nav.replan_s
+    if all(r.idle_since is not None and t - r.idle_since >= patience for r in active):
+        return "no_reachable_frontier"
+    if t >= max_time:
+        return "time_limit"
+    return None
+
+
+def _relative(start, pose) -> tuple[float, float, float]:
+    x0, y0, yaw0 = start
+    c, s = math.cos(yaw0), math.sin(yaw0)
+    dx, dy = pose[0] - x0, pose[1] - y0
+    return c * dx + s * dy, -s * dx + c * dy, math.remainder(pose[2] - yaw0, 2 * math.pi)
+
+
+class _Evaluator:
+    """Ground truth, for evaluation only: victims found and reached, coverage, T_90."""
+
+    def __init__(self, scene: Scene, world: World, robots: list[_Robot],
+                 mission: MissionConfig, sim: SimConfig):
+        self.scene, self.world, self.robots = scene, world, robots
+        self.mission, self.sim = mission, sim
+        grid = truth_grid(scene, include_victims=True)
+        reach = reachability(grid, sim.robot.radius)
+        area = (grid.data == FREE) & ~reach.unreachable
+        xs, ys = grid.centers()
+        gx, gy = np.meshgrid(xs, ys)
+        self._cells = np.stack([gx[area], gy[area]], axis=1)
+        self.truth_grid = grid
+        self.victims = [{"found": False, "time_s": None, "robot": None, "position": None,
+                         "found_time_s": None, "found_by": None}
+                        for _ in scene.victims]
+        self.unreachable = self._unreachable_victims(grid)
+        self.coverage = 0.0
+        self.robot_coverage = [0.0] * len(robots)
+        self.t90: float | None = None
+        self._next_coverage = 0.0
+
+    def _unreachable_victims(self, grid) -> list[int]:
+        """Victims with no place within reach_m that a robot can drive to from its start."""
+        room = clearance(grid) >= self.sim.robot.radius
+        labels, _ = ndimage.label(room, structure=np.ones((3, 3)))
+        starts = grid.cell_of(np.array([r.body.pose[:2] for r in self.robots]))
+        ok = labels[starts[:, 0], starts[:, 1]]
+        drivable = np.isin(labels, ok[ok > 0])
+        xs, ys = grid.centers()
+        gx, gy = np.meshgrid(xs, ys)
+        return [i for i, v in enumerate(self.scene.victims)
+                if not (drivable & (_footprint_distance(v, gx, gy) <= self.mission.reach_m)
+                        ).any()]
+
+    def step(self, t: float) -> None:
+        for i, v in enumerate(self.scene.victims):
+            state = self.victims[i]
+            if state["time_s"] is not None:
+                continue
+            for r in self.robots:
+                if not r.alive:
+                    continue
+                track = _known_track(r.agent, v, self.mission.reach_m)
+                if track is None:
+                    continue
+                if not state["found"]:
+                    state.update(found=True, found_time_s=round(t, 2), found_by=track.seen_by)
+                state["position"] = [round(float(c), 3) for c in track.position]
+                x, y = r.body.pose[:2]
+                if _footprint_distance(v, np.array(x), np.array(y)) <= self.mission.reach_m \
+                        and self._in_sight(r, v):
+                    state.update(time_s=round(t, 2), robot=r.index,
+                                 position=[round(float(c), 3) for c in track.position])
+                    break
+        if t >= self._next_coverage:
+            self._next_coverage = t + 1.0
+            self._measure_coverage(t)
+
+    def _in_sight(self, r: _Robot, victim) -> bool:
+        """Nothing but the victim between the robot's camera and the victim's body."""
+        x, y = r.body.pose[:2]
+        target = _nearest_on_footprint(victim, (x, y))
+        camera_z = self.sim.camera.mount[2]
+        hit = self.world.client.rayTestBatch(
+            [[x, y, camera_z]], [[target[0], target[1], 0.1]],
+            collisionFilterMask=ray_mask(r.index))[0]
+        return hit[0] < 0 or self.world.material_of.get(hit[0]) == "victim" or hit[2] > 0.98
+
+    def _measure_coverage(self, t: float) -> None:
+        known = np.zeros(len(self._cells), bool)
+        for r in self.robots:
+            grid = r.agent.mapper.grid
+            if not len(grid.log_odds):
+                continue
+            mine = _known_at(grid.to_grid(), self._cells)
+            self.robot_coverage[r.index] = float(mine.mean())
+            known |= mine
+        self.coverage = float(known.mean()) if len(known) else 0.0
+        if self.t90 is None and self.coverage >= 0.9:
+            self.t90 = round(t, 2)
+
+    def all_reached(self) -> bool:
+        return all(v["time_s"] is not None for v in self.victims)
+
+    def progress(self, t: float, max_time: float) -> dict:
+        return {"sim_time_s": t, "max_time_s": max_time, "coverage": self.coverage,
+                "victims_reached": sum(v["time_s"] is not None for v in self.victims),
+                "victims": len(self.victims)}
+
+    def summary(self, run: _Run, bus: MessageBus, starts, wall_start: float, sources) -> dict:
+        self._measure_coverage(run.sim_time_s)
+        m = self.mission
+        victims = []
+        for i, v in enumerate(self.scene.victims):
+            s = self.victims[i]
+            entry = {"found": s["found"], "found_time_s": s["found_time_s"],
+                     "time_s": s["time_s"], "robot": s["robot"], "position": s["position"],
+                     "error_m": None, "truth": [float(c) for c in v.position]}
+            if s["position"] is not None:
+                p = np.array(s["position"])
+                # The camera sees the body's near side: error to the scene's centre of the
+                # victim, and to the body itself.
+                entry["error_m"] = round(float(np.linalg.norm(p - v.position)), 3)
+                entry["body_error_m"] = round(float(_footprint_distance(v, p[0], p[1])), 3)
+            victims.append(entry)
+        times = [v["time_s"] for v in victims]
+        union = max(self.coverage, 1e-9)
+        return {
+            "scene": self.scene.name, "robots": m.robots, "collab": m.collab,
+            "strategy": m.strategy if m.collab else "nearest (own map)",
+            "fidelity": m.fidelity,
+            "pose_source": "lidar odometry (KISS-ICP, wheel prior)" if m.fidelity == "full"
+            else "simulator truth (fast fidelity)",
+            "seed": m.seed, "victims": victims,
+            "max_duration_s": max(times) if times and None not in times else None,
+            "coverage": round(self.coverage, 4), "t90_s": self.t90,
+            "path_length_m": [round(r.path_m, 2) for r in self.robots],
+            "robot_coverage": [round(c, 4) for c in self.robot_coverage],
+            "overlap_rate": round(sum(self.robot_coverage) / union - 1, 4),
+            "messages": {"sent": bus.sent, "delivered": bus.delivered, "lost": bus.lost,
+                         "bytes": bus.bytes_sent},
+            "robot_contacts": sum(r.contacts for r in self.robots),
+            "battery_left": [round(r.agent.battery, 4) for r in self.robots],
+            "failed": [r.index for r in self.robots if not r.alive],
+            "retired": [r.index for r in self.robots if r.agent.status.retired],
+            "unreachable_victims": self.unreachable,
+            "starts": [list(map(float, s)) for s in starts],
+            "sim_time_s": round(run.sim_time_s, 2),
+            "wall_time_s": round(time.perf_counter() - wall_start, 2),
+            "real_time_factor": round(run.sim_time_s / max(time.perf_counter() - wall_start,
+                                                           1e-9), 2),
+            "ended_because": run.ended_because,
+            **({"sources": sources} if sources else {}),
+        }
+
+
+def _known_track(agent: Agent, victim, match_m: float):
+    """The robot's own record of this victim, if it has one close to it."""
+    best = None
+    for track in agent.victims:
+        d = float(_footprint_distance(victim, *track.position))
+        if d <= match_m and (best is None or d < best[0]):
+            best = (d, track)
+    return None if best is None else best[1]
+
+
+def _footprint_distance(victim, x, y):
+    """Distance from (x, y) (arrays) to the victim's body outline on the floor."""
+    c, s = math.cos(victim.yaw), math.sin(victim.yaw)
+    dx, dy = x - victim.position[0], y - victim.position[1]
+    u, v = c * dx + s * dy, -s * dx + c * dy
+    return np.hypot(np.maximum(np.abs(u) - VICTIM_LENGTH / 2, 0),
+                    np.maximum(np.abs(v) - VICTIM_WIDTH / 2, 0))
+
+
+def _nearest_on_footprint(victim, xy) -> tuple[float, float]:
+    c, s = math.cos(victim.yaw), math.sin(victim.yaw)
+    dx, dy = xy[0] - victim.position[0], xy[1] - victim.position[1]
+    u = np.clip(c * dx + s * dy, -VICTIM_LENGTH / 2, VICTIM_LENGTH / 2)
+    v = np.clip(-s * dx + c * dy, -VICTIM_WIDTH / 2, VICTIM_WIDTH / 2)
+    return victim.position[0] + c * u - s * v, victim.position[1] + s * u + c * v
+
+
+def _known_at(grid: OccupancyGrid, xy: np.ndarray) -> np.ndarray:
+    cells = grid.cell_of(xy)
+    h, w = grid.shape
+    inside = (cells[:, 0] >= 0) & (cells[:, 0] < h) & (cells[:, 1] >= 0) & (cells[:, 1] < w)
+    out = np.zeros(len(xy), bool)
+    out[inside] = grid.data[cells[inside, 0], cells[inside, 1]] != UNKNOWN
+    return out
+
+
+class _Replay:
+    """What the viewer replays: poses, goals and paths every half second, and events."""
+
+    def __init__(self):
+        self.lines: list[str] = []
+
+    def record(self, t: float, robots: list[_Robot], evaluator: _Evaluator) -> None:
+        entry = {"t": round(t, 2), "coverage": round(evaluator.coverage, 4), "robots": []}
+        for r in robots:
+            plan = r.agent.plan
+            entry["robots"].append({
+                "id": r.index, "alive": r.alive, "truth": [round(v, 3) for v in r.body.pose],
+                "estimate": [round(v, 3) for v in r.agent.pose(t)],
+                "battery": round(r.agent.battery, 4),
+                "goal": None if plan is None else [round(v, 3) for v in plan.goal],
+                "task": None if plan is None else plan.kind,
+                "path": [] if plan is None else np.round(plan.path[::4], 2).tolist()})
+        self.lines.append(json.dumps(entry))
+
+
+def _first_error(exc: Exception) -> str:
+    errors = getattr(exc, "errors", None)
+    return errors()[0]["msg"] if callable(errors) else str(exc)
+
+
+def _write_outputs(out: Path, robots: list[_Robot], evaluator: _Evaluator, summary: dict,
+                   replay: _Replay, mission: MissionConfig, sim: SimConfig, sources
+                   ) -> list[Path]:
+    """Every file of DESIGN.md's list; each written to a temporary name, then renamed."""
+    from digitize.pcd import write_pcd
+    from digitize.trajectory import write_tum
+    from sim.picture import draw_partition
+
+    files = []
+    clouds = []
+    for r in robots:
+        points, fields = r.agent.mapper.cloud.cloud()
+        write_pcd(out / f"robot_{r.index}.pcd", points, fields=fields)
+        clouds.append((points, fields))
+        estimate = r.agent.mapper.trajectory()
+        truth_xy = r.truth.at(estimate.stamps)
+        write_tum(out / f"trajectory_{r.index}_est.tum", estimate)
+        write_tum(out / f"trajectory_{r.index}_gt.tum",
+                  Trajectory(estimate.stamps, poses_from_planar(*truth_xy.T)))
+        files += [out / f"robot_{r.index}.pcd", out / f"trajectory_{r.index}_est.tum",
+                  out / f"trajectory_{r.index}_gt.tum"]
+        summary.setdefault("ate_rmse_m", []).append(_ate(estimate, truth_xy))
+    merged_points, merged_fields, merge_note = _merged_cloud(robots, clouds, mission)
+    summary["merge"] = merge_note
+    write_pcd(out / "merged.pcd", merged_points, fields=merged_fields)
+    grids = [r.agent.mapper.grid.to_grid() for r in robots if len(r.agent.mapper.grid.log_odds)]
+    team = merge_grids([(g, np.eye(4)) for g in grids])
+    team.save(out)
+    draw_partition(out / "partition.png", team, robots, scene=evaluator.scene)
+    files += [out / "merged.pcd", out / "map.pgm", out / "map.yaml", out / "partition.png"]
+    with atomic_open(out / "replay.jsonl", "w") as f:
+        header = {"scene": evaluator.scene.name, "robots": len(robots),
+                  "fidelity": mission.fidelity, "collab": mission.collab,
+                  "victims": [list(v.position) for v in evaluator.scene.victims]}
+        f.write(json.dumps(header) + "\n")
+        for line in replay.lines:
+            f.write(line + "\n")
+        for r in robots:
+            for event in r.agent.status.events:
+                f.write(json.dumps({"robot": r.index, "event": event}) + "\n")
+    used = {"mission": mission.model_dump(mode="json"), **(sources or {}),
+            "sim": sim.model_dump(mode="json")}
+    write_text(out / "config.yaml", yaml.safe_dump(used, sort_keys=False))
+    files += [out / "replay.jsonl", out / "config.yaml"]
+    return files
+
+
+def _ate(estimate: Trajectory, truth_xy: np.ndarray) -> float | None:
+    """RMSE of the estimated positions against the true ones (same world frame: no alignment,
+    the start pose is known)."""
+    if len(estimate) == 0:
+        return None
+    err = estimate.poses[:, :2, 3] - truth_xy[:, :2]
+    return round(float(np.sqrt((err ** 2).sum(axis=1).mean())), 4)
+
+
+def _merged_cloud(robots, clouds, mission: MissionConfig):
+    """All robots' clouds in the world frame. The maps already share it through the known start
+    poses; at full fidelity merge_maps refines each against the others and its evidence is
+    kept (a map it cannot place stays at its known pose)."""
+    transforms = [np.eye(4) for _ in robots]
+    note = {"method": "known start poses"}
+    usable = [k for k, (p, _) in enumerate(clouds) if len(p) >= 100]
+    if mission.fidelity == "full" and len(usable) >= 2:
+        from digitize.merge import MergeError, RobotMap, merge_maps, report
+        try:
+            result = merge_maps([RobotMap(clouds[k][0], clouds[k][1]["intensity"])
+                                 for k in usable], initial=[np.eye(4)] * len(usable),
+                                names=[f"robot_{k}" for k in usable])
+        except MergeError as exc:
+            note["refinement"] = f"not refined: {exc}"
+        else:
+            for k, T in zip(usable, result.transforms, strict=True):
+                if T is not None:
+                    transforms[k] = T
+            note = {"method": "known start poses, refined by merge_maps",
+                    **report(result, [f"robot_{k}" for k in usable])}
+    parts, intensity, robot = [], [], []
+    for k, (points, fields) in enumerate(clouds):
+        T = transforms[k]
+        parts.append((points @ T[:3, :3].T + T[:3, 3]).astype(np.float32))
+        intensity.append(fields["intensity"])
+        robot.append(np.full(len(points), k, np.uint8))
+    return (np.concatenate(parts), {"intensity": np.concatenate(intensity),
+                                    "robot": np.concatenate(robot)}, note)

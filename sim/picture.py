@@ -1,0 +1,74 @@
+"""partition.png: the merged grid with each robot's area S^k in its own colour, the frontiers
+left, the robots' goals and the paths they drove (after the paper's Fig. 15)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from allocation import AllocationError, RobotState, allocate
+from digitize.atomic import atomic_open
+from digitize.grid import FREE, OCCUPIED, OccupancyGrid
+
+# BGR, one per robot (cycled): blue, orange, green, red, purple, brown, pink, olive, cyan.
+COLOURS = [(180, 119, 31), (14, 127, 255), (44, 160, 44), (40, 39, 214), (189, 103, 148),
+           (75, 86, 140), (194, 119, 227), (34, 189, 188), (207, 190, 23)]
+_SCALE = 4  # pixels per cell
+
+
+def draw_partition(path: str | Path, grid: OccupancyGrid, robots, *, scene) -> None:
+    """robots: the mission's robots (agent, truth history, plan). Written atomically."""
+    h, w = grid.shape
+    image = np.full((h, w, 3), 160, np.uint8)              # unknown: grey
+    image[grid.data == FREE] = 250
+    image[grid.data == OCCUPIED] = 20
+    states = [RobotState(r.index, tuple(r.agent.pose(r.truth.times[-1])[:2])) for r in robots
+              if _inside(grid, r.agent.pose(r.truth.times[-1])[:2])]
+    frontiers = []
+    if states:
+        try:
+            alloc = allocate(grid.data, states, resolution=grid.resolution, origin=grid.origin,
+                             min_size=8)
+        except AllocationError:
+            alloc = None
+        if alloc is not None:
+            frontiers = alloc.frontiers
+            for k, area in alloc.areas.items():
+                tint = np.array(COLOURS[k % len(COLOURS)], float)
+                image[area] = (0.55 * image[area] + 0.45 * tint).astype(np.uint8)
+    for f in frontiers:
+        image[f.cells[:, 0], f.cells[:, 1]] = (0, 200, 255)
+    image = cv2.resize(image, (w * _SCALE, h * _SCALE), interpolation=cv2.INTER_NEAREST)
+
+    def px(xy):
+        c = (np.asarray(xy, float) - grid.origin) / grid.resolution * _SCALE
+        return np.stack([c[..., 0], c[..., 1]], axis=-1).astype(np.int32)
+
+    for r in robots:
+        colour = COLOURS[r.index % len(COLOURS)]
+        est = r.agent.mapper.trajectory()
+        if len(est):
+            cv2.polylines(image, [px(est.poses[:, :2, 3]).reshape(-1, 1, 2)], False, colour, 2)
+        if r.agent.plan is not None:
+            cv2.drawMarker(image, tuple(int(v) for v in px(r.agent.plan.goal)), colour,
+                           cv2.MARKER_TILTED_CROSS, 14, 2)
+        p = px(r.agent.pose(r.truth.times[-1])[:2])
+        cv2.circle(image, (int(p[0]), int(p[1])), 6, colour, -1)
+        for v in r.agent.victims:
+            q = px(v.position)
+            cv2.drawMarker(image, (int(q[0]), int(q[1])), (0, 0, 255), cv2.MARKER_DIAMOND,
+                           16, 2)
+    image = np.ascontiguousarray(np.flipud(image))  # image rows run down, y runs up
+    for r in robots:
+        cv2.putText(image, f"robot_{r.index}", (8, 18 + 18 * r.index),
+                    cv2.FONT_HERSHEY_SIMPLEX, 0.5, COLOURS[r.index % len(COLOURS)], 2)
+    ok, data = cv2.imencode(".png", image)
+    with atomic_open(path, "wb") as f:
+        f.write(data.tobytes())
+
+
+def _inside(grid: OccupancyGrid, xy) -> bool:
+    (r, c), = grid.cell_of(np.array([xy]))
+    return 0 <= r < grid.shape[0] and 0 <= c < grid.shape[1]

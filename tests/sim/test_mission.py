@@ -1,0 +1,167 @@
+"""Missions end to end, at the fast fidelity on the default house (a few seconds each), and one
+short full-fidelity run."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from digitize.pcd import read_pcd
+from sim.config import BatteryConfig, SimConfig
+from sim.errors import ConfigError, SceneError
+from sim.mission import Failure, MissionConfig, run_mission, start_poses
+from sim.scene import Victim, load_scene, truth_grid
+from tests.helpers import HOUSE, box_room
+
+OUTPUTS = ["summary.json", "robot_0.pcd", "robot_1.pcd", "merged.pcd", "map.pgm", "map.yaml",
+           "partition.png", "trajectory_0_est.tum", "trajectory_0_gt.tum", "trajectory_1_est.tum",
+           "trajectory_1_gt.tum", "config.yaml", "replay.jsonl"]
+
+
+@pytest.fixture(scope="module")
+def house():
+    return load_scene(HOUSE)
+
+
+@pytest.fixture(scope="module")
+def team_run(house, tmp_path_factory):
+    out = tmp_path_factory.mktemp("team")
+    return run_mission(scene=house, mission=MissionConfig(robots=2, fidelity="fast", seed=3),
+                       sim=SimConfig(), out=out)
+
+
+def test_two_collaborating_robots_reach_every_victim(team_run, house):
+    s = team_run.summary
+    assert s["ended_because"] == "all_victims_reached"
+    assert len(s["victims"]) == len(house.victims)
+    for v, truth in zip(s["victims"], house.victims, strict=True):
+        assert v["found"] and v["time_s"] is not None and v["robot"] in (0, 1)
+        assert v["found_time_s"] <= v["time_s"]
+        # Detected on the body: within half a body length of the victim's centre.
+        assert math.dist(v["position"], truth.position) == pytest.approx(v["error_m"], abs=1e-3)
+        assert v["error_m"] < 0.9
+    assert s["max_duration_s"] == max(v["time_s"] for v in s["victims"])
+    assert s["robot_contacts"] == 0
+    assert s["messages"]["delivered"] > 0 and s["messages"]["sent"] >= s["messages"]["delivered"]
+    assert 0 < s["coverage"] <= 1 and len(s["path_length_m"]) == 2
+    assert s["fidelity"] == "fast" and "truth" in s["pose_source"]
+
+
+def test_a_mission_writes_every_output(team_run):
+    for name in OUTPUTS:
+        assert (team_run.out / name).is_file(), name
+    merged = read_pcd(team_run.out / "merged.pcd")
+    parts = [read_pcd(team_run.out / f"robot_{k}.pcd") for k in (0, 1)]
+    assert len(merged) == sum(len(p) for p in parts)
+    assert set(np.unique(merged.fields["robot"]).tolist()) == {0, 1}
+    lines = (team_run.out / "replay.jsonl").read_text().splitlines()
+    header, first = json.loads(lines[0]), json.loads(lines[1])
+    assert header["robots"] == 2 and [r["id"] for r in first["robots"]] == [0, 1]
+    assert not list(team_run.out.glob("*.tmp*")) and not list(team_run.out.glob(".*"))
+
+
+def test_the_same_seed_gives_the_same_mission(team_run, house, tmp_path):
+    again = run_mission(scene=house, mission=MissionConfig(robots=2, fidelity="fast", seed=3),
+                        sim=SimConfig(), out=tmp_path)
+    def keep(s):
+        return {k: v for k, v in s.items() if k not in ("wall_time_s", "real_time_factor")}
+    assert keep(again.summary) == keep(team_run.summary)
+
+
+def test_robots_alone_share_nothing(house, tmp_path):
+    s = run_mission(scene=house, mission=MissionConfig(robots=2, collab=False, fidelity="fast",
+                                                       seed=3), sim=SimConfig(), out=tmp_path
+                    ).summary
+    assert s["messages"]["sent"] == 0
+    assert s["collab"] is False and s["ended_because"] == "all_victims_reached"
+    assert s["robot_contacts"] == 0
+
+
+def test_a_robot_that_dies_has_its_work_taken_over(house, tmp_path):
+    mission = MissionConfig(robots=2, fidelity="fast", seed=3,
+                            failures=[Failure(robot=1, at_s=5.0)])
+    s = run_mission(scene=house, mission=mission, sim=SimConfig(), out=tmp_path).summary
+    assert s["failed"] == [1]
+    assert s["ended_because"] == "all_victims_reached"
+    assert all(v["robot"] == 0 for v in s["victims"])
+    assert s["path_length_m"][1] < 1.6      # at 0.3 m/s it stopped within 5 s
+
+
+def test_a_low_battery_sends_the_robot_home(house, tmp_path):
+    # 300 J: about 25 s of the 11 W a robot draws while driving.
+    sim = SimConfig(battery=BatteryConfig(capacity_wh=300 / 3600))
+    mission = MissionConfig(robots=1, fidelity="fast", seed=3, max_minutes=2)
+    s = run_mission(scene=house, mission=mission, sim=sim, out=tmp_path).summary
+    assert s["retired"] == [0]
+    assert s["ended_because"] == "no_robots_left"
+    replay = (tmp_path / "replay.jsonl").read_text()
+    assert "going home" in replay and "home, retired" in replay
+    start = np.array(house.robots[0][:2])
+    # It ends near where it started, with energy left over.
+    trajectory = np.loadtxt(tmp_path / "trajectory_0_gt.tum")
+    assert np.linalg.norm(trajectory[-1, 1:3] - start) < 0.6
+    assert s["battery_left"][0] > 0
+
+
+def test_an_unreachable_victim_ends_the_mission_and_says_why(tmp_path):
+    # A closed room in the corner: the victim inside is over 1 m from anywhere outside it.
+    scene = box_room(6, 4, victims=[Victim(position=(4.5, 3.0), yaw=0.0)],
+                     robots=[(1.0, 1.0, 0.0)])
+    scene = scene.model_copy(update={"walls": [*scene.walls, (2.5, 4, 2.5, 1.6),
+                                               (2.5, 1.6, 6, 1.6)]})
+    mission = MissionConfig(robots=1, fidelity="fast", max_minutes=3)
+    s = run_mission(scene=scene, mission=mission, sim=SimConfig(), out=tmp_path).summary
+    assert s["unreachable_victims"] == [0]
+    assert s["ended_because"] == "no_reachable_frontier"
+    assert s["victims"][0]["time_s"] is None and s["max_duration_s"] is None
+    assert s["sim_time_s"] < 170
+
+
+def test_a_scene_without_victims_is_refused_unless_asked_to_map_it(tmp_path):
+    scene = box_room(4, 3, robots=[(1.0, 1.0, 0.0)])
+    with pytest.raises(SceneError, match="no victims"):
+        run_mission(scene=scene, mission=MissionConfig(robots=1, fidelity="fast"),
+                    sim=SimConfig(), out=tmp_path)
+    s = run_mission(scene=scene, mission=MissionConfig(robots=1, fidelity="fast",
+                                                       explore_all=True, max_minutes=3),
+                    sim=SimConfig(), out=tmp_path).summary
+    assert s["ended_because"] == "no_reachable_frontier"
+    assert s["coverage"] > 0.97
+
+
+def test_failures_name_robots_that_exist(house, tmp_path):
+    with pytest.raises(ConfigError, match="no robot_4"):
+        run_mission(scene=house, mission=MissionConfig(robots=2, failures=[
+            Failure(robot=4, at_s=1)]), sim=SimConfig(), out=tmp_path)
+    assert Failure.parse("1@60") == Failure(robot=1, at_s=60)
+    assert Failure.parse("0@2.5:camera").what == "camera"
+    for bad in ("1", "x@3", "1@-2", "1@3:wheels"):
+        with pytest.raises(ConfigError):
+            Failure.parse(bad)
+
+
+def test_extra_robots_start_in_free_space_near_the_given_starts(house):
+    radius = SimConfig().robot.radius
+    starts = start_poses(house, 6, radius=radius, seed=0)
+    assert starts[:3] == [tuple(p) for p in house.robots]
+    grid = truth_grid(house)
+    for k, (x, y, _) in enumerate(starts):
+        (r, c), = grid.cell_of(np.array([[x, y]]))
+        assert grid.data[r, c] == 0
+        for other in starts[k + 1:]:
+            assert math.dist((x, y), other[:2]) >= 0.5
+        assert min(math.dist((x, y), p[:2]) for p in house.robots) < 2.0
+    assert start_poses(house, 6, radius=radius, seed=0) == starts
+
+
+@pytest.mark.slow
+def test_a_full_fidelity_mission_maps_with_its_own_odometry(house, tmp_path):
+    mission = MissionConfig(robots=1, fidelity="full", max_minutes=0.5, explore_all=True)
+    s = run_mission(scene=house, mission=mission, sim=SimConfig(), out=tmp_path).summary
+    assert s["fidelity"] == "full" and "KISS-ICP" in s["pose_source"]
+    assert s["ended_because"] == "time_limit"
+    assert s["path_length_m"][0] > 3.0
+    assert s["ate_rmse_m"][0] < 0.05
+    cloud = read_pcd(tmp_path / "robot_0.pcd")
+    assert len(cloud) > 20_000 and cloud.points[:, 2].max() > 0.8   # 3D: walls up high

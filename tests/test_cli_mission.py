@@ -1,0 +1,56 @@
+"""`mustaksheef mission` end to end (fast fidelity, small room) and its answers to bad input."""
+
+import json
+
+import pytest
+
+from sim.scene import Victim
+from tests.helpers import HOUSE, box_room, write_yaml
+from tests.test_cli_scan import mustaksheef
+
+
+@pytest.fixture
+def room(tmp_path):
+    scene = box_room(6, 4, robots=[(1.0, 1.0, 0.0), (1.0, 2.0, 0.0)],
+                     victims=[Victim(position=(4.5, 3.0), yaw=0.0)])
+    return write_yaml(tmp_path / "room.yaml", scene.model_dump(mode="json"))
+
+
+def test_mission_reaches_the_victim_and_prints_where_the_outputs_are(tmp_path, room):
+    out = tmp_path / "out"
+    run = mustaksheef("mission", "--scene", room, "--robots", 3, "--fidelity", "fast",
+                      "--out", out, "--seed", 1)
+    assert run.returncode == 0, run.stderr
+    assert "ended: all_victims_reached" in run.stdout
+    assert str(out / "merged.pcd") in run.stdout and str(out / "partition.png") in run.stdout
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["robots"] == 3 and len(summary["starts"]) == 3   # one start made up
+    assert summary["victims"][0]["time_s"] is not None
+    for k in range(3):
+        assert (out / f"robot_{k}.pcd").is_file() and (out / f"trajectory_{k}_gt.tum").is_file()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--robots", "0"], "--robots"),
+    (["--fidelity", "medium"], "--fidelity"),
+    (["--strategy", "random"], "--strategy"),
+    (["--fail", "1"], "--fail"),
+    (["--fail", "3@10"], "no robot_3"),
+    (["--max-minutes", "0"], "--max-minutes"),
+    (["--bogus"], "No such option"),
+])
+def test_bad_mission_input_gets_one_line_and_exit_code_2(tmp_path, args, message):
+    out = tmp_path / "out"
+    run = mustaksheef("mission", "--scene", HOUSE, "--out", out, *args)
+    assert run.returncode == 2, run.stdout + run.stderr
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], run.stderr
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_a_scene_without_victims_is_an_error_with_a_hint(tmp_path):
+    scene = write_yaml(tmp_path / "empty.yaml", box_room(robots=[(1.0, 1.0, 0.0)])
+                       .model_dump(mode="json"))
+    run = mustaksheef("mission", "--scene", scene, "--out", tmp_path / "out")
+    assert run.returncode == 2
+    assert "no victims" in run.stderr and "--explore-all" in run.stderr
