@@ -51,7 +51,9 @@ class NavConfig(BaseModel):
     sensor_range: float = Field(4.0, gt=0, description="for a frontier's information gain")
     stuck_s: float = Field(6.0, gt=0, description="no progress this long: give the goal up")
     blacklist_radius: float = Field(0.5, gt=0)
-    safety_gap: float = Field(0.12, gt=0, description="stop when something is this close ahead")
+    held_radius: float = Field(2.5, ge=0, description="frontiers this close to a teammate's "
+                               "goal are its (in P): it will see them on its way")
+    safety_gap: float = Field(0.08, gt=0, description="stop when something is this close ahead")
     victim_approach: float = Field(0.6, gt=0, description="stop this far from a victim, m")
     victim_merge: float = Field(1.2, gt=0, description="sightings closer than this are one victim")
     teammate_radius: float = Field(0.12, gt=0, description="a teammate's body, planned around "
@@ -144,6 +146,7 @@ class Agent:
         self.status = Status()
         self.blacklist: list[tuple[float, float]] = []   # given up; cleared on progress
         self.visited: list[tuple[float, float]] = []     # frontier goals reached
+        self._given_up: list[tuple[float, float]] = []
         self._next_replan = 0.0
         self._progress = (0.0, math.inf)   # (time, path left) at the last progress to the goal
         self._backing_until = -1.0
@@ -296,9 +299,19 @@ class Agent:
             return None
         own = _crop_known(self.mapper.grid.to_grid(), margin=3)
         grids = [own] + [m.grid for m in self.teammates.values() if m.grid is not None]
-        team = own if len(grids) == 1 else \
-            _crop_known(merge_grids([(g, np.eye(4)) for g in grids]), margin=3)
-        return _fill_specks(team, self.nav.speck_cells)
+        if len(grids) == 1:
+            return _fill_specks(own, self.nav.speck_cells)
+        team = merge_grids([(g, np.eye(4)) for g in grids])
+        # What this robot has seen itself wins: where maps disagree (a wall's edge cell, a
+        # teammate seen as an obstacle) their votes would cancel into unknown, and unknown
+        # cells in explored space are frontiers that never go away.
+        r0, c0 = np.round((np.asarray(own.origin) - team.origin) / team.resolution
+                          ).astype(int)[::-1]
+        h, w = own.shape
+        view = team.data[r0:r0 + h, c0:c0 + w]
+        known = own.data != -1
+        view[known] = own.data[known]
+        return _fill_specks(_crop_known(team, margin=3), self.nav.speck_cells)
 
     def decide(self, now: float, pose: tuple[float, float, float]) -> None:
         """Keep, or replace, the current plan. Cheap unless a new plan is needed."""
@@ -336,8 +349,11 @@ class Agent:
             path, _ = tree.path(cell)
             plan = Plan("home", tuple(self.start[:2]), path, since=now)
         self.status.idle = False
+        same = self.plan is not None and \
+            math.dist(self.plan.goal, plan.goal) < self.nav.blacklist_radius
         self.plan = plan
-        self._progress = (now, _remaining(plan.path, xy))
+        if not same:   # the same goal again keeps its clock: no progress is no progress
+            self._progress = (now, _remaining(plan.path, xy))
 
     def _planning_cells(self, grid: OccupancyGrid) -> np.ndarray:
         """The grid to plan on: with collaboration, teammates' bodies (where they last said
@@ -392,6 +408,10 @@ class Agent:
 
     def _give_up(self, goal, now, why: str) -> None:
         self.blacklist.append(tuple(goal))
+        # Given up twice: it stays given up, or two such goals would take turns forever.
+        if sum(math.dist(goal, g) < self.nav.blacklist_radius for g in self._given_up) >= 1:
+            self.visited.append(tuple(goal))
+        self._given_up.append(tuple(goal))
         self.status.blacklisted += 1
         self.status.events.append(f"{now:.1f} s: gave up goal ({goal[0]:.2f}, {goal[1]:.2f}): "
                                   f"{why}")
@@ -455,7 +475,7 @@ class Agent:
             if any(math.dist(f.goal, b) < self.nav.blacklist_radius
                    for b in (*self.blacklist, *self.visited)):
                 continue
-            if any(math.dist(f.goal, g) < 1.0 for g in held):
+            if any(math.dist(f.goal, g) < self.nav.held_radius for g in held):
                 continue
             cell = tree.nearest(f.goal, within=0.5)
             if cell is not None:
@@ -521,7 +541,8 @@ class Agent:
         v = min(self.nav.speed, cfg.max_speed) * math.cos(err)
         v *= min(1.0, 0.3 + math.dist((x, y), plan.path[-1]) / 0.5)
         if not self._clear(behind=False):
-            return 0.0, 0.0
+            # Something close ahead: line up with the path where it can, but do not push on.
+            return 0.0, (w if self._room_to_turn() else 0.0)
         return v, w
 
     def _clear(self, *, behind: bool) -> bool:

@@ -89,7 +89,7 @@ class MissionConfig(BaseModel):
     failures: list[Failure] = []
     nav: NavConfig = NavConfig()
     fast_dt: float = Field(0.05, gt=0, le=0.05)
-    fast_samples_2d: int = Field(360, gt=0, description="2D samples per turn, fast fidelity")
+    fast_samples_2d: int = Field(720, gt=0, description="2D samples per turn, fast fidelity")
     fast_lidar_hz: float = Field(5.5, gt=0, description="2D turns per second, fast fidelity")
     fast_camera_hz: float = Field(1.0, gt=0)
 

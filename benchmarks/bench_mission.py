@@ -1,0 +1,147 @@
+"""Missions: how much faster a collaborating team reaches every victim, and how fast it runs.
+
+Quality (fast fidelity, a process pool): for each seed, the default house (the seed changes the
+sensor noise and every robot's wheels) and a generated house (the seed changes the layout and
+where the victims lie). On each: 3 collaborating robots (greedy, and utility), 3 robots alone
+and 1 robot, each until every victim is reached; then 3 collaborating (greedy) and 1 robot
+again with --explore-all (at most 10 simulated minutes) for coverage and T_90. Medians, and
+per-situation ratios, over the same situations.
+
+Speed: full fidelity with 3 robots on the default house, and fast fidelity with 3 and 1, as
+simulated seconds per wall second (against real time), with and without writing the outputs.
+
+    python benchmarks/bench_mission.py [--seeds 10] [--workers 2] [--no-speed | --speed-only]
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+# case: (robots, collaboration, strategy)
+CASES = {"3 collab": (3, True, "greedy"), "3 collab utility": (3, True, "utility"),
+         "3 alone": (3, False, "greedy"), "1 robot": (1, True, "greedy")}
+EXPLORED = ("3 collab", "1 robot")   # also run to exhaustion
+HOUSE = Path(__file__).resolve().parents[1] / "data" / "scenes" / "house.yaml"
+
+
+def _scene(kind: str, seed: int):
+    from sim.scene import generate_house, load_scene
+    return load_scene(HOUSE) if kind == "house" else generate_house(seed)
+
+
+def run_one(job: tuple) -> dict:
+    kind, seed, case, explore_all, fidelity, minutes = (*job, 30)[:6]
+    from sim.config import SimConfig
+    from sim.mission import MissionConfig, run_mission
+
+    robots, collab, strategy = CASES[case]
+    mission = MissionConfig(robots=robots, collab=collab, strategy=strategy, fidelity=fidelity,
+                            seed=seed, max_minutes=minutes, explore_all=explore_all)
+    with tempfile.TemporaryDirectory() as out:
+        s = run_mission(scene=_scene(kind, seed), mission=mission, sim=SimConfig(),
+                        out=out).summary
+    return {"kind": kind, "seed": seed, "case": case, "explore_all": explore_all,
+            "max_duration_s": s["max_duration_s"], "t90_s": s["t90_s"],
+            "coverage": s["coverage"], "overlap_rate": s["overlap_rate"],
+            "ended_because": s["ended_because"], "contacts": s["robot_contacts"],
+            "sim_time_s": s["sim_time_s"], "wall_time_s": s["wall_time_s"],
+            "loop_factor": s["real_time_factor"],
+            "all_reached": s["max_duration_s"] is not None}
+
+
+def median(values):
+    values = [v for v in values if v is not None]
+    return statistics.median(values) if values else float("nan")
+
+
+def speed() -> None:
+    print("Speed on the default house (simulated s per wall s, against real time): the whole "
+          "run, and without writing the outputs (merge_maps, PCD, pictures)")
+    print(f"{'fidelity':<9} {'robots':>6} {'sim s':>7} {'wall s':>7} {'x real time':>12} "
+          f"{'without outputs':>16}")
+    for fidelity, case, explore in (("full", "3 collab", False), ("full", "3 collab", True),
+                                    ("fast", "3 collab", True), ("fast", "1 robot", True)):
+        start = time.perf_counter()
+        r = run_one(("house", 0, case, explore, fidelity, 3.0 if explore else 30))  # 3 min
+        wall = time.perf_counter() - start
+        print(f"{fidelity:<9} {CASES[case][0]:>6} {r['sim_time_s']:>7.1f} {wall:>7.1f} "
+              f"{r['sim_time_s'] / wall:>12.2f} {r['loop_factor']:>16.2f}")
+    print()
+
+
+def quality(seeds: int, workers: int) -> None:
+    jobs = [(kind, seed, case, explore_all, "fast", 10 if explore_all else 30)
+            for kind in ("house", "generated") for seed in range(seeds)
+            for case in CASES for explore_all in (False, True)
+            if not explore_all or case in EXPLORED]
+    start = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        rows = list(pool.map(run_one, jobs))
+    print(f"{len(rows)} missions in {time.perf_counter() - start:.0f} s with {workers} "
+          "workers (fast fidelity)\n")
+    for kind in ("house", "generated", "both"):
+        mine = [r for r in rows if kind == "both" or r["kind"] == kind]
+        label = {"house": "default house", "generated": "generated houses",
+                 "both": "all"}[kind]
+        print(f"== {label}: {seeds * (2 if kind == 'both' else 1)} situations ==")
+        print(f"{'case':<17} {'all victims':>11} {'median max duration':>20} "
+              f"{'median T90':>11} {'coverage min/median':>20} {'overlap':>8} {'contacts':>9}")
+        search = {c: {(r["kind"], r["seed"]): r for r in mine
+                      if r["case"] == c and not r["explore_all"]} for c in CASES}
+        explore = {c: {(r["kind"], r["seed"]): r for r in mine
+                       if r["case"] == c and r["explore_all"]} for c in CASES}
+        for c in CASES:
+            s, e = list(search[c].values()), list(explore[c].values())
+            covs = [r["coverage"] for r in e] or [float("nan")]
+            print(f"{c:<17} {sum(r['all_reached'] for r in s):>5}/{len(s):<5} "
+                  f"{median(r['max_duration_s'] for r in s):>18.1f} s "
+                  f"{median(r['t90_s'] for r in e):>9.1f} s "
+                  f"{min(covs):>9.3f}/{median(covs):.3f} "
+                  f"{median(r['overlap_rate'] for r in e):>8.2f} "
+                  f"{sum(r['contacts'] for r in s + e):>9}")
+        # Speedups on identical situations: per situation, then the median.
+        for lead, other in (("3 collab", "1 robot"), ("3 collab", "3 alone"),
+                            ("3 collab utility", "1 robot"), ("3 collab utility", "3 alone")):
+            per = [search[other][k]["max_duration_s"] / search[lead][k]["max_duration_s"]
+                   for k in search[lead]
+                   if search[lead][k]["all_reached"] and search[other][k]["all_reached"]]
+            t90 = [explore[other][k]["t90_s"] / explore[lead][k]["t90_s"]
+                   for k in explore[lead]
+                   if explore[lead][k]["t90_s"] and k in explore[other] and
+                   explore[other][k]["t90_s"]]
+            ratio_of_medians = median(r["max_duration_s"] for r in search[other].values()) / \
+                median(r["max_duration_s"] for r in search[lead].values())
+            t90_text = f"; T90 {median(t90):.2f}x (n={len(t90)})" if t90 else ""
+            print(f"speedup of {lead} over {other}: median of per-situation ratios "
+                  f"{median(per):.2f}x (ratio of medians {ratio_of_medians:.2f}x, "
+                  f"n={len(per)}){t90_text}")
+        stops = [r["ended_because"] for r in mine if r["explore_all"] and r["case"] == "3 collab"]
+        print("3 collab to exhaustion ended: " +
+              ", ".join(f"{s} x{stops.count(s)}" for s in sorted(set(stops))))
+        print()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=10,
+                        help="per scene kind: 10 gives 20 situations")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--no-speed", action="store_true")
+    parser.add_argument("--speed-only", action="store_true")
+    args = parser.parse_args()
+    if not args.no_speed:
+        speed()
+    if not args.speed_only:
+        quality(args.seeds, args.workers)
+
+
+if __name__ == "__main__":
+    main()
