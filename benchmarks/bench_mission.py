@@ -67,8 +67,8 @@ def speed() -> None:
           "run, and without writing the outputs (merge_maps, PCD, pictures)")
     print(f"{'fidelity':<9} {'robots':>6} {'sim s':>7} {'wall s':>7} {'x real time':>12} "
           f"{'without outputs':>16}")
-    for fidelity, case, explore in (("full", "3 collab", False), ("full", "3 collab", True),
-                                    ("fast", "3 collab", True), ("fast", "1 robot", True)):
+    for fidelity, case, explore in (("full", "3 collab", False), ("fast", "3 collab", True),
+                                    ("fast", "1 robot", True)):
         start = time.perf_counter()
         r = run_one(("house", 0, case, explore, fidelity, 3.0 if explore else 30))  # 3 min
         wall = time.perf_counter() - start
