@@ -38,6 +38,12 @@ class OccupancyGrid:
         row = np.floor((xy[:, 1] - self.origin[1]) / self.resolution).astype(np.int64)
         return np.stack([row, col], axis=1)
 
+    def contains(self, xy: np.ndarray) -> np.ndarray:
+        """(N,) bool: which world points (N, 2) fall on a cell of the grid."""
+        cells = self.cell_of(xy)
+        h, w = self.data.shape
+        return (cells[:, 0] >= 0) & (cells[:, 0] < h) & (cells[:, 1] >= 0) & (cells[:, 1] < w)
+
     def centers(self) -> tuple[np.ndarray, np.ndarray]:
         """World x (W,) and y (H,) of the cell centres."""
         h, w = self.data.shape

@@ -498,7 +498,7 @@ class Agent:
         robots = [RobotState(self.id, tuple(xy), battery=self.battery, link=self.link,
                              resources=dict(self.resources), energy_per_m=self.energy_per_m)]
         for m in sorted(self.teammates.values(), key=lambda m: m.id):
-            if _inside(grid, m.position):
+            if grid.contains(np.array([m.position]))[0]:
                 robots.append(RobotState(m.id, tuple(m.position), battery=m.battery,
                                          link=m.link, resources=dict(m.resources),
                                          energy_per_m=self.energy_per_m))
@@ -562,9 +562,6 @@ class Agent:
         reach = self.sim.robot.radius + 0.03
         return len(p) == 0 or not (np.hypot(p[:, 0], p[:, 1]) < reach).any()
 
-    def state(self, position) -> RobotState:
-        return RobotState(self.id, tuple(position[:2]), battery=self.battery, link=self.link,
-                          resources=dict(self.resources), energy_per_m=self.energy_per_m)
 
 
 def to_planar_xyyaw(T: np.ndarray) -> tuple[float, float, float]:
@@ -614,11 +611,6 @@ def _crop_known(grid: OccupancyGrid, *, margin: int = 0) -> OccupancyGrid:
     return OccupancyGrid(grid.data[r0:r1, c0:c1].copy(), grid.resolution,
                          (grid.origin[0] + c0 * grid.resolution,
                           grid.origin[1] + r0 * grid.resolution))
-
-
-def _inside(grid: OccupancyGrid, xy) -> bool:
-    (r, c), = grid.cell_of(np.array([xy]))
-    return 0 <= r < grid.shape[0] and 0 <= c < grid.shape[1]
 
 
 def _remaining(path: np.ndarray, xy) -> float:

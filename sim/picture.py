@@ -25,7 +25,7 @@ def draw_partition(path: str | Path, grid: OccupancyGrid, robots, *, scene) -> N
     image[grid.data == FREE] = 250
     image[grid.data == OCCUPIED] = 20
     states = [RobotState(r.index, tuple(r.agent.pose(r.truth.times[-1])[:2])) for r in robots
-              if _inside(grid, r.agent.pose(r.truth.times[-1])[:2])]
+              if grid.contains(np.array([r.agent.pose(r.truth.times[-1])[:2]]))[0]]
     frontiers = []
     if states:
         try:
@@ -68,7 +68,3 @@ def draw_partition(path: str | Path, grid: OccupancyGrid, robots, *, scene) -> N
     with atomic_open(path, "wb") as f:
         f.write(data.tobytes())
 
-
-def _inside(grid: OccupancyGrid, xy) -> bool:
-    (r, c), = grid.cell_of(np.array([xy]))
-    return 0 <= r < grid.shape[0] and 0 <= c < grid.shape[1]
