@@ -24,6 +24,8 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_
                   rich_markup_mode=None,
                   help="Multi-robot search and 3D digitization: simulated houses, dual LiDAR, PCD.")
 
+# The default house, for commands that take --scene or run on it.
+DEFAULT_SCENE = Path(__file__).resolve().parent.parent / "data" / "scenes" / "house.yaml"
 EXIT_BAD_INPUT = 2
 EXIT_UNMERGED = 3
 _NO_ARGS_IS_HELP = getattr(_click, "NoArgsIsHelpError", ())
@@ -46,8 +48,8 @@ def _root(verbose: bool = typer.Option(False, "--verbose", "-v", help="log what 
 
 @app.command()
 def scan(
-    scene: Path = typer.Option(..., "--scene", help="scene YAML file"),
-    route: Path = typer.Option(..., "--route", help="route YAML file (speed, waypoints)"),
+    scene: Path = typer.Option(None, "--scene", help="scene YAML file"),
+    route: Path = typer.Option(None, "--route", help="route YAML file (speed, waypoints)"),
     out: Path = typer.Option(..., "--out", help="output folder"),
     seed: int = typer.Option(0, "--seed", help="noise seed: same seed, same frames"),
     frames: bool = typer.Option(False, "--frames", help="also write each 3D frame to OUT/frames/"),
@@ -55,8 +57,20 @@ def scan(
     raycast: str = typer.Option(None, "--raycast", help="ray-cast backend: embree or pybullet"),
     pose: str = typer.Option("lidar", "--pose",
                              help="poses the map is built at: lidar (odometry), wheel or truth"),
+    mcap: bool = typer.Option(False, "--mcap", help="also record OUT/run.mcap (ROS 2 messages)"),
+    bag: Path = typer.Option(None, "--bag",
+                             help="digitize a ROS bag (MCAP, sqlite3 or ROS 1) instead of a scene"),
+    points_topic: str = typer.Option(None, "--points-topic", help="with --bag: PointCloud2 topic"),
+    scan_topic: str = typer.Option(None, "--scan-topic", help="with --bag: LaserScan topic"),
+    odom_topic: str = typer.Option(None, "--odom-topic",
+                                   help="with --bag: Odometry topic (prior and deskew)"),
 ):
-    """Drive one robot along a route; write OUT/scan.pcd, trajectories, map and metrics."""
+    """Drive one robot along a route (or read a bag); write OUT/scan.pcd, trajectory, map."""
+    if bag is not None:
+        _scan_bag(bag, out, points_topic, scan_topic, odom_topic,
+                  given={"--scene": scene, "--route": route, "--mcap": mcap or None,
+                         "--frames": frames or None})
+        return
     with _bad_input_is_one_line():
         from sim.config import load_config
         from sim.errors import ConfigError
@@ -64,6 +78,13 @@ def scan(
         from sim.scan import run_scan
         from sim.scene import load_scene
 
+        for flag, value in (("--scene", scene), ("--route", route)):
+            if value is None:
+                raise ConfigError(f"{flag} is required (or --bag to digitize a recording)")
+        for flag, value in (("--points-topic", points_topic), ("--scan-topic", scan_topic),
+                            ("--odom-topic", odom_topic)):
+            if value is not None:
+                raise ConfigError(f"{flag} goes with --bag")
         cfg = load_config(config)
         if raycast is not None:
             if raycast not in ("embree", "pybullet"):
@@ -75,7 +96,7 @@ def scan(
         the_route = load_route(route)
         with _progress("scanning") as progress:
             result = run_scan(scene=the_scene, route=the_route, config=cfg, out=out, seed=seed,
-                              pose=pose, frames=frames, progress=progress,
+                              pose=pose, frames=frames, mcap=mcap, progress=progress,
                               sources={"scene": str(scene), "route": str(route)})
     print(f"{result.points} points from {result.frames_3d} 3D and {result.frames_2d} 2D frames, "
           f"{result.path_length_m:.1f} m in {result.sim_time_s:.1f} s simulated "
@@ -85,6 +106,26 @@ def scan(
           f"map accuracy {m.get('map_accuracy_m', float('nan')) * 100:.1f} cm, completeness "
           f"{m.get('map_completeness_5cm', float('nan')):.0%} at 5 cm "
           f"(ground truth, {result.out / 'metrics.json'})")
+    print(f"PCD: {result.out / 'scan.pcd'}")
+    if mcap:
+        print(f"ROS 2 recording: {result.out / 'run.mcap'}")
+
+
+def _scan_bag(bag: Path, out: Path, points_topic, scan_topic, odom_topic, *, given: dict) -> None:
+    with _bad_input_is_one_line():
+        from digitize.bag_scan import scan_bag
+        from digitize.ros import BagError
+
+        for flag, value in given.items():
+            if value is not None:
+                raise BagError(f"{flag} does not go with --bag")
+        if points_topic is None:
+            raise BagError("--points-topic is required with --bag (a PointCloud2 topic)")
+        result = scan_bag(bag=bag, points_topic=points_topic, scan_topic=scan_topic,
+                          odom_topic=odom_topic, out=out)
+    print(f"{result.points} points from {result.frames} frames over {result.duration_s:.1f} s, "
+          f"{result.path_length_m:.1f} m ({result.wall_time_s:.1f} s wall), in the "
+          f"{result.frame_id} frame")
     print(f"PCD: {result.out / 'scan.pcd'}")
 
 
@@ -146,6 +187,10 @@ def mission(
     explore_all: bool = typer.Option(False, "--explore-all",
                                      help="keep exploring after every victim is reached"),
     config: Path = typer.Option(None, "--config", help="YAML overriding the simulation config"),
+    mcap: bool = typer.Option(False, "--mcap", help="also record OUT/run.mcap (ROS 2 messages)"),
+    view: bool = typer.Option(False, "--view", help="watch it live in the browser"),
+    host: str = typer.Option("127.0.0.1", "--host", help="with --view: address to bind"),
+    port: int = typer.Option(8080, "--port", help="with --view: port (or the next free one)"),
 ):
     """Search a house for its victims with 1-N robots; write OUT/summary.json, clouds, maps."""
     with _bad_input_is_one_line():
@@ -167,10 +212,202 @@ def mission(
             flag = "--" + str(error["loc"][0]).replace("_", "-")
             raise ConfigError(f"{flag}: {error['msg']}") from None
         the_scene = load_scene(scene, robot_radius=cfg.robot.radius)
+        watch = server = None
+        if view:
+            from viewer import LiveView
+
+            server = _start_viewer(host, port)
+            watch = LiveView(server, robots)
         with _mission_progress() as progress:
             result = run_mission(scene=the_scene, mission=plan, sim=cfg, out=out,
-                                 progress=progress, sources={"scene": str(scene)})
+                                 progress=progress, mcap=mcap, watch=watch,
+                                 sources={"scene": str(scene)})
     _print_summary(result)
+    if server is not None:
+        print(f"viewer: {watch.updates} updates, {watch.seconds:.1f} s of "
+              f"{result.summary['wall_time_s']:.1f} s; still serving the end of the mission "
+              "(Ctrl-C to stop)")
+        _serve_until_interrupted(server)
+
+
+@app.command()
+def view(
+    run: Path = typer.Argument(..., help="a mission's output folder"),
+    host: str = typer.Option("127.0.0.1", "--host", help="address to bind (0.0.0.0: all)"),
+    port: int = typer.Option(8080, "--port", help="port (or the next free one)"),
+):
+    """Replay a recorded mission in the browser, with play/pause and a time slider."""
+    with _bad_input_is_one_line():
+        from viewer import Replay, load_run
+
+        recording = load_run(run)
+        server = _start_viewer(host, port)
+        Replay(server, recording)
+    _serve_until_interrupted(server)
+
+
+def _start_viewer(host: str, port: int):
+    from viewer import start_server
+
+    server, url = start_server(host=host, port=port)
+    print(f"Viewer at {url}", flush=True)
+    return server
+
+
+def _serve_until_interrupted(server) -> None:
+    import time
+
+    try:
+        while True:
+            time.sleep(1.0)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.stop()
+
+
+@app.command()
+def cases(
+    out: Path = typer.Option(..., "--out", help="output folder (resumes what is there)"),
+    experiments: int = typer.Option(3, "--experiments", help="experiments (disjoint seeds)"),
+    trials: int = typer.Option(10, "--trials", help="trials per experiment"),
+    fidelity: str = typer.Option("fast", "--fidelity", help="fast or full"),
+    scene: Path = typer.Option(None, "--scene",
+                               help="scene YAML (victims placed by each trial's seed)"),
+    generated: bool = typer.Option(False, "--generated", help="a generated house per seed"),
+    strategies: str = typer.Option("greedy", "--strategies",
+                                   help="comma-separated; the first runs Cases I-V"),
+    max_robots: int = typer.Option(3, "--max-robots", help="extended sweep: teams up to N"),
+    max_minutes: float = typer.Option(30.0, "--max-minutes", help="simulated limit per mission"),
+    workers: int = typer.Option(None, "--workers", help="local processes (default: cores)"),
+    ray: str = typer.Option(None, "--ray",
+                            help="run on Ray: --ray (a local Ray) or --ray ADDRESS (a cluster)"),
+):
+    """The paper's Cases I-V: trials.csv, tables.md and plots in OUT."""
+    with _bad_input_is_one_line():
+        from sim.cases import Situation, plan, run_sweep
+        from sim.cases_report import write_report
+        from sim.errors import ConfigError
+
+        if fidelity not in ("fast", "full"):
+            raise ConfigError(f"--fidelity: {fidelity!r} is not one of fast, full")
+        if generated and scene is not None:
+            raise ConfigError("--scene and --generated exclude each other")
+        if workers is not None and workers < 1:
+            raise ConfigError("--workers must be at least 1")
+        if max_minutes <= 0:
+            raise ConfigError("--max-minutes must be above 0")
+        if scene is not None and not scene.is_file():
+            raise ConfigError(f"--scene {scene}: no such file")
+        chosen = [s.strip() for s in strategies.split(",") if s.strip()]
+        jobs = plan(experiments=experiments, trials=trials, strategies=chosen,
+                    max_robots=max_robots)
+        the_scene = None if generated else str(scene or DEFAULT_SCENE)
+        if the_scene is not None and not Path(the_scene).is_file():
+            raise ConfigError(f"--scene {the_scene}: no such file (give --scene or "
+                              "--generated)")
+        situation = Situation(scene=the_scene, fidelity=fidelity, max_minutes=max_minutes)
+        with _count_progress("missions") as progress:
+            rows = run_sweep(jobs, situation, out, workers=workers, use_ray=ray is not None,
+                             ray_address=None if ray in (None, "local") else ray,
+                             progress=progress)
+        files = write_report(rows, out, main_strategy=chosen[0],
+                             command="mustaksheef " + " ".join(sys.argv[1:]))
+    print(f"{len(rows)} missions ({sum(r['all_reached'] for r in rows)} reached every victim)")
+    print(f"trials: {out / 'trials.csv'}; tables: {files[0]}; plots: "
+          + ", ".join(p.name for p in files[1:]))
+
+
+@app.command("tune-weights")
+def tune_weights(
+    out: Path = typer.Option(..., "--out", help="output folder: weights.yaml"),
+    train: int = typer.Option(6, "--train", help="training seeds"),
+    test: int = typer.Option(6, "--test", help="held-out seeds"),
+    particles: int = typer.Option(8, "--particles", help="swarm size"),
+    iterations: int = typer.Option(5, "--iterations", help="swarm moves"),
+    fidelity: str = typer.Option("fast", "--fidelity", help="fast or full"),
+    scene: Path = typer.Option(None, "--scene",
+                               help="scene YAML (victims placed by each seed)"),
+    generated: bool = typer.Option(False, "--generated", help="a generated house per seed"),
+    workers: int = typer.Option(None, "--workers", help="local processes (default: cores)"),
+    seed: int = typer.Option(0, "--seed", help="the swarm's seed"),
+    uneven: bool = typer.Option(True, "--uneven/--even",
+                                help="robots of unequal charge and cameras (the weights only "
+                                     "matter when robots differ)"),
+):
+    """Tune the cost weights k1..k4 by particle swarm (3 collaborating robots)."""
+    import yaml
+
+    with _bad_input_is_one_line():
+        from digitize.atomic import ensure_output_dir, write_text
+        from sim.cases import SEEDS_PER_EXPERIMENT, Situation
+        from sim.errors import ConfigError
+        from sim.tuning import tune_weights as tune
+
+        if fidelity not in ("fast", "full"):
+            raise ConfigError(f"--fidelity: {fidelity!r} is not one of fast, full")
+        if generated and scene is not None:
+            raise ConfigError("--scene and --generated exclude each other")
+        the_scene = None if generated else str(scene or DEFAULT_SCENE)
+        if the_scene is not None and not Path(the_scene).is_file():
+            raise ConfigError(f"--scene {the_scene}: no such file")
+        if train < 1 or test < 1:
+            raise ConfigError("--train and --test must be at least 1")
+        out = ensure_output_dir(out)
+        # Seeds of their own, apart from the Cases experiments' (which start at 1000).
+        base = 100 * SEEDS_PER_EXPERIMENT
+        train_seeds = list(range(base, base + train))
+        test_seeds = list(range(base + 500, base + 500 + test))
+        with _count_progress("missions") as progress:
+            result = tune(situation=Situation(scene=the_scene, fidelity=fidelity,
+                                              uneven=uneven),
+                          train_seeds=train_seeds, test_seeds=test_seeds, particles=particles,
+                          iterations=iterations, workers=workers, seed=seed,
+                          progress=progress)
+        doc = {"weights": dict(zip(("k1", "k2", "k3", "k4"), result.weights, strict=True)),
+               "train": {"seeds": train_seeds, "tuned_minutes": round(result.train_minutes, 4),
+                         "default_minutes": round(result.default_train_minutes, 4)},
+               "held_out": {"seeds": test_seeds, "tuned_minutes": round(result.test_minutes, 4),
+                            "default_minutes": round(result.default_test_minutes, 4)},
+               "swarm": {"particles": particles, "iterations": iterations, "seed": seed,
+                         "best_after_each_iteration": [round(h, 4) for h in result.history]},
+               "missions": result.missions, "fidelity": fidelity, "uneven": uneven,
+               "scene": the_scene or "generated",
+               "command": "mustaksheef " + " ".join(sys.argv[1:])}
+        write_text(out / "weights.yaml", yaml.safe_dump(doc, sort_keys=False))
+    k = ", ".join(f"{v:.3f}" for v in result.weights)
+    print(f"tuned k1..k4 = {k} after {result.missions} missions")
+    print(f"mean max duration, training seeds: {result.train_minutes:.3f} min (defaults "
+          f"{result.default_train_minutes:.3f}); held out: {result.test_minutes:.3f} min "
+          f"(defaults {result.default_test_minutes:.3f})")
+    print(f"weights: {out / 'weights.yaml'}")
+
+
+@contextlib.contextmanager
+def _count_progress(what: str):
+    """A bar over a count of finished items, on a terminal; nothing otherwise."""
+    if not sys.stderr.isatty():
+        yield None
+        return
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+
+    columns = (TextColumn(what), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+               TimeRemainingColumn())
+    with Progress(*columns, console=Console(stderr=True), transient=True) as bar:
+        task = bar.add_task(what, total=None)
+
+        def update(done: int, total: int) -> None:
+            bar.update(task, completed=done, total=total)
+
+        yield update
 
 
 def _print_summary(result) -> None:
@@ -200,6 +437,8 @@ def _print_summary(result) -> None:
     print(f"PCD: {result.out / 'merged.pcd'} and robot_<k>.pcd; pictures: "
           f"{result.out / 'partition.png'}, {result.out / 'map.pgm'}; "
           f"summary: {result.out / 'summary.json'}")
+    if (result.out / "run.mcap") in result.files:
+        print(f"ROS 2 recording: {result.out / 'run.mcap'}")
 
 
 def _seconds(value) -> str:
@@ -281,17 +520,31 @@ def _progress(what: str):
         yield update
 
 
+_ABORT = getattr(_click, "Abort", KeyboardInterrupt)   # typer's own click has no Abort
+
+
+def _optional_values(argv: list[str]) -> list[str]:
+    """`--ray` may come without its ADDRESS (a local Ray): click options cannot, so it gets
+    `local` here."""
+    out = []
+    for k, arg in enumerate(argv):
+        out.append(arg)
+        if arg == "--ray" and (k + 1 == len(argv) or argv[k + 1].startswith("-")):
+            out.append("local")
+    return out
+
+
 def main() -> None:
     """Entry point: usage errors too are one line and exit code 2."""
     try:
-        code = app(standalone_mode=False)
+        code = app(args=_optional_values(sys.argv[1:]), standalone_mode=False)
     except _NO_ARGS_IS_HELP as exc:
         print(exc.format_message())
         code = 0
     except _click.UsageError as exc:
         print(f"mustaksheef: {exc.format_message()}", file=sys.stderr)
         code = EXIT_BAD_INPUT
-    except _click.Abort:
+    except (_ABORT, KeyboardInterrupt):
         print("mustaksheef: interrupted", file=sys.stderr)
         code = 130
     sys.exit(code if isinstance(code, int) else 0)

@@ -11,3 +11,7 @@ class PcdError(MustaksheefError):
 
 class OutputError(MustaksheefError):
     """An output location that cannot be written."""
+
+
+class MapFileError(MustaksheefError):
+    """A map.yaml + map.pgm pair that cannot be read."""

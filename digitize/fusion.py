@@ -1,7 +1,8 @@
 """Accumulating clouds into a voxel-thinned map.
 
 Points are binned into cubic voxels and each voxel keeps the mean position and intensity of all
-the points that ever fell in it (exact running sums, so the order of batches does not matter).
+the points that ever fell in it (exact running sums, so the order of batches does not matter),
+and when it was first seen (so that a replay can grow the map as the robot saw it).
 """
 
 from __future__ import annotations
@@ -22,14 +23,16 @@ class VoxelMap:
         self._keys = np.empty(0, dtype=np.int64)
         self._sums = np.empty((0, 4))    # x, y, z, intensity
         self._counts = np.empty(0, dtype=np.int64)
+        self._first = np.empty(0)        # time each voxel was first seen
         self._pending: list[np.ndarray] = []
         self._pending_n = 0
 
-    def add(self, points: np.ndarray, intensity: np.ndarray) -> None:
-        """Add world points (N, 3) with their intensity (N,)."""
+    def add(self, points: np.ndarray, intensity: np.ndarray, stamp: float = 0.0) -> None:
+        """Add world points (N, 3) with their intensity (N,), seen at `stamp`."""
         if len(points) == 0:
             return
-        self._pending.append(np.column_stack([points, intensity]).astype(np.float64))
+        self._pending.append(np.column_stack([points, intensity,
+                                              np.full(len(points), stamp)]).astype(np.float64))
         self._pending_n += len(points)
         if self._pending_n >= _BATCH:
             self._fold()
@@ -47,24 +50,29 @@ class VoxelMap:
         uniq, inverse = np.unique(all_keys, return_inverse=True)
         sums = np.zeros((len(uniq), 4))
         counts = np.zeros(len(uniq), dtype=np.int64)
+        first = np.full(len(uniq), np.inf)
         old = len(self._keys)
         sums[inverse[:old]] = self._sums      # old keys are unique: plain assignment
         counts[inverse[:old]] = self._counts
+        first[inverse[:old]] = self._first
         for j in range(4):
             sums[:, j] += np.bincount(inverse[old:], weights=new[:, j], minlength=len(uniq))
         counts += np.bincount(inverse[old:], minlength=len(uniq))
-        self._keys, self._sums, self._counts = uniq, sums, counts
+        np.minimum.at(first, inverse[old:], new[:, 4])
+        self._keys, self._sums, self._counts, self._first = uniq, sums, counts, first
 
     def __len__(self) -> int:
         self._fold()
         return len(self._keys)
 
     def cloud(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        """(M, 3) float32 voxel means and the fields {'intensity', 'robot'} for PCD export."""
+        """(M, 3) float32 voxel means and the fields {'intensity', 'robot', 'first_seen'} for
+        PCD export."""
         self._fold()
         means = self._sums / np.maximum(self._counts, 1)[:, None]
         fields = {"intensity": means[:, 3].astype(np.float32),
-                  "robot": np.full(len(means), self.robot, dtype=np.uint16)}
+                  "robot": np.full(len(means), self.robot, dtype=np.uint16),
+                  "first_seen": self._first.astype(np.float32)}
         return means[:, :3].astype(np.float32), fields
 
     def to_open3d(self):

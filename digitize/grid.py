@@ -10,10 +10,14 @@ import numpy as np
 import yaml
 
 from digitize.atomic import atomic_open, write_text
+from digitize.errors import MapFileError
 
 UNKNOWN, FREE, OCCUPIED = -1, 0, 100
 # nav2 map_server's trinary image values.
 _PGM_FREE, _PGM_OCCUPIED, _PGM_UNKNOWN = 254, 0, 205
+# Loaders take a cell as free when (255 - value) / 255 < free_thresh; unknown's 205 gives 0.196..,
+# so with nav2's default of 0.25 unknown space would load as free. ROS map_saver writes 0.196.
+_FREE_THRESH = 0.196
 
 
 @dataclass
@@ -66,8 +70,31 @@ class OccupancyGrid:
         write_text(meta, yaml.safe_dump({
             "image": pgm.name, "mode": "trinary", "resolution": float(self.resolution),
             "origin": [float(self.origin[0]), float(self.origin[1]), 0.0], "negate": 0,
-            "occupied_thresh": 0.65, "free_thresh": 0.25}, sort_keys=False))
+            "occupied_thresh": 0.65, "free_thresh": _FREE_THRESH}, sort_keys=False))
         return pgm, meta
+
+    @classmethod
+    def load(cls, meta: str | os.PathLike) -> OccupancyGrid:
+        """Read a nav2 map (`meta` the YAML, its image beside it) written by `save`, or any
+        trinary one: dark cells occupied, light ones free, the rest unknown."""
+        import cv2
+
+        meta = Path(meta)
+        try:
+            info = yaml.safe_load(meta.read_text())
+            image = cv2.imread(str(meta.parent / info["image"]), cv2.IMREAD_GRAYSCALE)
+            resolution, origin = float(info["resolution"]), info["origin"]
+        except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
+            raise MapFileError(f"{meta}: not a readable map ({exc})") from None
+        if image is None:
+            raise MapFileError(f"{meta}: image {info['image']!r} cannot be read")
+        p = (255 - np.flipud(image).astype(np.float64)) / 255  # occupancy probability
+        if info.get("negate"):
+            p = 1 - p
+        data = np.full(image.shape, UNKNOWN, np.int8)
+        data[p > float(info.get("occupied_thresh", 0.65))] = OCCUPIED
+        data[p < float(info.get("free_thresh", _FREE_THRESH))] = FREE
+        return cls(data, resolution, (float(origin[0]), float(origin[1])))
 
 
 class LogOddsGrid:

@@ -37,7 +37,7 @@ class RobotMapper:
         if len(points) == 0:
             return
         world = points @ T[:3, :3].T + T[:3, 3]
-        self.cloud.add(world, frame.intensity)
+        self.cloud.add(world, frame.intensity, frame.stamp)
         z = points[:, 2]
         obstacle = (frame.sensor == SENSOR_2D) | ((z >= self.band[0]) & (z <= self.band[1]))
         floor = (frame.sensor != SENSOR_2D) & (z < self.band[0])

@@ -145,3 +145,4 @@ class PoseHistory:
         c, s = math.cos(ref[2]), math.sin(ref[2])
         dx, dy = now[:, 0] - ref[0], now[:, 1] - ref[1]
         return np.stack([c * dx + s * dy, -s * dx + c * dy, now[:, 2] - ref[2]], axis=1)
+

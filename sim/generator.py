@@ -202,3 +202,33 @@ def _victim_fits(scene: Scene, radius: float) -> bool:
     except SceneError:
         return False
     return _reachable(scene, radius)
+
+
+def place_victims(scene: Scene, seed: int, *, count: int | None = None,
+                  robot_radius: float | None = None, min_apart: float = 2.0) -> Scene:
+    """`scene` with its victims moved to random open floor for `seed` (as many as it has, or
+    `count`): at least `min_apart` from every start and from each other, every one reachable."""
+    count = len(scene.victims) if count is None else count
+    radius = robot_radius if robot_radius is not None else RobotConfig().radius
+    rng = np.random.default_rng([seed, 7])
+    grid = truth_grid(scene.model_copy(update={"victims": []}))
+    xs, ys = grid.centers()
+    cells = np.argwhere(clearance(grid) >= _VICTIM_HALF[1] + 2 * radius + 0.1)
+    starts = [tuple(p[:2]) for p in scene.robots]
+    for _ in range(20):   # a first victim in the middle can leave no room: draw again
+        placed, taken = scene.model_copy(update={"victims": []}), list(starts)
+        for row, col in cells[rng.permutation(len(cells))]:
+            if len(placed.victims) == count:
+                break
+            xy = (float(xs[col]), float(ys[row]))
+            if any(math.dist(xy, p) < min_apart for p in taken):
+                continue
+            v = Victim(position=xy, yaw=float(rng.uniform(-math.pi, math.pi)))
+            candidate = placed.model_copy(update={"victims": [*placed.victims, v]})
+            if _victim_fits(candidate, radius):
+                placed = candidate
+                taken.append(xy)
+        if len(placed.victims) == count:
+            return Scene.model_validate(placed.model_dump())
+    raise SceneError(f"scene {scene.name!r}: no room for {count} victims {min_apart:g} m "
+                     "apart")

@@ -8,6 +8,8 @@ path lengths, contacts between robots.
 
 from __future__ import annotations
 
+import base64
+import contextlib
 import json
 import logging
 import math
@@ -17,6 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+import cv2
 import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, field_validator
@@ -26,7 +29,7 @@ from allocation import STRATEGIES, CostWeights
 from digitize.atomic import atomic_open, ensure_output_dir, write_text
 from digitize.grid import FREE, UNKNOWN, OccupancyGrid
 from digitize.merge import merge_grids
-from digitize.trajectory import PoseHistory, Trajectory, poses_from_planar
+from digitize.trajectory import PoseHistory, Trajectory, planar_matrix, poses_from_planar
 from sim.agent import Agent, Fidelity, NavConfig
 from sim.camera import Camera
 from sim.config import SimConfig
@@ -87,6 +90,8 @@ class MissionConfig(BaseModel):
     reach_m: float = Field(1.0, gt=0, description="a victim is reached this close, in sight")
     weights: tuple[float, float, float, float] = (0.25, 0.25, 0.25, 0.25)
     failures: list[Failure] = []
+    start_battery: list[float] | None = Field(
+        None, description="each robot's charge at the start, as a share of a full battery")
     nav: NavConfig = NavConfig()
     fast_dt: float = Field(0.05, gt=0, le=0.05)
     fast_samples_2d: int = Field(720, gt=0, description="2D samples per turn, fast fidelity")
@@ -130,9 +135,14 @@ class _Robot:
 
 
 def run_mission(*, scene: Scene, mission: MissionConfig, sim: SimConfig, out: str | Path,
-                progress: Callable[[dict], None] | None = None,
+                progress: Callable[[dict], None] | None = None, mcap: bool = False,
+                watch: Callable[[float, MissionSnapshot], None] | None = None,
                 sources: dict[str, str] | None = None) -> MissionResult:
-    """Run one mission and write its outputs into `out` (see DESIGN.md, "Outputs of a run").
+    """Run one mission and write its outputs into `out` (see DESIGN.md, "Outputs of a run");
+    with `mcap`, also out/run.mcap, the run as ROS 2 messages (`_Recording`).
+
+    watch(t, snapshot) is called after every step (a live viewer), and once more at the end
+    with snapshot.done set; it reads what it wants from the snapshot, at its own pace.
 
     progress(state) is called about once per simulated second with sim_time_s, max_time_s,
     coverage, victims_reached and victims.
@@ -157,9 +167,21 @@ def run_mission(*, scene: Scene, mission: MissionConfig, sim: SimConfig, out: st
                      rng=np.random.default_rng([mission.seed, 2]))
     evaluator = _Evaluator(scene, world, robots, mission, sim)
     replay = _Replay()
-    run = _loop(robots, world, caster, bus, evaluator, replay, mission, sim, rng, progress)
+    recording = _Recording(out / "run.mcap", robots, sim) if mcap else contextlib.nullcontext()
+    with recording as rec:
+        snapshot = MissionSnapshot(robots, evaluator, bus) if watch is not None else None
+        run = _loop(robots, world, caster, bus, evaluator, replay, rec, mission, sim, rng,
+                    progress, None if watch is None else (lambda t: watch(t, snapshot)))
+        if watch is not None:
+            snapshot.done = True                   # the last look: the mission's end state
+            watch(run.sim_time_s, snapshot)
+        replay.record(run.sim_time_s, robots, evaluator, bus, final=True)
+        if rec is not None:
+            rec.team(run.sim_time_s, robots)   # the recording ends as the mission did
     summary = evaluator.summary(run, bus, starts, wall_start, sources)
     files = _write_outputs(out, robots, evaluator, summary, replay, mission, sim, sources)
+    if rec is not None:
+        files.append(out / "run.mcap")
     summary["wall_time_s"] = round(time.perf_counter() - wall_start, 2)
     write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     files.append(out / "summary.json")
@@ -170,6 +192,12 @@ def _check(scene: Scene, mission: MissionConfig) -> None:
     if not scene.victims and not mission.explore_all:
         raise SceneError(f"scene {scene.name!r} has no victims to search for (map it with "
                          "--explore-all)")
+    if mission.start_battery is not None:
+        if len(mission.start_battery) != mission.robots:
+            raise ConfigError(f"start_battery: {len(mission.start_battery)} values for "
+                              f"{mission.robots} robots")
+        if not all(0 <= b <= 1 for b in mission.start_battery):
+            raise ConfigError("start_battery: each must be within [0, 1]")
     for f in mission.failures:
         if f.robot >= mission.robots:
             raise ConfigError(f"--fail {f.robot}@{f.at_s:g}: there is no robot_{f.robot} "
@@ -224,8 +252,10 @@ def _make_robot(k, world, start, scene, mission: MissionConfig, sim: SimConfig) 
                   energy_per_m=energy_per_m, motion=motion)
     lidar = DualLidar(sim.lidar_2d, sim.lidar_3d if mission.fidelity == "full" else None)
     camera = Camera(world.client, sim.camera)
+    charge = 1.0 if mission.start_battery is None else mission.start_battery[k]
+    agent.battery = charge
     return _Robot(k, body, agent, lidar, camera, odometry, truth, wheel, motion,
-                  energy_j=battery.capacity_wh * 3600,
+                  energy_j=charge * battery.capacity_wh * 3600,
                   next_image=k * 0.1 / sim.camera.rate_hz)
 
 
@@ -236,7 +266,8 @@ class _Run:
 
 
 def _loop(robots: list[_Robot], world, caster, bus: MessageBus, evaluator: _Evaluator,
-          replay: _Replay, mission: MissionConfig, sim: SimConfig, rng, progress) -> _Run:
+          replay: _Replay, rec: _Recording | None, mission: MissionConfig, sim: SimConfig, rng,
+          progress, watch) -> _Run:
     dt, max_time = sim.dt, mission.max_minutes * 60
     failures = sorted(mission.failures, key=lambda f: f.at_s)
     battery = sim.battery
@@ -267,8 +298,11 @@ def _loop(robots: list[_Robot], world, caster, bus: MessageBus, evaluator: _Eval
         for r in robots:
             if not r.alive:
                 continue
-            for sweep in r.lidar.poll(t, r.truth, caster, robot=r.index, rng=rng):
+            sweeps = r.lidar.poll(t, r.truth, caster, robot=r.index, rng=rng)
+            for sweep in sweeps:
                 r.agent.on_sweep(sweep)
+            if rec is not None and sweeps:
+                rec.sensed(r, sweeps, t)
             if t >= r.next_image:
                 r.next_image += 1.0 / sim.camera.rate_hz
                 image = r.camera.capture(t, r.body.pose)
@@ -299,9 +333,13 @@ def _loop(robots: list[_Robot], world, caster, bus: MessageBus, evaluator: _Eval
             _fail(failures.pop(0), robots, bus, t)
         evaluator.step(t)
         if step % max(int(round(0.5 / dt)), 1) == 0:
-            replay.record(t, robots, evaluator)
+            replay.record(t, robots, evaluator, bus)
+        if rec is not None and step % max(int(round(rec.map_period_s / dt)), 1) == 0:
+            rec.team(t, robots)
         if progress is not None and step % max(int(round(1.0 / dt)), 1) == 0:
             progress(evaluator.progress(t, max_time))
+        if watch is not None:
+            watch(t)
         ended = _ended(robots, evaluator, mission, t, max_time)
         if ended is not None:
             if progress is not None:
@@ -519,13 +557,21 @@ def _known_at(grid: OccupancyGrid, xy: np.ndarray) -> np.ndarray:
 
 
 class _Replay:
-    """What the viewer replays: poses, goals and paths every half second, and events."""
+    """What the viewer replays: poses, goals and paths every half second, the team's map and
+    the victims reported every `map_period_s`, and events."""
+
+    map_period_s = 2.0
 
     def __init__(self):
         self.lines: list[str] = []
+        self._next_map = 0.0
 
-    def record(self, t: float, robots: list[_Robot], evaluator: _Evaluator) -> None:
-        entry = {"t": round(t, 2), "coverage": round(evaluator.coverage, 4), "robots": []}
+    def record(self, t: float, robots: list[_Robot], evaluator: _Evaluator,
+               bus: MessageBus, *, final: bool = False) -> None:
+        entry = {"t": round(t, 2), "coverage": round(evaluator.coverage, 4),
+                 "victims_reached": sum(v["time_s"] is not None for v in evaluator.victims),
+                 "messages": {"sent": bus.sent, "delivered": bus.delivered, "lost": bus.lost},
+                 "robots": []}
         for r in robots:
             plan = r.agent.plan
             entry["robots"].append({
@@ -535,7 +581,107 @@ class _Replay:
                 "goal": None if plan is None else [round(v, 3) for v in plan.goal],
                 "task": None if plan is None else plan.kind,
                 "path": [] if plan is None else np.round(plan.path[::4], 2).tolist()})
+        if t >= self._next_map or final:
+            self._next_map = t + self.map_period_s
+            grid = team_map(robots)
+            if grid is not None:
+                ok, png = cv2.imencode(".png", (grid.data.astype(np.int16) + 1).astype(np.uint8))
+                entry["grid"] = {"origin": list(grid.origin), "resolution": grid.resolution,
+                                 "png": base64.b64encode(png.tobytes()).decode("ascii")}
+            entry["victims"] = np.round(reported_victims(robots), 3).tolist()
         self.lines.append(json.dumps(entry))
+
+
+class MissionSnapshot:
+    """What a live viewer may read of a running mission: the robots' own estimates, maps and
+    reports, and the evaluation's figures (coverage, victims reached), never the truth."""
+
+    def __init__(self, robots: list[_Robot], evaluator: _Evaluator, bus: MessageBus):
+        self._robots, self._evaluator, self._bus = robots, evaluator, bus
+        self.done = False          # True on the last call, after the mission ended
+
+    def status(self, t: float) -> dict:
+        e = self._evaluator
+        return {"t": t, "coverage": e.coverage,
+                "victims_reached": sum(v["time_s"] is not None for v in e.victims),
+                "victims": len(e.victims), "messages_lost": self._bus.lost,
+                "messages_sent": self._bus.sent}
+
+    def robots(self, t: float) -> list[dict]:
+        out = []
+        for r in self._robots:
+            plan = r.agent.plan
+            track = r.agent.mapper.trajectory()
+            out.append({"id": r.index, "pose": tuple(r.agent.pose(t)), "alive": r.alive,
+                        "battery": r.agent.battery,
+                        "goal": None if plan is None else tuple(plan.goal),
+                        "path": np.empty((0, 2)) if plan is None else plan.path,
+                        "trajectory": track.poses[:, :2, 3] if len(track) else
+                        np.empty((0, 2))})
+        return out
+
+    def grid(self) -> OccupancyGrid | None:
+        return team_map(self._robots)
+
+    def victims(self) -> np.ndarray:
+        return reported_victims(self._robots)
+
+    def clouds(self) -> dict[int, tuple[np.ndarray, dict[str, np.ndarray]]]:
+        return {r.index: r.agent.mapper.cloud.cloud() for r in self._robots}
+
+
+def team_map(robots: list[_Robot]) -> OccupancyGrid | None:
+    """The robots' own grids merged: the team's map, as a viewer or a recording shows it."""
+    grids = [r.agent.mapper.grid.to_grid() for r in robots
+             if len(r.agent.mapper.grid.log_odds)]
+    return merge_grids([(g, np.eye(4)) for g in grids]) if grids else None
+
+
+def reported_victims(robots: list[_Robot]) -> np.ndarray:
+    """(N, 2) the victims the robots have detected (their reports, not the truth), those within
+    victim_merge of each other counted once."""
+    merge_m = robots[0].agent.nav.victim_merge
+    victims: list[np.ndarray] = []
+    for r in robots:
+        for track in r.agent.victims:
+            if all(np.linalg.norm(track.position - v) > merge_m for v in victims):
+                victims.append(track.position)
+    return np.array(victims, dtype=np.float64).reshape(-1, 2)
+
+
+class _Recording:
+    """The mission as ROS 2 messages (digitize.ros): each robot's sweeps, its own pose estimate
+    as /robot_k/odom with /tf, its wheel odometry, and every map_period_s the team's merged
+    map and the victims the robots have detected (their reports, not the truth)."""
+
+    map_period_s = 2.0
+
+    def __init__(self, path: Path, robots: list[_Robot], sim: SimConfig):
+        from digitize.ros import McapRecorder
+
+        self._rec = McapRecorder(path, scan_columns=sim.lidar_2d.samples)
+        self._T_map_odom = [planar_matrix(*r.agent.start) for r in robots]
+
+    def __enter__(self) -> _Recording:
+        self._rec.__enter__()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._rec.__exit__(*exc)
+
+    def sensed(self, r: _Robot, sweeps, t: float) -> None:
+        self._rec.odometry_history(r.index, r.wheel)
+        for sweep in sweeps:
+            self._rec.sweep(r.index, sweep)
+        T_odom_map = np.linalg.inv(self._T_map_odom[r.index])
+        self._rec.odometry(r.index, t, T_odom_map @ planar_matrix(*r.agent.pose(t)),
+                           T_map_odom=self._T_map_odom[r.index])
+
+    def team(self, t: float, robots: list[_Robot]) -> None:
+        grid = team_map(robots)
+        if grid is not None:
+            self._rec.grid(t, grid)
+        self._rec.victims(t, reported_victims(robots))
 
 
 def _first_error(exc: Exception) -> str:
@@ -568,8 +714,7 @@ def _write_outputs(out: Path, robots: list[_Robot], evaluator: _Evaluator, summa
     merged_points, merged_fields, merge_note = _merged_cloud(robots, clouds, mission)
     summary["merge"] = merge_note
     write_pcd(out / "merged.pcd", merged_points, fields=merged_fields)
-    grids = [r.agent.mapper.grid.to_grid() for r in robots if len(r.agent.mapper.grid.log_odds)]
-    team = merge_grids([(g, np.eye(4)) for g in grids])
+    team = team_map(robots)
     team.save(out)
     draw_partition(out / "partition.png", team, robots, scene=evaluator.scene)
     files += [out / "merged.pcd", out / "map.pgm", out / "map.yaml", out / "partition.png"]
@@ -620,11 +765,12 @@ def _merged_cloud(robots, clouds, mission: MissionConfig):
                     transforms[k] = T
             note = {"method": "known start poses, refined by merge_maps",
                     **report(result, [f"robot_{k}" for k in usable])}
-    parts, intensity, robot = [], [], []
-    for k, (points, fields) in enumerate(clouds):
+    parts = []
+    for k, (points, _) in enumerate(clouds):
         T = transforms[k]
         parts.append((points @ T[:3, :3].T + T[:3, 3]).astype(np.float32))
-        intensity.append(fields["intensity"])
-        robot.append(np.full(len(points), k, np.uint8))
-    return (np.concatenate(parts), {"intensity": np.concatenate(intensity),
-                                    "robot": np.concatenate(robot)}, note)
+    fields = {name: np.concatenate([f[name] for _, f in clouds])
+              for name in ("intensity", "first_seen")}
+    fields["robot"] = np.concatenate([np.full(len(p), k, np.uint8)
+                                      for k, (p, _) in enumerate(clouds)])
+    return np.concatenate(parts), fields, note

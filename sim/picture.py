@@ -18,28 +18,36 @@ COLOURS = [(180, 119, 31), (14, 127, 255), (44, 160, 44), (40, 39, 214), (189, 1
 _SCALE = 4  # pixels per cell
 
 
+def partition_image(grid: OccupancyGrid, positions: dict[int, tuple[float, float]]
+                    ) -> np.ndarray:
+    """(H, W, 3) BGR, row = y as in the grid: free light, walls dark, unknown grey, each
+    robot's area S^k (allocated from `positions`, robot id -> (x, y)) tinted in its colour,
+    frontiers yellow."""
+    image = np.full((*grid.shape, 3), 160, np.uint8)        # unknown: grey
+    image[grid.data == FREE] = 250
+    image[grid.data == OCCUPIED] = 20
+    states = [RobotState(k, tuple(xy)) for k, xy in positions.items()
+              if grid.contains(np.array([xy]))[0]]
+    if not states:
+        return image
+    try:
+        alloc = allocate(grid.data, states, resolution=grid.resolution, origin=grid.origin,
+                         min_size=8)
+    except AllocationError:
+        return image
+    for k, area in alloc.areas.items():
+        tint = np.array(COLOURS[k % len(COLOURS)], float)
+        image[area] = (0.55 * image[area] + 0.45 * tint).astype(np.uint8)
+    for f in alloc.frontiers:
+        image[f.cells[:, 0], f.cells[:, 1]] = (0, 200, 255)
+    return image
+
+
 def draw_partition(path: str | Path, grid: OccupancyGrid, robots, *, scene) -> None:
     """robots: the mission's robots (agent, truth history, plan). Written atomically."""
     h, w = grid.shape
-    image = np.full((h, w, 3), 160, np.uint8)              # unknown: grey
-    image[grid.data == FREE] = 250
-    image[grid.data == OCCUPIED] = 20
-    states = [RobotState(r.index, tuple(r.agent.pose(r.truth.times[-1])[:2])) for r in robots
-              if grid.contains(np.array([r.agent.pose(r.truth.times[-1])[:2]]))[0]]
-    frontiers = []
-    if states:
-        try:
-            alloc = allocate(grid.data, states, resolution=grid.resolution, origin=grid.origin,
-                             min_size=8)
-        except AllocationError:
-            alloc = None
-        if alloc is not None:
-            frontiers = alloc.frontiers
-            for k, area in alloc.areas.items():
-                tint = np.array(COLOURS[k % len(COLOURS)], float)
-                image[area] = (0.55 * image[area] + 0.45 * tint).astype(np.uint8)
-    for f in frontiers:
-        image[f.cells[:, 0], f.cells[:, 1]] = (0, 200, 255)
+    image = partition_image(grid, {r.index: tuple(r.agent.pose(r.truth.times[-1])[:2])
+                                   for r in robots})
     image = cv2.resize(image, (w * _SCALE, h * _SCALE), interpolation=cv2.INTER_NEAREST)
 
     def px(xy):

@@ -7,6 +7,7 @@ after the run, for metrics.json only.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import math
@@ -41,6 +42,7 @@ from sim.scene import Scene
 log = logging.getLogger(__name__)
 
 PoseSource = Literal["lidar", "wheel", "truth"]
+_MAP_PERIOD_S = 2.0   # how often run.mcap gets the map
 
 
 @dataclass
@@ -58,10 +60,12 @@ class ScanResult:
 
 def run_scan(*, scene: Scene, route: Route, config: SimConfig, out: str | Path, seed: int = 0,
              pose: PoseSource = "lidar", odometry: OdometryConfig | None = None,
-             frames: bool = False, progress: Callable[[float, float], None] | None = None,
+             frames: bool = False, mcap: bool = False,
+             progress: Callable[[float, float], None] | None = None,
              sources: dict[str, str] | None = None) -> ScanResult:
     """Drive `route` in `scene`; write scan.pcd, trajectory_est/gt.tum, map.pgm/yaml,
-    metrics.json, config.yaml (and frames/ with `frames`).
+    metrics.json, config.yaml (and frames/ with `frames`, run.mcap with `mcap`: see
+    digitize.ros).
 
     progress(sim_time, expected_total) is called as the simulation advances.
     sources: where the scene and route came from, recorded in config.yaml.
@@ -71,7 +75,12 @@ def run_scan(*, scene: Scene, route: Route, config: SimConfig, out: str | Path, 
     odometry = odometry or OdometryConfig()
     frames_tmp = temporary_dir_for(out / "frames") if frames else None
     try:
-        result = _scan(scene, route, config, odometry, seed, pose, out, frames_tmp, progress)
+        recorder = _recorder(out, config) if mcap else contextlib.nullcontext()
+        with recorder as rec:
+            result = _scan(scene, route, config, odometry, seed, pose, out, frames_tmp, rec,
+                           progress)
+        if rec is not None:
+            result.files.append(out / "run.mcap")
         if frames_tmp is not None:
             replace_dir(frames_tmp, out / "frames")
             result.files.append(out / "frames")
@@ -111,8 +120,14 @@ class _PoseStep:
         return pose, points
 
 
+def _recorder(out: Path, config: SimConfig):
+    from digitize.ros import McapRecorder
+
+    return McapRecorder(out / "run.mcap", scan_columns=config.lidar_2d.samples)
+
+
 def _scan(scene, route, config: SimConfig, odometry: OdometryConfig, seed, pose: PoseSource,
-          out: Path, frames_dir, progress) -> ScanResult:
+          out: Path, frames_dir, rec, progress) -> ScanResult:
     wall_start = time.perf_counter()
     start = route.start_pose()
     # The odometry frame starts at the route's start pose, which the user gave.
@@ -120,13 +135,27 @@ def _scan(scene, route, config: SimConfig, odometry: OdometryConfig, seed, pose:
     assembler = FrameAssembler()
     pose_step = _PoseStep(pose, odometry)
     written = [0]
+    T_map_odom = planar_matrix(*start)
+    next_map = [0.0]
+
+    def integrate(combined, wheel: PoseHistory, truth: PoseHistory) -> None:
+        T_odom_base, points = pose_step(combined, wheel, truth)
+        mapper.integrate(combined, T_odom_base, points)
+        if rec is not None:
+            rec.odometry(0, combined.stamp, T_odom_base, T_map_odom=T_map_odom)
+            if combined.stamp >= next_map[0]:
+                next_map[0] = combined.stamp + _MAP_PERIOD_S
+                rec.grid(combined.stamp, mapper.grid.to_grid())
 
     def on_frame(frame: LidarFrame, wheel: PoseHistory, truth: PoseHistory) -> None:
         if frames_dir is not None and frame.sensor == "lidar_3d":
             _write_frame(frames_dir, written[0], frame)
             written[0] += 1
+        if rec is not None:
+            rec.odometry_history(0, wheel)
+            rec.sweep(0, frame)
         for combined in assembler.add(frame):
-            mapper.integrate(combined, *pose_step(combined, wheel, truth))
+            integrate(combined, wheel, truth)
 
     expected = route.length() / route.speed * 1.3 + 10.0
     run = simulate(scene=scene, config=config, seed=seed, start=start,
@@ -134,7 +163,10 @@ def _scan(scene, route, config: SimConfig, odometry: OdometryConfig, seed, pose:
                    max_time=3 * expected + 60.0,
                    progress=None if progress is None else (lambda t: progress(t, expected)))
     for combined in assembler.flush():
-        mapper.integrate(combined, *pose_step(combined, run.wheel, run.truth))
+        integrate(combined, run.wheel, run.truth)
+    if rec is not None:
+        rec.odometry_history(0, run.wheel)
+        rec.grid(run.sim_time_s, mapper.grid.to_grid())
 
     # Outputs of the robot's own pipeline.
     points, fields = mapper.cloud.cloud()

@@ -19,9 +19,10 @@ def room(tmp_path):
 def test_mission_reaches_the_victim_and_prints_where_the_outputs_are(tmp_path, room):
     out = tmp_path / "out"
     run = mustaksheef("mission", "--scene", room, "--robots", 3, "--fidelity", "fast",
-                      "--out", out, "--seed", 1)
+                      "--out", out, "--seed", 1, "--mcap")
     assert run.returncode == 0, run.stderr
     assert "ended: all_victims_reached" in run.stdout
+    assert f"ROS 2 recording: {out / 'run.mcap'}" in run.stdout and (out / "run.mcap").is_file()
     assert str(out / "merged.pcd") in run.stdout and str(out / "partition.png") in run.stdout
     summary = json.loads((out / "summary.json").read_text())
     assert summary["robots"] == 3 and len(summary["starts"]) == 3   # one start made up

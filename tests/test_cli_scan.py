@@ -35,7 +35,7 @@ def test_scan_writes_a_cloud_of_the_room_and_the_true_trajectory(tmp_path, room)
     assert f"PCD: {out / 'scan.pcd'}" in run.stdout
     assert run.stderr == ""
     cloud = read_pcd(out / "scan.pcd")
-    assert set(cloud.fields) == {"intensity", "robot"}
+    assert set(cloud.fields) == {"intensity", "robot", "first_seen"}
     p = cloud.points
     assert p[:, 0].min() > -0.2 and p[:, 0].max() < 4.2 and p[:, 2].max() < 1.3
     # Built from true poses, the wall is where it is: no bias, spread of the 1.5 cm range noise.

@@ -35,3 +35,19 @@ def test_open3d_cloud_keeps_intensity_and_robot():
     assert cloud.point.positions.shape[0] == len(m)
     assert np.allclose(cloud.point["intensity"].numpy(), 0.5)
     assert (cloud.point["robot"].numpy() == 1).all()
+
+
+def test_each_voxel_remembers_when_it_was_first_seen_whatever_the_batching():
+    m, shuffled = VoxelMap(0.5), VoxelMap(0.5)
+    batches = [(np.array([[0.1, 0.1, 0.1]]), 2.0), (np.array([[0.2, 0.2, 0.1],
+                                                              [3.1, 0.1, 0.1]]), 5.0),
+               (np.array([[0.3, 0.1, 0.1], [3.2, 0.2, 0.1], [6.0, 0.0, 0.0]]), 9.0)]
+    for points, t in batches:
+        m.add(points, np.zeros(len(points)), t)
+        m._fold()
+    for points, t in reversed(batches):
+        shuffled.add(points, np.zeros(len(points)), t)
+    for cloud in (m, shuffled):
+        points, fields = cloud.cloud()
+        order = np.argsort(points[:, 0])
+        assert fields["first_seen"][order].tolist() == [2.0, 5.0, 9.0]

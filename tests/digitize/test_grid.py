@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 import yaml
 
 from digitize.grid import FREE, OCCUPIED, UNKNOWN, LogOddsGrid
@@ -70,3 +71,19 @@ def test_save_writes_a_nav2_map(tmp_path):
     # The image's top row is the map's top (largest y).
     assert np.array_equal(image[::-1] == 0, occ.data == OCCUPIED)
     assert np.array_equal(image[::-1] == 254, occ.data == FREE)
+
+
+def test_a_saved_map_loads_back_cell_for_cell_with_unknown_kept_unknown(tmp_path):
+    from digitize.errors import MapFileError
+    from digitize.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
+
+    rng = np.random.default_rng(0)
+    data = rng.choice(np.array([UNKNOWN, FREE, OCCUPIED], np.int8), size=(37, 53))
+    grid = OccupancyGrid(data, 0.05, (-1.25, 3.5))
+    grid.save(tmp_path)
+    back = OccupancyGrid.load(tmp_path / "map.yaml")
+    assert np.array_equal(back.data, data)
+    assert back.resolution == 0.05 and back.origin == (-1.25, 3.5)
+    (tmp_path / "map.pgm").write_bytes(b"P5\n")
+    with pytest.raises(MapFileError, match="map.yaml: image 'map.pgm' cannot be read"):
+        OccupancyGrid.load(tmp_path / "map.yaml")

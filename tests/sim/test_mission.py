@@ -28,7 +28,7 @@ def house():
 def team_run(house, tmp_path_factory):
     out = tmp_path_factory.mktemp("team")
     return run_mission(scene=house, mission=MissionConfig(robots=2, fidelity="fast", seed=3),
-                       sim=SimConfig(), out=out)
+                       sim=SimConfig(), out=out, mcap=True)
 
 
 def test_two_collaborating_robots_reach_every_victim(team_run, house):
@@ -59,6 +59,42 @@ def test_a_mission_writes_every_output(team_run):
     header, first = json.loads(lines[0]), json.loads(lines[1])
     assert header["robots"] == 2 and [r["id"] for r in first["robots"]] == [0, 1]
     assert not list(team_run.out.glob("*.tmp*")) and not list(team_run.out.glob(".*"))
+
+
+def test_the_recording_holds_every_robot_the_team_map_and_the_victims(team_run, house):
+    from rosbags.highlevel import AnyReader
+
+    with AnyReader([team_run.out / "run.mcap"]) as reader:
+        types = {c.topic: c.msgtype for c in reader.connections}
+        last = {}
+        counts = dict.fromkeys(types, 0)
+        for c, _, raw in reader.messages():
+            counts[c.topic] += 1
+            last[c.topic] = reader.deserialize(raw, c.msgtype)
+    for k in (0, 1):
+        assert types[f"/robot_{k}/scan"] == "sensor_msgs/msg/LaserScan"
+        assert types[f"/robot_{k}/odom"] == types[f"/robot_{k}/wheel_odom"] == \
+            "nav_msgs/msg/Odometry"
+        assert last[f"/robot_{k}/scan"].header.frame_id == f"robot_{k}/lidar_2d"
+    assert "/robot_0/points" not in types   # the fast fidelity has no 3D LiDAR
+    s = team_run.summary
+    # One scan per turn of the 2D LiDAR over the mission, per robot.
+    turns = s["sim_time_s"] * MissionConfig().fast_lidar_hz
+    assert counts["/robot_0/scan"] == pytest.approx(turns, abs=2)
+    # The map ends as the team's map (map.pgm), the victims where the summary says they were
+    # detected (the recording has the robots' reports, not the truth).
+    final = last["/map"]
+    assert final.header.frame_id == "map" and final.info.resolution == pytest.approx(0.05)
+    assert len(final.data) == final.info.width * final.info.height
+    detected = np.array([[p.position.x, p.position.y] for p in last["/victims"].poses])
+    assert len(detected) == len(house.victims)
+    for v in s["victims"]:   # one report per victim (teammates' within victim_merge are one)
+        assert np.min(np.linalg.norm(detected - v["position"], axis=1)) < \
+            MissionConfig().nav.victim_merge
+    # /tf places each robot's odometry frame at its start pose.
+    edges = {(t.header.frame_id, t.child_frame_id): t.transform.translation
+             for t in last["/tf"].transforms}
+    assert set(edges) >= {("map", "robot_1/odom"), ("robot_1/odom", "robot_1/base_link")}
 
 
 def test_the_same_seed_gives_the_same_mission(team_run, house, tmp_path):
@@ -158,10 +194,16 @@ def test_extra_robots_start_in_free_space_near_the_given_starts(house):
 @pytest.mark.slow
 def test_a_full_fidelity_mission_maps_with_its_own_odometry(house, tmp_path):
     mission = MissionConfig(robots=1, fidelity="full", max_minutes=0.5, explore_all=True)
-    s = run_mission(scene=house, mission=mission, sim=SimConfig(), out=tmp_path).summary
+    s = run_mission(scene=house, mission=mission, sim=SimConfig(), out=tmp_path,
+                    mcap=True).summary
     assert s["fidelity"] == "full" and "KISS-ICP" in s["pose_source"]
     assert s["ended_because"] == "time_limit"
     assert s["path_length_m"][0] > 3.0
     assert s["ate_rmse_m"][0] < 0.05
     cloud = read_pcd(tmp_path / "robot_0.pcd")
     assert len(cloud) > 20_000 and cloud.points[:, 2].max() > 0.8   # 3D: walls up high
+    from digitize.ros import BagReader
+
+    with BagReader(tmp_path / "run.mcap", points_topic="/robot_0/points") as bag:
+        clouds = [sw for sw in bag.sweeps() if sw.sensor == "lidar_3d"]
+    assert len(clouds) == pytest.approx(s["sim_time_s"] * SimConfig().lidar_3d.rate_hz, abs=2)

@@ -1,0 +1,124 @@
+"""Scan-to-PCD from a recorded bag: the simulator path's odometry and fusion on a real robot's
+data (or on a recording of our own).
+
+With an odometry topic, LiDAR odometry runs with that odometry as its prior and deskew, as in
+the simulator; without one, KISS-ICP as shipped (constant velocity). The map is in the bag's
+`map` frame when its transforms place the odometry frame there, else in the odometry frame
+(without an odometry topic: the first base pose).
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from digitize.atomic import ensure_output_dir, write_text
+from digitize.frames import FrameAssembler
+from digitize.mapping import RobotMapper
+from digitize.odometry import LidarOdometry, OdometryConfig, StockKissICP
+from digitize.pcd import write_pcd
+from digitize.ros import BagError, BagReader
+from digitize.trajectory import planar_matrix, write_tum
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class BagScanResult:
+    out: Path
+    points: int
+    frames: int
+    duration_s: float
+    wall_time_s: float
+    path_length_m: float
+    frame_id: str
+    files: list[Path] = field(default_factory=list)
+
+
+def scan_bag(*, bag: str | os.PathLike, points_topic: str, out: str | os.PathLike,
+             scan_topic: str | None = None, odom_topic: str | None = None,
+             odometry: OdometryConfig | None = None, voxel: float = 0.03,
+             progress: Callable[[int], None] | None = None) -> BagScanResult:
+    """Read `bag`; write scan.pcd, trajectory_est.tum, map.pgm/yaml and config.yaml in `out`.
+
+    progress(frames) is called after each registered frame.
+    """
+    wall_start = time.perf_counter()
+    odometry = odometry or OdometryConfig()
+    with BagReader(bag, points_topic=points_topic, scan_topic=scan_topic,
+                   odom_topic=odom_topic) as reader:
+        wheel, odom_frame, base_frame = reader.odometry()
+        out = ensure_output_dir(out)
+        # Without odometry: KISS-ICP as shipped (its constant-velocity model), sized to the
+        # sensor's reach, which the first cloud tells.
+        registration = LidarOdometry(odometry) if odom_topic else None
+        assembler = FrameAssembler(with_2d=scan_topic is not None)
+        state = {"mapper": None, "fixed": "odom", "frames": 0}
+
+        def integrate(frame) -> None:
+            nonlocal registration
+            if state["mapper"] is None:
+                state["mapper"], state["fixed"] = _mapper(reader, wheel, odom_frame,
+                                                          frame.stamp, voxel)
+            if registration is None:
+                registration = StockKissICP(max_range=_reach(frame, odometry.max_range),
+                                            min_range=odometry.min_range)
+            step = registration.register(frame, wheel)
+            state["mapper"].integrate(frame, step.pose, step.points)
+            state["frames"] += 1
+            if progress is not None:
+                progress(state["frames"])
+
+        for sweep in reader.sweeps(base_frame=base_frame or None):
+            for frame in assembler.add(sweep):
+                integrate(frame)
+        for frame in assembler.flush():
+            integrate(frame)
+    mapper, fixed, frames = state["mapper"], state["fixed"], state["frames"]
+    if mapper is None:
+        raise BagError(f"{bag}: {points_topic} has no messages")
+    points, fields = mapper.cloud.cloud()
+    write_pcd(out / "scan.pcd", points, fields=fields)
+    estimate = mapper.trajectory()
+    write_tum(out / "trajectory_est.tum", estimate)
+    mapper.grid.to_grid().save(out)
+    used = {"bag": str(bag), "points_topic": points_topic, "scan_topic": scan_topic,
+            "odom_topic": odom_topic, "map_frame": fixed,
+            "odometry": "ours, odometry topic as prior" if odom_topic else "KISS-ICP as shipped",
+            "voxel": voxel, "odometry_config": odometry.model_dump(mode="json")}
+    write_text(out / "config.yaml", yaml.safe_dump(used, sort_keys=False))
+    log.info("bag scan: %d points from %d frames", len(points), frames)
+    return BagScanResult(out=out, points=len(points), frames=frames,
+                         duration_s=float(np.ptp(estimate.stamps)) if frames else 0.0,
+                         wall_time_s=time.perf_counter() - wall_start,
+                         path_length_m=estimate.path_length(), frame_id=fixed,
+                         files=[out / n for n in ("scan.pcd", "trajectory_est.tum", "map.pgm",
+                                                  "map.yaml", "config.yaml")])
+
+
+def _mapper(reader: BagReader, wheel, odom_frame: str, first_stamp: float, voxel: float
+            ) -> tuple[RobotMapper, str]:
+    """The mapper, placed where the odometry frame lies. The LiDAR odometry starts at the base
+    pose of the first frame; the odometry topic says where that is in its frame, and the bag's
+    transforms where that frame is in `map`."""
+    T_odom_first = np.eye(4)
+    if len(wheel):
+        T_odom_first = planar_matrix(*wheel.at(np.array([first_stamp]))[0])
+    T_map_odom = reader.transform("map", odom_frame) if odom_frame else None
+    fixed = "map" if T_map_odom is not None else (odom_frame or "odom")
+    T_world = (T_map_odom if T_map_odom is not None else np.eye(4)) @ T_odom_first
+    return RobotMapper(robot=0, T_world_odom=T_world, voxel=voxel), fixed
+
+
+def _reach(frame, limit: float) -> float:
+    """The sensor's working range from a frame: its 99.5th percentile range, at least 5 m.
+    KISS-ICP sizes its voxels by it (max_range / 100)."""
+    r = np.linalg.norm(frame.points - frame.origin, axis=1)
+    return float(np.clip(np.percentile(r, 99.5), 5.0, limit)) if len(r) else limit

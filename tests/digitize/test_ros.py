@@ -1,0 +1,241 @@
+"""ROS 2 recordings (digitize.ros) read back with rosbags' own reader, and scan-to-PCD from a bag
+(digitize.bag_scan) against the simulator path it must reproduce."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from rosbags.highlevel import AnyReader
+from scipy.spatial import cKDTree
+
+from digitize.bag_scan import scan_bag
+from digitize.grid import FREE, OCCUPIED, OccupancyGrid
+from digitize.pcd import read_pcd
+from digitize.ros import BagError, BagReader
+from digitize.trajectory import read_tum
+from sim.config import SimConfig
+from sim.lidar import mount_transform
+from sim.route import Route
+from sim.scan import run_scan
+from tests.helpers import box_room
+
+ROUTE = Route(speed=0.25, waypoints=[(1.0, 1.5), (3.0, 1.5), (3.0, 2.2)])
+
+
+@pytest.fixture(scope="module")
+def recorded(tmp_path_factory):
+    """A short scan in a closed room, recorded with --mcap, its 3D frames also as PCD files."""
+    out = tmp_path_factory.mktemp("scan")
+    result = run_scan(scene=box_room(robots=[(1.0, 1.5, 0.0)]), route=ROUTE, config=SimConfig(),
+                      out=out, frames=True, mcap=True)
+    return result
+
+
+def read_back(path):
+    """Every message of the bag, deserialized by rosbags: {topic: [(log_ns, msg), ...]}."""
+    with AnyReader([path]) as reader:
+        types = {c.topic: c.msgtype for c in reader.connections}
+        messages = {t: [] for t in types}
+        for connection, ns, raw in reader.messages():
+            messages[connection.topic].append(
+                (ns, reader.deserialize(raw, connection.msgtype)))
+    return types, messages
+
+
+def stamp(msg):
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def cloud_array(msg):
+    dtype = np.dtype({"names": [f.name for f in msg.fields],
+                      "formats": [{7: "<f4", 4: "<u2"}[f.datatype] for f in msg.fields],
+                      "offsets": [f.offset for f in msg.fields], "itemsize": msg.point_step})
+    return np.asarray(msg.data, np.uint8).view(dtype)
+
+
+def test_a_scan_recording_has_the_topics_types_and_counts_of_the_run(recorded):
+    types, messages = read_back(recorded.out / "run.mcap")
+    assert types == {"/robot_0/points": "sensor_msgs/msg/PointCloud2",
+                     "/robot_0/scan": "sensor_msgs/msg/LaserScan",
+                     "/robot_0/odom": "nav_msgs/msg/Odometry",
+                     "/robot_0/wheel_odom": "nav_msgs/msg/Odometry",
+                     "/tf": "tf2_msgs/msg/TFMessage", "/map": "nav_msgs/msg/OccupancyGrid"}
+    assert len(messages["/robot_0/points"]) == recorded.frames_3d
+    assert len(messages["/robot_0/scan"]) == recorded.frames_2d
+    estimate = read_tum(recorded.out / "trajectory_est.tum")
+    assert len(messages["/robot_0/odom"]) == len(estimate) == len(messages["/tf"])
+    assert {m.header.frame_id for _, m in messages["/robot_0/points"]} == {"robot_0/lidar_3d"}
+    assert {m.header.frame_id for _, m in messages["/robot_0/scan"]} == {"robot_0/lidar_2d"}
+    for _, m in messages["/robot_0/odom"]:
+        assert (m.header.frame_id, m.child_frame_id) == ("robot_0/odom", "robot_0/base_link")
+    # Stamps are simulated time; every sweep is logged once it has ended.
+    for ns, m in messages["/robot_0/points"]:
+        assert 0 <= stamp(m) < recorded.sim_time_s and ns >= stamp(m) * 1e9
+
+
+def test_the_cloud_messages_hold_the_frames_the_run_measured(recorded):
+    _, messages = read_back(recorded.out / "run.mcap")
+    msg = messages["/robot_0/points"][0][1]
+    assert [(f.name, f.datatype) for f in msg.fields] == [
+        ("x", 7), ("y", 7), ("z", 7), ("intensity", 7), ("ring", 4), ("time", 7)]
+    cloud = cloud_array(msg)
+    frame = read_pcd(recorded.out / "frames" / "000000.pcd")
+    assert msg.width == len(frame) and msg.height == 1
+    assert np.array_equal(np.stack([cloud["x"], cloud["y"], cloud["z"]], axis=1), frame.points)
+    assert np.array_equal(cloud["intensity"], frame.fields["intensity"])
+    assert np.array_equal(cloud["ring"], frame.fields["beam"])
+    assert np.allclose(cloud["time"], frame.fields["t"], atol=1e-6)
+
+
+def test_the_laser_scan_sees_the_wall_ahead(recorded):
+    _, messages = read_back(recorded.out / "run.mcap")
+    scan = messages["/robot_0/scan"][0][1]
+    cfg = SimConfig().lidar_2d
+    assert len(scan.ranges) == cfg.samples and scan.angle_min == 0.0
+    assert scan.angle_increment == pytest.approx(2 * np.pi / cfg.samples)
+    # The robot starts at x = 1.0 facing +x; the east wall's face is at x = 3.95.
+    assert scan.ranges[0] == pytest.approx(3.95 - 1.0 - cfg.mount[0], abs=0.05)
+    # The room is closed: every direction returns, within the room's diagonal.
+    assert np.isfinite(scan.ranges).mean() > 0.95 and np.nanmax(scan.ranges) < 5.0
+
+
+def test_the_transform_tree_places_the_run_in_the_map(recorded):
+    _, messages = read_back(recorded.out / "run.mcap")
+    cfg = SimConfig()
+    last = messages["/tf"][-1][1].transforms
+    edges = {(t.header.frame_id, t.child_frame_id): t.transform for t in last}
+    assert set(edges) == {("map", "robot_0/odom"), ("robot_0/odom", "robot_0/base_link"),
+                          ("robot_0/base_link", "robot_0/lidar_2d"),
+                          ("robot_0/base_link", "robot_0/lidar_3d")}
+    mount = edges[("robot_0/base_link", "robot_0/lidar_3d")]
+    T = mount_transform(cfg.lidar_3d.mount, cfg.lidar_3d.mount_pitch_deg)
+    assert [mount.translation.x, mount.translation.y, mount.translation.z] == \
+        pytest.approx(T[:3, 3].tolist())
+    start = edges[("map", "robot_0/odom")].translation
+    assert (start.x, start.y) == pytest.approx((1.0, 1.5))
+    # map -> odom -> base_link at the end is where the trajectory estimate ends.
+    odom = edges[("robot_0/odom", "robot_0/base_link")].translation
+    estimate = read_tum(recorded.out / "trajectory_est.tum")
+    assert (start.x + odom.x, start.y + odom.y) == pytest.approx(
+        tuple(estimate.poses[-1, :2, 3]), abs=1e-6)
+
+
+def test_the_map_message_is_the_map_the_run_wrote(recorded):
+    _, messages = read_back(recorded.out / "run.mcap")
+    msg = messages["/map"][-1][1]
+    grid = OccupancyGrid.load(recorded.out / "map.yaml")
+    assert (msg.info.height, msg.info.width) == grid.shape
+    assert msg.info.resolution == pytest.approx(grid.resolution)
+    assert (msg.info.origin.position.x, msg.info.origin.position.y) == pytest.approx(grid.origin)
+    assert np.array_equal(np.asarray(msg.data).reshape(grid.shape), grid.data)
+
+
+def test_scan_from_the_bag_gives_the_simulator_paths_map(recorded, tmp_path):
+    result = scan_bag(bag=recorded.out / "run.mcap", points_topic="/robot_0/points",
+                      scan_topic="/robot_0/scan", odom_topic="/robot_0/wheel_odom",
+                      out=tmp_path)
+    assert result.frame_id == "map" and result.frames == recorded.frames_3d
+    sim_est, bag_est = (read_tum(p / "trajectory_est.tum") for p in (recorded.out, tmp_path))
+    assert np.allclose(sim_est.stamps, bag_est.stamps, atol=1e-6)
+    assert np.abs(sim_est.poses[:, :3, 3] - bag_est.poses[:, :3, 3]).max() < 0.01
+    sim_cloud, bag_cloud = (read_pcd(p / "scan.pcd").points for p in (recorded.out, tmp_path))
+    d, _ = cKDTree(sim_cloud).query(bag_cloud)
+    assert len(bag_cloud) == pytest.approx(len(sim_cloud), rel=0.02)
+    assert np.median(d) < 0.005 and np.percentile(d, 95) < 0.03
+    a, b = (OccupancyGrid.load(p / "map.yaml") for p in (recorded.out, tmp_path))
+    assert a.shape == b.shape
+    known = (a.data != -1) | (b.data != -1)
+    assert (a.data[known] == b.data[known]).mean() > 0.97
+    assert ((b.data == OCCUPIED).sum(), (b.data == FREE).sum()) == pytest.approx(
+        ((a.data == OCCUPIED).sum(), (a.data == FREE).sum()), rel=0.05)
+
+
+def test_a_sqlite3_bag_reads_like_the_mcap(recorded, tmp_path):
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    path = tmp_path / "bag"
+    with AnyReader([recorded.out / "run.mcap"]) as reader, \
+            Writer(path, version=9, storage_plugin=StoragePlugin.SQLITE3) as writer:
+        out = {}
+        for c in reader.connections:
+            out[c.id] = writer.add_connection(c.topic, c.msgtype,
+                                              typestore=get_typestore(Stores.ROS2_HUMBLE))
+        for c, ns, raw in reader.messages():
+            writer.write(out[c.id], ns, raw)
+    a = scan_bag(bag=path, points_topic="/robot_0/points", scan_topic="/robot_0/scan",
+                 odom_topic="/robot_0/wheel_odom", out=tmp_path / "a")
+    sim_est, bag_est = (read_tum(p / "trajectory_est.tum") for p in (recorded.out, a.out))
+    assert np.abs(sim_est.poses[:, :3, 3] - bag_est.poses[:, :3, 3]).max() < 0.01
+
+
+def test_without_odometry_the_lidar_alone_follows_the_route(recorded, tmp_path):
+    result = scan_bag(bag=recorded.out / "run.mcap", points_topic="/robot_0/points",
+                      out=tmp_path)
+    truth = read_tum(recorded.out / "trajectory_gt.tum")
+    est = read_tum(tmp_path / "trajectory_est.tum")
+    # No odometry topic: the map is in the first base pose's frame (the
+    # robot started at (1.0, 1.5) facing +x), the base found as the sensors' parent in /tf.
+    assert result.frame_id == "odom"
+    assert np.allclose(est.poses[0, :3, 3], 0, atol=1e-6)
+    moved = truth.poses[-1, :2, 3] - [1.0, 1.5]
+    # KISS-ICP as shipped falls short in this small room, where the tilted LiDAR sees mostly
+    # floor (0.26 m of 2.1 m when written); without moving at all it would be 2.1 m off.
+    assert np.linalg.norm(est.poses[-1, :2, 3] - moved) < 0.5
+    assert result.points > 10_000
+
+
+def test_unknown_topics_and_wrong_types_name_what_the_bag_has(recorded):
+    bag = recorded.out / "run.mcap"
+    with pytest.raises(BagError, match=r"--points-topic /points: no such topic; the bag has "
+                                       r"/map \(nav_msgs/msg/OccupancyGrid\), "):
+        BagReader(bag, points_topic="/points")
+    with pytest.raises(BagError, match=r"--odom-topic /robot_0/scan is sensor_msgs/msg/"
+                                       r"LaserScan, not nav_msgs/msg/Odometry"):
+        BagReader(bag, points_topic="/robot_0/points", odom_topic="/robot_0/scan")
+
+
+def test_broken_and_empty_bags_get_a_clear_error(recorded, tmp_path):
+    from rosbags.rosbag2 import StoragePlugin, Writer
+
+    broken = tmp_path / "broken.mcap"
+    broken.write_bytes((recorded.out / "run.mcap").read_bytes()[:5000])
+    with pytest.raises(BagError, match="broken.mcap: cannot read"):
+        BagReader(broken, points_topic="/robot_0/points")
+    with pytest.raises(BagError, match="no such bag"):
+        BagReader(tmp_path / "missing.mcap", points_topic="/p")
+    with Writer(tmp_path / "empty", version=9, storage_plugin=StoragePlugin.MCAP):
+        pass
+    with pytest.raises(BagError, match="the bag has no topics"):
+        BagReader(tmp_path / "empty" / "empty.mcap", points_topic="/p")
+    # A topic without messages: nothing to digitize, and no output files.
+    with Writer(tmp_path / "silent", version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        from rosbags.typesys import Stores, get_typestore
+
+        w.add_connection("/points", "sensor_msgs/msg/PointCloud2",
+                         typestore=get_typestore(Stores.ROS2_HUMBLE))
+    out = tmp_path / "out"
+    with pytest.raises(BagError, match="/points has no messages"):
+        scan_bag(bag=tmp_path / "silent" / "silent.mcap", points_topic="/points", out=out)
+    assert not out.exists() or not any(out.iterdir())
+
+
+def test_the_cli_answers_bad_bag_input_in_one_line(recorded, tmp_path):
+    def run(*args):
+        return subprocess.run([sys.executable, "-m", "digitize.cli", "scan", *map(str, args)],
+                              capture_output=True, text=True, timeout=120)
+
+    bag = recorded.out / "run.mcap"
+    for args, expected in [
+        (["--bag", bag, "--out", tmp_path / "a"], "--points-topic is required with --bag"),
+        (["--bag", bag, "--points-topic", "/nope", "--out", tmp_path / "b"],
+         "--points-topic /nope: no such topic"),
+        (["--bag", bag, "--points-topic", "/robot_0/points", "--scene", "x.yaml", "--out",
+          tmp_path / "c"], "--scene does not go with --bag"),
+        (["--out", tmp_path / "d"], "--scene is required (or --bag"),
+    ]:
+        result = run(*args)
+        assert result.returncode == 2, (args, result.stderr)
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and expected in lines[0], result.stderr

@@ -1,0 +1,163 @@
+"""The web viewer: a recorded run replayed and loaded in headless Chromium (Debian's `chromium`
+and `chromium-driver`, driven by Selenium), and a live mission feeding it."""
+
+import shutil
+import socket
+import time
+
+import numpy as np
+import pytest
+
+from sim.config import SimConfig
+from sim.mission import MissionConfig, run_mission
+from sim.scene import Victim
+from tests.helpers import box_room
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+DRIVER = shutil.which("chromedriver")
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    """A short recorded mission: two robots, one victim, a small room."""
+    out = tmp_path_factory.mktemp("run")
+    scene = box_room(6, 4, robots=[(1.0, 1.0, 0.0), (1.0, 2.5, 0.0)],
+                     victims=[Victim(position=(4.5, 3.0), yaw=0.0)])
+    result = run_mission(scene=scene, mission=MissionConfig(robots=2, fidelity="fast", seed=1),
+                         sim=SimConfig(), out=out)
+    assert result.summary["ended_because"] == "all_victims_reached"
+    return out
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def server():
+    from viewer import start_server
+
+    srv, url = start_server(port=free_port())
+    yield srv, url
+    srv.stop()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    if CHROMIUM is None or DRIVER is None:
+        pytest.skip("no Chromium here: apt-get install chromium chromium-driver (.ci/run does)")
+    from selenium import webdriver
+    from selenium.webdriver.chrome.options import Options
+    from selenium.webdriver.chrome.service import Service
+
+    options = Options()
+    options.binary_location = CHROMIUM
+    for arg in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage",
+                "--window-size=1280,800", "--enable-unsafe-swiftshader"):
+        options.add_argument(arg)
+    driver = webdriver.Chrome(service=Service(DRIVER), options=options)
+    yield driver
+    driver.quit()
+
+
+def scene_nodes(driver, wanted, timeout=60.0) -> set[str]:
+    """The scene tree as the page has it (viser marks each row with data-scene-node)."""
+    from selenium.webdriver.common.by import By
+
+    deadline = time.monotonic() + timeout
+    nodes: set[str] = set()
+    while time.monotonic() < deadline:
+        nodes = {e.get_attribute("data-scene-node")
+                 for e in driver.find_elements(By.CSS_SELECTOR, "[data-scene-node]")}
+        if wanted <= nodes:
+            break
+        time.sleep(0.25)
+    return nodes
+
+
+def expand(driver, node: str) -> None:
+    from selenium.webdriver.common.by import By
+
+    row = driver.find_element(By.CSS_SELECTOR, f'[data-scene-node="{node}"]')
+    driver.execute_script("arguments[0].click();", row)   # the tree sits in a folded panel
+
+
+def test_a_recorded_run_loads_in_the_browser_with_a_node_per_robot(run, server, browser,
+                                                                   tmp_path):
+    import cv2
+
+    from viewer import Replay, load_run
+
+    srv, url = server
+    replay = Replay(srv, load_run(run))
+    browser.get(url)
+    top = {"/robot_0", "/robot_1", "/grid", "/victims"}
+    assert top <= scene_nodes(browser, top)
+    for k in (0, 1):
+        expand(browser, f"/robot_{k}")
+    per_robot = {f"/robot_{k}/{part}" for k in (0, 1) for part in ("cloud", "body",
+                                                                    "trajectory")}
+    assert per_robot <= scene_nodes(browser, per_robot)
+    expand(browser, "/victims")
+    assert "/victims/victim_0" in scene_nodes(browser, {"/victims/victim_0"})
+    time.sleep(1.0)                       # let the canvas draw what it has
+    shot = tmp_path / "page.png"
+    browser.save_screenshot(str(shot))
+    image = cv2.imread(str(shot))
+    # Not blank: the map and clouds put many colours on the page.
+    assert image.std() > 20 and len(np.unique(image.reshape(-1, 3), axis=0)) > 200
+    # The slider takes the scene back in time: fewer points at the start than at the end.
+    end = len(replay.scene._clouds[0].points)
+    replay.show(2.0)
+    assert len(replay.scene._clouds[0].points) < end
+
+
+def test_the_viewer_binds_to_this_machine_and_says_where_it_is(server):
+    from viewer import start_server
+
+    srv, url = server
+    assert url == f"http://127.0.0.1:{srv.get_port()}" and srv.get_host() == "127.0.0.1"
+    taken = srv.get_port()
+    other, other_url = start_server(port=taken)     # the port is taken: viser moves on
+    try:
+        assert other.get_port() != taken and other_url.endswith(f":{other.get_port()}")
+    finally:
+        other.stop()
+
+
+def test_a_bad_run_folder_gets_a_clear_error(tmp_path, run):
+    from viewer import RunError, load_run
+
+    with pytest.raises(RunError, match="no replay.jsonl"):
+        load_run(tmp_path)
+    (tmp_path / "replay.jsonl").write_text('{"robots": 2}\nnot json\n')
+    with pytest.raises(RunError, match="line 2 is not JSON"):
+        load_run(tmp_path)
+
+
+def test_a_live_mission_feeds_the_viewer_as_it_runs(server):
+    from viewer import LiveView
+
+    srv, _ = server
+    scene = box_room(6, 4, robots=[(1.0, 1.0, 0.0), (1.0, 2.5, 0.0)],
+                     victims=[Victim(position=(4.5, 3.0), yaw=0.0)])
+    live = LiveView(srv, 2)
+    seen = []
+
+    def watch(t, snapshot):
+        live(t, snapshot)
+        seen.append(t)
+
+    import tempfile
+    with tempfile.TemporaryDirectory() as out:
+        result = run_mission(scene=scene, mission=MissionConfig(robots=2, fidelity="fast",
+                                                                seed=1),
+                             sim=SimConfig(), out=out, watch=watch)
+    # Every step, and the end once more.
+    assert len(seen) == round(result.summary["sim_time_s"] / MissionConfig().fast_dt) + 1
+    assert live.updates >= 2 and live.map_updates >= 1
+    assert set(live.scene._clouds) == {0, 1} and len(live.scene._clouds[0].points) > 100
+    # The viewer shows the robots' own reports: the victim they found.
+    assert len(live.scene._victim_nodes) == 1
