@@ -34,6 +34,10 @@ bench: venv
 	$(BIN)/python benchmarks/bench_allocation.py
 	$(BIN)/python benchmarks/bench_merge.py
 	$(BIN)/python benchmarks/bench_odometry.py
+	$(BIN)/python benchmarks/bench_mission.py
+	$(BIN)/python benchmarks/bench_cases.py
+	$(BIN)/python benchmarks/bench_ros.py
+	$(BIN)/python benchmarks/bench_viewer.py
 
 clean:
 	rm -rf $(VENV) out

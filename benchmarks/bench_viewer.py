@@ -6,13 +6,16 @@
    page answers after it has taken the cloud (messages arrive in order). Against a render
    request alone, in the same session: the difference is what the cloud costs to reach the page.
 2. A 1M-point cloud still loads: the same, once, and the render is not blank.
-3. Live slowdown: a fast-fidelity mission (3 robots, default house) with the live viewer and the
-   page connected, against the same mission without it (target: at most 10 % slower).
+3. Live slowdown: a fast-fidelity mission (3 robots exploring the default house for 2 simulated
+   minutes) with the live viewer, with
+   the page open, and both, against the same mission without either (target: at most 10 %
+   slower).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import statistics
 import sys
@@ -27,6 +30,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 REPO = Path(__file__).resolve().parent.parent
 
 
+_DRIVER = shutil.which("chromedriver")
+
+
 def _browser(url: str):
     from selenium import webdriver
     from selenium.webdriver.chrome.options import Options
@@ -37,7 +43,7 @@ def _browser(url: str):
     for arg in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage",
                 "--window-size=1280,800", "--enable-unsafe-swiftshader"):
         options.add_argument(arg)
-    driver = webdriver.Chrome(service=Service(shutil.which("chromedriver")), options=options)
+    driver = webdriver.Chrome(service=Service(_DRIVER), options=options)
     driver.get(url)
     return driver
 
@@ -61,7 +67,17 @@ def _timed_render(client) -> tuple[float, np.ndarray]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--split-cores", action="store_true",
+                        help="the browser on core 1, this process on core 0: as if the page "
+                             "were on another machine (Linux, 2+ cores)")
     args = parser.parse_args()
+    if args.split_cores:
+        global _DRIVER
+        wrapper = Path(tempfile.mkdtemp()) / "chromedriver"
+        wrapper.write_text(f"#!/bin/sh\nexec taskset -c 1 {_DRIVER} \"$@\"\n")
+        wrapper.chmod(0o755)
+        _DRIVER = str(wrapper)
+        os.sched_setaffinity(0, {0})
     from viewer import LiveView, start_server
 
     rng = np.random.default_rng(0)
@@ -101,28 +117,40 @@ def slowdown(LiveView, start_server) -> None:
     from sim.scene import load_scene
 
     scene = load_scene(REPO / "data" / "scenes" / "house.yaml")
-    mission = MissionConfig(robots=3, fidelity="fast", seed=0)
+    # Long enough (2 simulated minutes of exploring) that the page's own start-up does not
+    # dominate; the page is given a few seconds to settle before the mission starts.
+    mission = MissionConfig(robots=3, fidelity="fast", seed=0, explore_all=True, max_minutes=2)
     walls = {}
-    for name in ("without viewer", "with live viewer") * 3:    # alternated, against drift
-        watch, driver, server = None, None, None
-        if name == "with live viewer":
-            server, url = start_server(port=8124)
-            driver = _browser(url)
-            _client(server)
-            watch = LiveView(server, mission.robots)
-        try:
-            with tempfile.TemporaryDirectory() as out:
-                start = time.perf_counter()
-                s = run_mission(scene=scene, mission=mission, sim=SimConfig(), out=out,
-                                watch=watch).summary
-                walls.setdefault(name, []).append(time.perf_counter() - start)
-        finally:
-            if driver is not None:
-                driver.quit()
-                server.stop()
-        if watch is not None:
-            print(f"  live: {watch.updates} updates ({watch.map_updates} with maps), "
-                  f"{watch.seconds:.2f} s spent")
+    # (live view, page open): the page is a headless Chromium on this machine's 2 cores,
+    # drawing with software WebGL, so it competes with the mission; a user's browser would
+    # draw on a GPU, or on another machine.
+    variants = {"without viewer": (False, False), "live view, no page": (True, False),
+                "page open, no live view": (False, True), "live view and page": (True, True)}
+    for _ in range(3):                       # alternated, against drift
+        for name, (live, page) in variants.items():
+            watch = driver = server = None
+            if live or page:
+                server, url = start_server(port=8124)
+            if page:
+                driver = _browser(url)
+                _client(server)
+                time.sleep(5.0)
+            if live:
+                watch = LiveView(server, mission.robots)
+            try:
+                with tempfile.TemporaryDirectory() as out:
+                    start = time.perf_counter()
+                    s = run_mission(scene=scene, mission=mission, sim=SimConfig(), out=out,
+                                    watch=watch).summary
+                    walls.setdefault(name, []).append(time.perf_counter() - start)
+            finally:
+                if driver is not None:
+                    driver.quit()
+                if server is not None:
+                    server.stop()
+            if watch is not None:
+                print(f"  {name}: {watch.updates} updates ({watch.map_updates} with maps), "
+                      f"{watch.seconds:.2f} s in the hook")
     base = statistics.median(walls["without viewer"])
     print(f"{'mission (fast, 3 robots)':<26} {'sim s':>6} {'median wall s':>14} "
           f"{'vs without':>11}")

@@ -289,23 +289,12 @@ def cases(
         from sim.cases_report import write_report
         from sim.errors import ConfigError
 
-        if fidelity not in ("fast", "full"):
-            raise ConfigError(f"--fidelity: {fidelity!r} is not one of fast, full")
-        if generated and scene is not None:
-            raise ConfigError("--scene and --generated exclude each other")
-        if workers is not None and workers < 1:
-            raise ConfigError("--workers must be at least 1")
+        the_scene = _sweep_scene(fidelity, scene, generated, workers)
         if max_minutes <= 0:
             raise ConfigError("--max-minutes must be above 0")
-        if scene is not None and not scene.is_file():
-            raise ConfigError(f"--scene {scene}: no such file")
         chosen = [s.strip() for s in strategies.split(",") if s.strip()]
         jobs = plan(experiments=experiments, trials=trials, strategies=chosen,
                     max_robots=max_robots)
-        the_scene = None if generated else str(scene or DEFAULT_SCENE)
-        if the_scene is not None and not Path(the_scene).is_file():
-            raise ConfigError(f"--scene {the_scene}: no such file (give --scene or "
-                              "--generated)")
         situation = Situation(scene=the_scene, fidelity=fidelity, max_minutes=max_minutes)
         with _count_progress("missions") as progress:
             rows = run_sweep(jobs, situation, out, workers=workers, use_ray=ray is not None,
@@ -344,13 +333,7 @@ def tune_weights(
         from sim.errors import ConfigError
         from sim.tuning import tune_weights as tune
 
-        if fidelity not in ("fast", "full"):
-            raise ConfigError(f"--fidelity: {fidelity!r} is not one of fast, full")
-        if generated and scene is not None:
-            raise ConfigError("--scene and --generated exclude each other")
-        the_scene = None if generated else str(scene or DEFAULT_SCENE)
-        if the_scene is not None and not Path(the_scene).is_file():
-            raise ConfigError(f"--scene {the_scene}: no such file")
+        the_scene = _sweep_scene(fidelity, scene, generated, workers)
         if train < 1 or test < 1:
             raise ConfigError("--train and --test must be at least 1")
         out = ensure_output_dir(out)
@@ -366,9 +349,9 @@ def tune_weights(
                           progress=progress)
         doc = {"weights": dict(zip(("k1", "k2", "k3", "k4"), result.weights, strict=True)),
                "train": {"seeds": train_seeds, "tuned_minutes": round(result.train_minutes, 4),
-                         "default_minutes": round(result.default_train_minutes, 4)},
+                         "equal_weights_minutes": round(result.default_train_minutes, 4)},
                "held_out": {"seeds": test_seeds, "tuned_minutes": round(result.test_minutes, 4),
-                            "default_minutes": round(result.default_test_minutes, 4)},
+                            "equal_weights_minutes": round(result.default_test_minutes, 4)},
                "swarm": {"particles": particles, "iterations": iterations, "seed": seed,
                          "best_after_each_iteration": [round(h, 4) for h in result.history]},
                "missions": result.missions, "fidelity": fidelity, "uneven": uneven,
@@ -377,10 +360,29 @@ def tune_weights(
         write_text(out / "weights.yaml", yaml.safe_dump(doc, sort_keys=False))
     k = ", ".join(f"{v:.3f}" for v in result.weights)
     print(f"tuned k1..k4 = {k} after {result.missions} missions")
-    print(f"mean max duration, training seeds: {result.train_minutes:.3f} min (defaults "
+    print(f"mean max duration, training seeds: {result.train_minutes:.3f} min (equal weights "
           f"{result.default_train_minutes:.3f}); held out: {result.test_minutes:.3f} min "
-          f"(defaults {result.default_test_minutes:.3f})")
+          f"(equal weights {result.default_test_minutes:.3f})")
     print(f"weights: {out / 'weights.yaml'}")
+
+
+def _sweep_scene(fidelity: str, scene: Path | None, generated: bool, workers: int | None
+                 ) -> str | None:
+    """The checked options of a sweep; the scene file, or None for generated houses."""
+    from sim.errors import ConfigError
+
+    if fidelity not in ("fast", "full"):
+        raise ConfigError(f"--fidelity: {fidelity!r} is not one of fast, full")
+    if generated and scene is not None:
+        raise ConfigError("--scene and --generated exclude each other")
+    if workers is not None and workers < 1:
+        raise ConfigError("--workers must be at least 1")
+    if generated:
+        return None
+    path = scene or DEFAULT_SCENE
+    if not path.is_file():
+        raise ConfigError(f"--scene {path}: no such file")
+    return str(path)
 
 
 @contextlib.contextmanager

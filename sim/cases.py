@@ -35,8 +35,9 @@ SEEDS_PER_EXPERIMENT = 1000
 
 @dataclass(frozen=True)
 class Job:
-    """One mission of a sweep."""
+    """One mission of a sweep; `case` is its paper case (I-V), "" for the extended sweep."""
 
+    case: str
     robots: int
     collab: bool
     strategy: str
@@ -57,7 +58,7 @@ class Situation:
     scene: str | None = None          # path; None: generated houses
     fidelity: str = "fast"
     max_minutes: float = 30.0
-    weights: tuple[float, float, float, float] = (0.25, 0.25, 0.25, 0.25)
+    weights: tuple[float, float, float, float] | None = None   # None: the mission's defaults
     uneven: bool = False              # robots of unequal means (`uneven_team`)
 
     @property
@@ -65,10 +66,10 @@ class Situation:
         return self.scene if self.scene is not None else "generated"
 
 
-def case_of(job: Job, main_strategy: str) -> str:
-    """The paper's case of a job (I-V), or "" for the extended sweep's other teams."""
-    for name, (robots, collab) in CASES.items():
-        if (job.robots, job.collab, job.strategy) == (robots, collab, main_strategy):
+def case_of(robots: int, collab: bool, strategy: str, main_strategy: str) -> str:
+    """The paper's case of a team (I-V), or "" for the extended sweep's other teams."""
+    for name, (n, c) in CASES.items():
+        if (robots, collab, strategy) == (n, c, main_strategy):
             return name
     return ""
 
@@ -97,7 +98,8 @@ def plan(*, experiments: int, trials: int, strategies: Iterable[str] = ("greedy"
     for e in range(1, experiments + 1):
         for t in range(1, trials + 1):
             for robots, collab, strategy in teams:
-                job = Job(robots, collab, strategy, e, t, e * SEEDS_PER_EXPERIMENT + t)
+                job = Job(case_of(robots, collab, strategy, strategies[0]), robots, collab,
+                          strategy, e, t, e * SEEDS_PER_EXPERIMENT + t)
                 if job.key not in seen:
                     seen.add(job.key)
                     jobs.append(job)
@@ -119,7 +121,8 @@ def run_job(job: Job, situation: Situation) -> dict:
     batteries, failures = uneven_team(job.robots, job.seed) if situation.uneven else (None, [])
     mission = MissionConfig(robots=job.robots, collab=job.collab, strategy=job.strategy,
                             fidelity=situation.fidelity, seed=job.seed,
-                            max_minutes=situation.max_minutes, weights=situation.weights,
+                            max_minutes=situation.max_minutes,
+                            weights=situation.weights or MissionConfig().weights,
                             start_battery=batteries, failures=failures)
     with tempfile.TemporaryDirectory(prefix="mustaksheef-case-") as out:
         s = run_mission(scene=scene, mission=mission, sim=SimConfig(), out=out).summary
@@ -273,7 +276,7 @@ def read_trials(path: str | os.PathLike) -> list[dict]:
 
 _INTS = {"robots", "experiment", "trial", "seed"}
 _BOOLS = {"collab", "all_reached"}
-_TEXT = {"strategy", "ended_because", "fidelity", "scene"}
+_TEXT = {"case", "strategy", "ended_because", "fidelity", "scene"}
 
 
 def _typed(row: dict) -> dict:

@@ -35,19 +35,12 @@ def write_report(rows: list[dict], out: str | os.PathLike, *, main_strategy: str
 def _by_case(rows, main_strategy) -> dict[str, list[dict]]:
     cases: dict[str, list[dict]] = {c: [] for c in CASES}
     for r in rows:
-        c = case_of(_job(r), main_strategy)
+        c = case_of(r["robots"], r["collab"], r["strategy"], main_strategy)
         if c:
             cases[c].append(r)
     for c in cases:
         cases[c].sort(key=lambda r: (r["experiment"], r["trial"]))
     return cases
-
-
-def _job(row):
-    from sim.cases import Job
-
-    return Job(row["robots"], row["collab"], row["strategy"], row["experiment"], row["trial"],
-               row["seed"])
 
 
 def _mean(values) -> float:

@@ -50,6 +50,7 @@ from sim.world import MAX_ROBOTS, World, connect, ray_mask
 
 log = logging.getLogger(__name__)
 
+TUNED_WEIGHTS = (0.369, 0.573, 0.048, 0.010)   # 0.011 in weights.yaml; they sum to 1
 EndReason = Literal["all_victims_reached", "no_reachable_frontier", "time_limit",
                     "no_robots_left"]
 
@@ -88,7 +89,9 @@ class MissionConfig(BaseModel):
     max_minutes: float = Field(30.0, gt=0)
     explore_all: bool = Field(False, description="keep exploring after every victim is reached")
     reach_m: float = Field(1.0, gt=0, description="a victim is reached this close, in sight")
-    weights: tuple[float, float, float, float] = (0.25, 0.25, 0.25, 0.25)
+    # k1..k4 of the cost function, tuned by `mustaksheef tune-weights` (see the README; with
+    # equal robots any weights give the same missions).
+    weights: tuple[float, float, float, float] = TUNED_WEIGHTS
     failures: list[Failure] = []
     start_battery: list[float] | None = Field(
         None, description="each robot's charge at the start, as a share of a full battery")

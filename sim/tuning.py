@@ -3,7 +3,7 @@ picks them "by bio-inspired methods".
 
 Particles live on the simplex (k >= 0, sum 1): after each move a particle is projected back onto
 it. A particle's cost is the mean max duration of 3 collaborating robots over the training
-seeds; the best weights found are then scored, with the defaults, on held-out seeds.
+seeds; the best weights found are then scored, with equal weights, on held-out seeds.
 
 The swarm is a few lines of numpy: the one PSO package on PyPI (pyswarms) has not been released
 since 2021, and this one needs the simplex projection anyway.
@@ -23,14 +23,14 @@ from sim.errors import ConfigError
 
 log = logging.getLogger(__name__)
 
-DEFAULT_WEIGHTS = (0.25, 0.25, 0.25, 0.25)
+EQUAL_WEIGHTS = (0.25, 0.25, 0.25, 0.25)
 
 
 @dataclass
 class TuningResult:
     weights: tuple[float, float, float, float]
     train_minutes: float                 # mean max duration on the training seeds
-    default_train_minutes: float
+    default_train_minutes: float         # the baseline's
     test_minutes: float                  # the same on held-out seeds
     default_test_minutes: float
     history: list[float] = field(default_factory=list)   # best cost after each iteration
@@ -52,8 +52,10 @@ def project_to_simplex(v: np.ndarray) -> np.ndarray:
 def tune_weights(*, situation: Situation, train_seeds: list[int], test_seeds: list[int],
                  particles: int = 8, iterations: int = 5, robots: int = 3,
                  strategy: str = "greedy", workers: int | None = None, seed: int = 0,
+                 baseline: tuple[float, float, float, float] = EQUAL_WEIGHTS,
                  progress: Callable[[int, int], None] | None = None) -> TuningResult:
-    """PSO over k1..k4 (inertia 0.7, pulls 1.5 to the particle's best and the swarm's)."""
+    """PSO over k1..k4 (inertia 0.7, pulls 1.5 to the particle's best and the swarm's),
+    starting from `baseline` (equal weights), which it is scored against."""
     if particles < 2 or iterations < 1 or not train_seeds or not test_seeds:
         raise ConfigError("tune-weights needs >= 2 particles, >= 1 iteration and seeds to "
                           "train and test on")
@@ -66,7 +68,7 @@ def tune_weights(*, situation: Situation, train_seeds: list[int], test_seeds: li
     with ProcessPoolExecutor(max_workers=workers) as pool:
         def cost(weights: np.ndarray, seeds: list[int]) -> np.ndarray:
             """Mean max duration (min) of each row of `weights` over `seeds`, in parallel."""
-            jobs = [(Job(robots, True, strategy, 0, k, s),
+            jobs = [(Job("", robots, True, strategy, 0, k, s),
                      replace(situation, weights=tuple(float(x) for x in w)))
                     for w in weights for k, s in enumerate(seeds)]
             rows = list(pool.map(run_job, *zip(*jobs, strict=True)))
@@ -76,8 +78,8 @@ def tune_weights(*, situation: Situation, train_seeds: list[int], test_seeds: li
             minutes = np.array([r["max_duration_min"] for r in rows])
             return minutes.reshape(len(weights), len(seeds)).mean(axis=1)
 
-        # 1. The swarm starts at the defaults and at random points of the simplex.
-        x = np.vstack([DEFAULT_WEIGHTS, rng.dirichlet(np.ones(4), particles - 1)])
+        # 1. The swarm starts at the baseline and at random points of the simplex.
+        x = np.vstack([baseline, rng.dirichlet(np.ones(4), particles - 1)])
         v = np.zeros_like(x)
         f = cost(x, train_seeds)
         default_train = float(f[0])
@@ -96,9 +98,9 @@ def tune_weights(*, situation: Situation, train_seeds: list[int], test_seeds: li
             history.append(float(best_f[g]))
             log.info("PSO iteration %d: best %.3f min at %s", it + 1, best_f[g],
                      np.round(best_x[g], 3))
-        # 3. Score the winner and the defaults on seeds the swarm never saw.
+        # 3. Score the winner and the baseline on seeds the swarm never saw.
         tuned = best_x[g]
-        test = cost(np.vstack([tuned, DEFAULT_WEIGHTS]), test_seeds)
+        test = cost(np.vstack([tuned, baseline]), test_seeds)
     k = [round(float(w), 6) for w in tuned / tuned.sum()]
     weights = (*k[:3], round(1.0 - sum(k[:3]), 6))
     return TuningResult(weights=weights, train_minutes=float(best_f[g]),

@@ -161,3 +161,23 @@ def test_a_live_mission_feeds_the_viewer_as_it_runs(server):
     assert set(live.scene._clouds) == {0, 1} and len(live.scene._clouds[0].points) > 100
     # The viewer shows the robots' own reports: the victim they found.
     assert len(live.scene._victim_nodes) == 1
+
+
+def test_the_view_command_prints_where_the_viewer_is_and_refuses_a_bad_folder(run, tmp_path):
+    import subprocess
+    import sys
+
+    port = free_port()
+    proc = subprocess.Popen([sys.executable, "-m", "digitize.cli", "view", str(run), "--port",
+                             str(port)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        line = proc.stdout.readline().strip()
+        assert line == f"Viewer at http://127.0.0.1:{port}"
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
+    bad = subprocess.run([sys.executable, "-m", "digitize.cli", "view", str(tmp_path)],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 2 and bad.stderr.strip().endswith(
+        "no replay.jsonl (is it a mission's output folder?)")

@@ -16,8 +16,12 @@ __all__ = ["Cloud", "LiveView", "MissionScene", "Recording", "Replay", "RunError
 def start_server(*, host: str = "127.0.0.1", port: int = 8080):
     """A viser server on `host` (this machine only by default; viser's own default is every
     interface) and `port`, or the next free one. Returns (server, its URL)."""
+    import contextlib
+    import io
+
     import viser
 
-    server = viser.ViserServer(host=host, port=port, verbose=False)
+    with contextlib.redirect_stdout(io.StringIO()):   # its banner: we print our own line
+        server = viser.ViserServer(host=host, port=port, verbose=False)
     # Metric maps: the viewer sends float32 points (see viewer.scene).
     return server, f"http://{host}:{server.get_port()}"

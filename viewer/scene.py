@@ -21,6 +21,7 @@ from sim.picture import COLOURS, partition_image
 
 ColourBy = Literal["robot", "height", "intensity"]
 _BODY = (0.24, 0.18, 0.2)   # the robot's box, m
+_UNSET = object()
 
 
 def robot_rgb(k: int) -> tuple[int, int, int]:
@@ -71,6 +72,7 @@ class MissionScene:
         self._cloud_nodes: dict[int, object] = {}
         self._victim_nodes: list = []
         self._nodes: dict[str, object] = {}     # nodes that come and go, by name
+        self._shown: dict[str, object] = {}     # what each node last showed
         self._merged = None
         self.colour_by: ColourBy = "robot"
         self.point_size = 0.02
@@ -107,24 +109,38 @@ class MissionScene:
             f"**victims reached** {s.victims_reached}/{s.victims}  \n"
             f"**messages lost** {s.messages_lost} of {s.messages_sent}")
 
-    def update_robots(self, robots: list[RobotState]) -> None:
+    def update_robots(self, robots: list[RobotState], *, trajectories: bool = True) -> None:
+        """Bodies, goals and planned paths; the driven trajectories too with `trajectories`.
+        Only what changed is sent: every message costs viser's thread and the page."""
         scene = self.server.scene
         with self._lock:
             for r in robots:
                 x, y, yaw = r.pose
-                body = self._bodies[r.id]
-                body.position = (x, y, 0.0)
-                body.wxyz = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
                 rgb = robot_rgb(r.id) if r.alive else (90, 90, 90)
-                self._polyline(f"/robot_{r.id}/trajectory", r.trajectory, rgb, z=0.02,
-                               thickness=0.03)
+                body = self._bodies[r.id]
+                if self._changed(f"/robot_{r.id}/body", (round(x, 3), round(y, 3),
+                                                         round(yaw, 3))):
+                    body.position = (x, y, 0.0)
+                    body.wxyz = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+                if trajectories:
+                    self._polyline(f"/robot_{r.id}/trajectory", r.trajectory, rgb, z=0.02,
+                                   thickness=0.03)
                 self._polyline(f"/robot_{r.id}/path", r.path, rgb, z=0.05, thickness=0.015)
                 name = f"/robot_{r.id}/goal"
+                if not self._changed(name, (r.goal, rgb)):
+                    continue
                 if r.goal is not None:
                     self._nodes[name] = scene.add_icosphere(
                         name, radius=0.08, color=rgb, position=(r.goal[0], r.goal[1], 0.08))
                 else:
                     self._drop(name)
+
+    def _changed(self, name: str, value) -> bool:
+        """Whether `value` differs from what was last shown under `name` (and remember it)."""
+        if self._shown.get(name, _UNSET) == value:
+            return False
+        self._shown[name] = value
+        return True
 
     def update_grid(self, grid: OccupancyGrid, positions: dict[int, tuple[float, float]]
                     ) -> None:
@@ -216,6 +232,8 @@ class MissionScene:
 
     def _polyline(self, name: str, xy: np.ndarray, rgb, *, z: float, thickness: float) -> None:
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        if not self._changed(name, (xy.round(2).tobytes(), rgb)):
+            return
         if len(xy) < 2:
             self._drop(name)
             return

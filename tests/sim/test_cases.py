@@ -44,11 +44,12 @@ def test_every_case_runs_on_the_same_situation_and_experiments_do_not_share_seed
     assert all(len(seeds) == 1 for seeds in by_trial.values())
     seeds = [next(iter(s)) for s in by_trial.values()]
     assert len(set(seeds)) == len(seeds)
-    assert sorted(case_of(j, "greedy") for j in jobs[:5]) == sorted(CASES)
+    assert sorted(j.case for j in jobs[:5]) == sorted(CASES)
+    assert all(j.case == case_of(j.robots, j.collab, j.strategy, "greedy") for j in jobs)
     # The extended sweep adds teams, never a mission twice.
     more = plan(experiments=1, trials=2, strategies=["greedy", "utility"], max_robots=4)
     assert len({j.key for j in more}) == len(more) == 2 * (5 + 1 + 4)
-    assert {case_of(j, "greedy") for j in more if j.strategy == "utility"} == {""}
+    assert {j.case for j in more if j.strategy == "utility"} == {""}
     with pytest.raises(ConfigError, match="--strategies: 'best' is not one of"):
         plan(experiments=1, trials=1, strategies=["best"])
 
@@ -147,7 +148,7 @@ def test_projection_onto_the_simplex_is_the_nearest_point_on_it(v):
     assert np.linalg.norm(p - v) <= np.linalg.norm(others - v, axis=1).min() + 1e-9
 
 
-def test_the_swarm_never_does_worse_on_its_training_seeds_than_the_defaults(room):
+def test_the_swarm_never_does_worse_on_its_training_seeds_than_where_it_starts(room):
     result = tune_weights(situation=Situation(scene=room, uneven=True), train_seeds=[5],
                           test_seeds=[6], particles=3, iterations=1, workers=2, seed=1)
     assert sum(result.weights) == pytest.approx(1.0) and min(result.weights) >= 0
