@@ -125,19 +125,21 @@ class LogOddsGrid:
             return
         hits = np.ones(len(ends), bool) if hits is None else np.asarray(hits, bool)
         self._fit(np.concatenate([origins, ends]))
-        # 1. Sample every ray at steps of 3/4 cell, all rays at once.
+        # 1. Sample every ray at steps of 3/4 cell, all rays at once (one axis at a time:
+        # indexing 1D arrays is what costs, and it is cheaper so).
         step = self.resolution * 0.75
         span = (ends - origins).astype(np.float32)
         n = np.maximum(np.ceil(np.hypot(span[:, 0], span[:, 1]) / step).astype(np.int64), 1)
         ray = np.repeat(np.arange(len(n)), n)
         k = np.arange(n.sum(), dtype=np.float32) - np.repeat(np.cumsum(n) - n, n)
-        frac = (k / n[ray])[:, None]
-        samples = origins[ray].astype(np.float32) + frac * span[ray]
+        frac = k / n[ray]
+        cells = [((origins[:, a].astype(np.float32)[ray] + frac * span[:, a].copy()[ray]) -
+                  self.origin[a]) / self.resolution for a in (0, 1)]
         # 2. The cells the rays pass through are free, the end cells of hits are occupied;
         # a mask over the cells updates each cell once, whatever number of rays touched it.
         flat = self.log_odds.reshape(-1)
         free = np.zeros(flat.size, dtype=bool)
-        free[self._flat(samples)] = True
+        free[cells[1].astype(np.int64) * self.log_odds.shape[1] + cells[0].astype(np.int64)] = True
         occupied = np.zeros(flat.size, dtype=bool)
         occupied[self._flat(ends[hits])] = True
         free &= ~occupied
