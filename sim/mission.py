@@ -90,7 +90,7 @@ class MissionConfig(BaseModel):
     explore_all: bool = Field(False, description="keep exploring after every victim is reached")
     reach_m: float = Field(1.0, gt=0, description="a victim is reached this close, in sight")
     # k1..k4 of the cost function, tuned by `mustaksheef tune-weights` (see the README; with
-    # equal robots any weights give the same missions).
+    # equal robots they seldom change a mission).
     weights: tuple[float, float, float, float] = TUNED_WEIGHTS
     failures: list[Failure] = []
     start_battery: list[float] | None = Field(
