@@ -60,28 +60,18 @@ def scan_bag(*, bag: str | os.PathLike, points_topic: str, out: str | os.PathLik
         # sensor's reach, which the first cloud tells.
         registration = LidarOdometry(odometry) if odom_topic else None
         assembler = FrameAssembler(with_2d=scan_topic is not None)
-        state = {"mapper": None, "fixed": "odom", "frames": 0}
-
-        def integrate(frame) -> None:
-            nonlocal registration
-            if state["mapper"] is None:
-                state["mapper"], state["fixed"] = _mapper(reader, wheel, odom_frame,
-                                                          frame.stamp, voxel)
+        mapper, fixed, frames = None, "odom", 0
+        for frame in _frames(reader.sweeps(base_frame=base_frame or None), assembler):
+            if mapper is None:
+                mapper, fixed = _mapper(reader, wheel, odom_frame, frame.stamp, voxel)
             if registration is None:
                 registration = StockKissICP(max_range=_reach(frame, odometry.max_range),
                                             min_range=odometry.min_range)
             step = registration.register(frame, wheel)
-            state["mapper"].integrate(frame, step.pose, step.points)
-            state["frames"] += 1
+            mapper.integrate(frame, step.pose, step.points)
+            frames += 1
             if progress is not None:
-                progress(state["frames"])
-
-        for sweep in reader.sweeps(base_frame=base_frame or None):
-            for frame in assembler.add(sweep):
-                integrate(frame)
-        for frame in assembler.flush():
-            integrate(frame)
-    mapper, fixed, frames = state["mapper"], state["fixed"], state["frames"]
+                progress(frames)
     if mapper is None:
         raise BagError(f"{bag}: {points_topic} has no messages")
     points, fields = mapper.cloud.cloud()
@@ -101,6 +91,13 @@ def scan_bag(*, bag: str | os.PathLike, points_topic: str, out: str | os.PathLik
                          path_length_m=estimate.path_length(), frame_id=fixed,
                          files=[out / n for n in ("scan.pcd", "trajectory_est.tum", "map.pgm",
                                                   "map.yaml", "config.yaml")])
+
+
+def _frames(sweeps, assembler: FrameAssembler):
+    """The assembled frames of `sweeps`, in time order, the last ones at the end."""
+    for sweep in sweeps:
+        yield from assembler.add(sweep)
+    yield from assembler.flush()
 
 
 def _mapper(reader: BagReader, wheel, odom_frame: str, first_stamp: float, voxel: float

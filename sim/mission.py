@@ -610,17 +610,19 @@ class MissionSnapshot:
                 "victims": len(e.victims), "messages_lost": self._bus.lost,
                 "messages_sent": self._bus.sent}
 
-    def robots(self, t: float) -> list[dict]:
+    def robots(self, t: float, *, trajectories: bool = True) -> list[dict]:
+        """Each robot's pose, goal, path and battery; with `trajectories`, also the path it
+        drove (the costly part, growing with the mission)."""
         out = []
         for r in self._robots:
             plan = r.agent.plan
-            track = r.agent.mapper.trajectory()
+            track = r.agent.mapper.trajectory() if trajectories else None
             out.append({"id": r.index, "pose": tuple(r.agent.pose(t)), "alive": r.alive,
                         "battery": r.agent.battery,
                         "goal": None if plan is None else tuple(plan.goal),
                         "path": np.empty((0, 2)) if plan is None else plan.path,
-                        "trajectory": track.poses[:, :2, 3] if len(track) else
-                        np.empty((0, 2))})
+                        "trajectory": track.poses[:, :2, 3] if track is not None and len(track)
+                        else np.empty((0, 2))})
         return out
 
     def grid(self) -> OccupancyGrid | None:

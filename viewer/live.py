@@ -29,8 +29,8 @@ class LiveView:
         if now < self._next and not final:
             return
         # 1. The light part: bodies, goals, paths, status.
-        robots = snapshot.robots(t)
         maps_due = now >= self._next_map or final
+        robots = snapshot.robots(t, trajectories=maps_due)
         self.scene.update_robots([RobotState(**r) for r in robots], trajectories=maps_due)
         self.scene.update_status(Status(**snapshot.status(t)))
         light = time.perf_counter()
