@@ -123,9 +123,12 @@ def quality(seeds: int, workers: int) -> None:
             print(f"speedup of {lead} over {other}: median of per-situation ratios "
                   f"{median(per):.2f}x (ratio of medians {ratio_of_medians:.2f}x, "
                   f"n={len(per)}){t90_text}")
-        stops = [r["ended_because"] for r in mine if r["explore_all"] and r["case"] == "3 collab"]
-        print("3 collab to exhaustion ended: " +
-              ", ".join(f"{s} x{stops.count(s)}" for s in sorted(set(stops))))
+        for c in EXPLORED:
+            runs = [r for r in mine if r["explore_all"] and r["case"] == c]
+            stops = [r["ended_because"] for r in runs]
+            print(f"{c} to exhaustion ended: " +
+                  ", ".join(f"{s} x{stops.count(s)}" for s in sorted(set(stops))) +
+                  f"; median {median(r['sim_time_s'] for r in runs):.0f} s simulated")
         print()
 
 

@@ -42,10 +42,15 @@ class NavConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
     replan_s: float = Field(2.0, gt=0, description="re-check the goal this often")
     inflate: float = Field(0.22, ge=0, description="paths keep this far from obstacles, m")
+    inflate_tight: float = Field(0.14, ge=0, description="when nothing is reachable so, paths "
+                                 "may pass this close (a stopped robot in a doorway)")
     lookahead: float = Field(0.35, gt=0)
     speed: float = Field(0.3, gt=0, description="cruise speed, m/s")
     goal_tolerance: float = Field(0.3, gt=0)
     frontier_min_cells: int = Field(8, ge=1)
+    frontier_min_gain: float = Field(0.1, ge=0, description="a frontier must reveal at least "
+                                     "this much unknown area, m^2 (its value V): slivers of "
+                                     "unknown along a wall's face reveal nothing")
     speck_cells: int = Field(12, ge=0, description="unknown specks up to this size in open "
                              "space count as free")
     sensor_range: float = Field(4.0, gt=0, description="for a frontier's information gain")
@@ -53,11 +58,16 @@ class NavConfig(BaseModel):
     blacklist_radius: float = Field(0.5, gt=0)
     held_radius: float = Field(2.5, ge=0, description="frontiers this close to a teammate's "
                                "goal are its (in P): it will see them on its way")
-    safety_gap: float = Field(0.08, gt=0, description="stop when something is this close ahead")
+    safety_gap: float = Field(0.025, gt=0, description="no move may bring the body closer than "
+                              "this to anything the 2D LiDAR sees, m")
+    guard_s: float = Field(0.3, gt=0, description="a move is checked this far ahead, s: it "
+                           "covers teammates moving towards the robot since the last scan")
     victim_approach: float = Field(0.6, gt=0, description="stop this far from a victim, m")
     victim_merge: float = Field(1.2, gt=0, description="sightings closer than this are one victim")
     teammate_radius: float = Field(0.12, gt=0, description="a teammate's body, planned around "
                                    "(plus `inflate`) in collaboration")
+    yield_s: float = Field(1.0, gt=0, description="robot k held back by its guard this long, "
+                           "times k + 1, backs off to give way")
     state_period_s: float = Field(0.5, gt=0)
     map_period_s: float = Field(2.0, gt=0)
     stale_s: float = Field(5.0, gt=0, description="a teammate unheard this long is gone")
@@ -137,6 +147,7 @@ class Agent:
         self._pose_stamp = 0.0
         self._pose_cache: tuple = (None, None)
         self._scan_base = np.empty((0, 2))   # the last 2D scan, base frame, for the safety stop
+        self._scan_stamp = 0.0
         self.victims: list[VictimTrack] = []
         self.teammates: dict[int, Teammate] = {}
         self.battery = 1.0
@@ -150,6 +161,7 @@ class Agent:
         self._next_replan = 0.0
         self._progress = (0.0, math.inf)   # (time, path left) at the last progress to the goal
         self._backing_until = -1.0
+        self._blocked_since: float | None = None   # the driving guard has held it back since
         self._last_state = -math.inf
         self._last_map = -math.inf
         self._victims_dirty = False
@@ -166,6 +178,7 @@ class Agent:
             T = sweep.T_robot_sensor
             xy = sweep.points[:, :2] @ T[:2, :2].T + T[:2, 3]
             self._scan_base = xy.astype(np.float64)
+            self._scan_stamp = sweep.stamp + sweep.period / 2
         if self.fidelity == "full":
             for frame in self.assembler.add(sweep):
                 step = self.odometry.register(frame, self.motion)
@@ -185,10 +198,14 @@ class Agent:
     def _without_teammates(self, frame, T_odom_base, points):
         """Drop returns from teammates' bodies, where they said they are: they are not walls."""
         T = self.T_world_odom @ T_odom_base
-        world = points[:, :2] @ T[:2, :2].T + T[:2, 3]
+        x = points[:, 0] * T[0, 0] + points[:, 1] * T[0, 1] + T[0, 3]
+        y = points[:, 0] * T[1, 0] + points[:, 1] * T[1, 1] + T[1, 3]
         keep = np.ones(len(points), bool)
+        r2 = (self.sim.robot.radius + 0.05) ** 2
         for mate in self.teammates.values():
-            keep &= np.hypot(*(world - mate.position).T) > self.sim.robot.radius + 0.05
+            keep &= (x - mate.position[0]) ** 2 + (y - mate.position[1]) ** 2 > r2
+        if keep.all():
+            return points
         frame.points, frame.times = frame.points[keep], frame.times[keep]
         frame.intensity, frame.sensor = frame.intensity[keep], frame.sensor[keep]
         frame.origin = frame.origin[keep]
@@ -331,11 +348,14 @@ class Agent:
         if self.plan is not None and self._still_valid(grid, cells):
             return
         self._victim_news = False
-        graph = GridGraph(cells, resolution=grid.resolution, origin=grid.origin,
-                          inflate=self.nav.inflate)
-        tree = graph.tree(tuple(xy))
         self.status.replans += 1
-        plan = self._victim_plan(xy, tree, now) or self._frontier_plan(grid, xy, tree, now)
+        for inflate in (self.nav.inflate, self.nav.inflate_tight):
+            graph = GridGraph(cells, resolution=grid.resolution, origin=grid.origin,
+                              inflate=inflate)
+            tree = graph.tree(tuple(xy))
+            plan = self._victim_plan(xy, tree, now) or self._frontier_plan(grid, xy, tree, now)
+            if plan is not None:
+                break
         if plan is None:
             self.status.idle = True
             self.plan = None
@@ -472,6 +492,8 @@ class Agent:
         held = [m.goal for m in self.teammates.values() if m.goal is not None]
         reachable = []
         for f in frontiers:
+            if f.value < self.nav.frontier_min_gain:
+                continue
             if any(math.dist(f.goal, b) < self.nav.blacklist_radius
                    for b in (*self.blacklist, *self.visited)):
                 continue
@@ -522,11 +544,12 @@ class Agent:
     # --- Driving ------------------------------------------------------------------------------
 
     def command(self, now: float, pose: tuple[float, float, float]) -> tuple[float, float]:
-        """(v, w): follow the plan's path (pure pursuit), stop short of what the 2D LiDAR sees
-        ahead, back off for a moment after giving a goal up."""
+        """(v, w): follow the plan's path (pure pursuit); never a move that brings the body
+        closer to what the 2D LiDAR sees (`_safe`); back off for a moment after giving a goal
+        up."""
         cfg = self.sim.robot
         if now < self._backing_until:
-            return (-0.1 if self._clear(behind=True) else 0.0), 0.0
+            return (-0.1, 0.0) if self._safe(now, -0.1, 0.0) else (0.0, 0.0)
         plan = self.plan
         if plan is None or len(plan.path) == 0 or self.status.retired:
             return 0.0, 0.0
@@ -534,33 +557,58 @@ class Agent:
         target = _lookahead(plan.path, np.array([x, y]), self.nav.lookahead)
         heading = math.atan2(target[1] - y, target[0] - x)
         err = math.remainder(heading - yaw, 2 * math.pi)
-        w = float(np.clip(2.5 * err, -cfg.max_turn_rate, cfg.max_turn_rate))
-        if abs(err) > 0.6:
-            # Turn towards the path first, if the body has room to sweep round.
-            return 0.0, (w if self._room_to_turn() else 0.0)
-        v = min(self.nav.speed, cfg.max_speed) * math.cos(err)
-        v *= min(1.0, 0.3 + math.dist((x, y), plan.path[-1]) / 0.5)
-        if not self._clear(behind=False):
-            # Something close ahead: line up with the path where it can, but do not push on.
-            return 0.0, (w if self._room_to_turn() else 0.0)
-        return v, w
+        w = max(-cfg.max_turn_rate, min(2.5 * err, cfg.max_turn_rate))
+        v = 0.0
+        if abs(err) <= 0.6:   # else turn towards the path first
+            v = min(self.nav.speed, cfg.max_speed) * math.cos(err)
+            v *= min(1.0, 0.3 + math.dist((x, y), plan.path[-1]) / 0.5)
+        if self._safe(now, v, w):
+            self._blocked_since = None
+            return v, w
+        # Blocked: slow down, or line up with the path where the body has room to turn, but do
+        # not push on. Blocked for long (two robots each in the other's way), back off: robot k
+        # after (k + 1) `yield_s`, so that one of them gives way first.
+        if self._blocked_since is None:
+            self._blocked_since = now
+        elif now - self._blocked_since > self.nav.yield_s * (self.id + 1) and \
+                self._safe(now, -0.1, 0.0):
+            self._blocked_since = None
+            self._backing_until = now + 1.0
+            return -0.1, 0.0
+        for v_try, w_try in ((v / 2, w), (0.0, w)):
+            if self._safe(now, v_try, w_try):
+                return v_try, w_try
+        return 0.0, 0.0
 
-    def _clear(self, *, behind: bool) -> bool:
-        """No 2D return in the strip the robot is about to drive into."""
-        cfg = self.sim.robot
+    def _safe(self, now: float, v: float, w: float) -> bool:
+        """Does the body, driven at (v, w) for the next `guard_s`, keep `safety_gap` from every
+        point of the last 2D scan (moved into the body's present frame by dead reckoning)?
+        A point already closer may only get farther: the robot can always back away."""
         p = self._scan_base
+        if len(p) == 0 or (v == 0 and w == 0):
+            return True
+        cfg, gap = self.sim.robot, self.nav.safety_gap
+        reach = cfg.radius + gap + abs(v) * self.nav.guard_s
+        p = p[np.einsum("ij,ij->i", p, p) < (reach + 0.1) ** 2]
         if len(p) == 0:
             return True
-        ahead = -p[:, 0] if behind else p[:, 0]
-        front = cfg.length / 2
-        hit = (ahead > 0) & (ahead < front + self.nav.safety_gap) & \
-            (np.abs(p[:, 1]) < cfg.width / 2 + 0.04)
-        return not hit.any()
-
-    def _room_to_turn(self) -> bool:
-        p = self._scan_base
-        reach = self.sim.robot.radius + 0.03
-        return len(p) == 0 or not (np.hypot(p[:, 0], p[:, 1]) < reach).any()
+        dx, dy, dyaw = self.motion.relative(self._scan_stamp, np.array([now]))[0]
+        c, s = math.cos(dyaw), math.sin(dyaw)
+        p = (p - (dx, dy)) @ np.array([[c, -s], [s, c]])
+        t = np.linspace(0, self.nav.guard_s, 5)
+        th = w * t
+        if abs(w) > 1e-6:
+            ox, oy = v / w * np.sin(th), v / w * (1 - np.cos(th))
+        else:
+            ox, oy = v * t, np.zeros_like(t)
+        c, s = np.cos(th)[:, None], np.sin(th)[:, None]
+        qx = c * (p[:, 0] - ox[:, None]) + s * (p[:, 1] - oy[:, None])
+        qy = -s * (p[:, 0] - ox[:, None]) + c * (p[:, 1] - oy[:, None])
+        # Signed distance to the body's rectangle (negative inside).
+        ex, ey = np.abs(qx) - cfg.length / 2, np.abs(qy) - cfg.width / 2
+        d = np.where((ex > 0) & (ey > 0), np.hypot(ex, ey), np.maximum(ex, ey))
+        closer = (d[1:] < gap) & (d[1:] < d[0] - 1e-3)
+        return not closer.any()
 
 
 

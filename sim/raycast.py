@@ -128,14 +128,26 @@ class EmbreeCaster:
 
 
 def _ray_box(world: World, robot, origins, directions) -> tuple[np.ndarray, np.ndarray]:
-    """Slab test of rays against a robot's oriented box: (distance or inf, |cos incidence|)."""
+    """Slab test of rays against a robot's oriented box: (distance or inf, |cos incidence|).
+
+    Only rays whose line passes within the box's bounding sphere are tested: a robot fills a
+    few degrees of a sweep, and the slab test of every ray was most of a 3D sweep's cost."""
     position, quat = world.client.getBasePositionAndOrientation(robot.body)
+    n = len(origins)
+    distance, cos = np.full(n, np.inf), np.zeros(n)
+    half = np.array([robot.config.length, robot.config.width, robot.config.height]) / 2
+    o = np.asarray(origins, dtype=np.float64) - position
+    d = np.asarray(directions, dtype=np.float64)
+    along = np.einsum("ij,ij->i", o, d)             # directions are unit
+    radius2 = half @ half                           # the bounding sphere's, squared
+    near_line = np.einsum("ij,ij->i", o, o) - along ** 2 <= radius2
+    rays = np.nonzero(near_line & (along < math.sqrt(radius2)))[0]   # not wholly behind
+    if len(rays) == 0:
+        return distance, cos
     yaw = 2 * math.atan2(quat[2], quat[3])
     c, s = math.cos(yaw), math.sin(yaw)
     R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-    half = np.array([robot.config.length, robot.config.width, robot.config.height]) / 2
-    o = (np.asarray(origins, dtype=np.float64) - position) @ R
-    d = np.asarray(directions, dtype=np.float64) @ R
+    o, d = o[rays] @ R, d[rays] @ R
     with np.errstate(divide="ignore", invalid="ignore"):
         t1, t2 = (-half - o) / d, (half - o) / d
     t_lo, t_hi = np.minimum(t1, t2), np.maximum(t1, t2)
@@ -144,5 +156,6 @@ def _ray_box(world: World, robot, origins, directions) -> tuple[np.ndarray, np.n
     near, far = t_lo.max(axis=1), t_hi.min(axis=1)
     hit = (near <= far) & (near > 0)
     axis = t_lo.argmax(axis=1)
-    cos = np.abs(d[np.arange(len(d)), axis])
-    return np.where(hit, near, np.inf), np.where(hit, cos, 0)
+    distance[rays[hit]] = near[hit]
+    cos[rays[hit]] = np.abs(d[np.arange(len(d)), axis])[hit]
+    return distance, cos

@@ -161,3 +161,33 @@ def test_same_seed_same_frames(client):
                for s in (4, 4, 5))
     assert np.array_equal(a.points, b.points) and np.array_equal(a.intensity, b.intensity)
     assert not np.array_equal(a.points, c.points)
+
+
+def test_robot_box_test_culls_rays_without_changing_a_hit(client):
+    """The culled slab test against every ray's plain slab test, from near and far."""
+    from sim.raycast import _ray_box
+
+    world = _world(client, (2.0, 1.5, 0.4))
+    other = world.robots[0]
+    rng = np.random.default_rng(3)
+    origins = rng.uniform((0.2, 0.2, 0.0), (3.8, 2.8, 0.3), (20_000, 3))
+    origins[:2000] = (2.0, 1.5, 0.1) + rng.normal(0, 0.15, (2000, 3))   # some at the box
+    directions = rng.normal(size=(20_000, 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    got, got_cos = _ray_box(world, other, origins, directions)
+
+    position, quat = world.client.getBasePositionAndOrientation(other.body)
+    yaw = 2 * math.atan2(quat[2], quat[3])
+    R = np.array([[math.cos(yaw), -math.sin(yaw), 0], [math.sin(yaw), math.cos(yaw), 0],
+                  [0, 0, 1]])
+    half = np.array([other.config.length, other.config.width, other.config.height]) / 2
+    o, d = (origins - position) @ R, directions @ R
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1, t2 = (-half - o) / d, (half - o) / d
+    near = np.nan_to_num(np.minimum(t1, t2), nan=-np.inf).max(axis=1)
+    far = np.nan_to_num(np.maximum(t1, t2), nan=np.inf).min(axis=1)
+    hit = (near <= far) & (near > 0)
+    assert 200 < hit.sum() < len(hit)
+    assert np.array_equal(np.isfinite(got), hit)
+    assert np.allclose(got[hit], near[hit])
+    assert (got_cos[hit] > 0).all() and (got_cos[~hit] == 0).all()
