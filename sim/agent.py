@@ -56,8 +56,12 @@ class NavConfig(BaseModel):
     sensor_range: float = Field(4.0, gt=0, description="for a frontier's information gain")
     stuck_s: float = Field(6.0, gt=0, description="no progress this long: give the goal up")
     blacklist_radius: float = Field(0.5, gt=0)
-    held_radius: float = Field(2.5, ge=0, description="frontiers this close to a teammate's "
-                               "goal are its (in P): it will see them on its way")
+    distance: Literal["path", "euclidean"] = Field(
+        "path", description="d of eq. 9 in the allocation: the path length on the team grid, "
+        "or the straight line (which runs through walls)")
+    held_radius: float = Field(4.0, ge=0, description="frontiers this close to a teammate's "
+                               "goal are its (in P): it will see them from there (the sensor "
+                               "range)")
     safety_gap: float = Field(0.025, gt=0, description="no move may bring the body closer than "
                               "this to anything the 2D LiDAR sees, m")
     guard_s: float = Field(0.3, gt=0, description="a move is checked this far ahead, s: it "
@@ -527,7 +531,8 @@ class Agent:
         alloc = allocate(grid.data, robots, strategy=self.strategy,
                          resolution=grid.resolution, origin=grid.origin,
                          weights=self.weights, frontiers=frontiers,
-                         access_point=self.access_point, sensor_range=self.nav.sensor_range)
+                         access_point=self.access_point, sensor_range=self.nav.sensor_range,
+                         distance=self.nav.distance)
         self.status.allocations += 1
         self.last_allocation = alloc
         mine = alloc.assignments.get(self.id)

@@ -54,3 +54,28 @@ def test_a_turn_is_checked_along_its_arc():
 def test_the_scan_is_moved_on_by_the_robots_own_motion(moved, safe):
     # 0.35 m ahead when scanned; after driving 0.1 m it is 0.25 m ahead, too close to go on.
     assert _agent(_wall(0.35), moved=moved)._safe(1.0, 0.3, 0.0) is safe
+
+
+def _room_with(unknown):
+    """A 3 m x 3 m room, known free inside its walls, with the cells of `unknown` unknown."""
+    from digitize.grid import OccupancyGrid
+
+    data = np.zeros((60, 60), np.int8)
+    data[:2], data[-2:], data[:, :2], data[:, -2:] = 100, 100, 100, 100
+    data[unknown] = -1
+    return OccupancyGrid(data, 0.05, (0.0, 0.0))
+
+
+@pytest.mark.parametrize("unknown, goal", [
+    ((slice(2, 3), slice(20, 40)), False),   # a sliver along the wall's face: nothing to see
+    ((slice(2, 22), slice(20, 40)), True),   # a 1 m x 1 m patch not yet seen
+])
+def test_a_frontier_is_a_goal_only_if_it_reveals_enough(unknown, goal):
+    from allocation.planning import GridGraph
+
+    grid = _room_with(unknown)
+    tree = GridGraph(grid.data, resolution=0.05, origin=grid.origin, inflate=0.22).tree((1.5, 2.0))
+    agent = _agent([])
+    assert (agent._frontier_plan(grid, np.array([1.5, 2.0]), tree, 0.0) is not None) is goal
+    agent.nav = NavConfig(frontier_min_gain=0.0)
+    assert agent._frontier_plan(grid, np.array([1.5, 2.0]), tree, 0.0) is not None
