@@ -152,6 +152,7 @@ class Agent:
         self._pose_cache: tuple = (None, None)
         self._scan_base = np.empty((0, 2))   # the last 2D scan, base frame, for the safety stop
         self._scan_stamp = 0.0
+        self._near_cache: tuple = (None, None)
         self.victims: list[VictimTrack] = []
         self.teammates: dict[int, Teammate] = {}
         self.battery = 1.0
@@ -585,21 +586,32 @@ class Agent:
                 return v_try, w_try
         return 0.0, 0.0
 
+    def _scan_near(self, now: float) -> np.ndarray:
+        """The last 2D scan's points that any command could bring the body near within
+        `guard_s`, in the body's frame at `now` (dead-reckoned on since the scan)."""
+        key = (now, self._scan_stamp, len(self._scan_base))
+        if self._near_cache[0] != key:
+            p = self._scan_base
+            cfg = self.sim.robot
+            reach = cfg.radius + self.nav.safety_gap + cfg.max_speed * self.nav.guard_s + 0.1
+            p = p[np.einsum("ij,ij->i", p, p) < reach ** 2]
+            if len(p):
+                dx, dy, dyaw = self.motion.relative(self._scan_stamp, np.array([now]))[0]
+                c, s = math.cos(dyaw), math.sin(dyaw)
+                p = (p - (dx, dy)) @ np.array([[c, -s], [s, c]])
+            self._near_cache = (key, p)
+        return self._near_cache[1]
+
     def _safe(self, now: float, v: float, w: float) -> bool:
         """Does the body, driven at (v, w) for the next `guard_s`, keep `safety_gap` from every
         point of the last 2D scan (moved into the body's present frame by dead reckoning)?
         A point already closer may only get farther: the robot can always back away."""
-        p = self._scan_base
-        if len(p) == 0 or (v == 0 and w == 0):
+        if v == 0 and w == 0:
             return True
-        cfg, gap = self.sim.robot, self.nav.safety_gap
-        reach = cfg.radius + gap + abs(v) * self.nav.guard_s
-        p = p[np.einsum("ij,ij->i", p, p) < (reach + 0.1) ** 2]
+        p = self._scan_near(now)
         if len(p) == 0:
             return True
-        dx, dy, dyaw = self.motion.relative(self._scan_stamp, np.array([now]))[0]
-        c, s = math.cos(dyaw), math.sin(dyaw)
-        p = (p - (dx, dy)) @ np.array([[c, -s], [s, c]])
+        cfg, gap = self.sim.robot, self.nav.safety_gap
         t = np.linspace(0, self.nav.guard_s, 5)
         th = w * t
         if abs(w) > 1e-6:
