@@ -79,3 +79,19 @@ def test_a_frontier_is_a_goal_only_if_it_reveals_enough(unknown, goal):
     assert (agent._frontier_plan(grid, np.array([1.5, 2.0]), tree, 0.0) is not None) is goal
     agent.nav = NavConfig(frontier_min_gain=0.0)
     assert agent._frontier_plan(grid, np.array([1.5, 2.0]), tree, 0.0) is not None
+
+
+@pytest.mark.parametrize("robot, gives_way_after", [(0, 1.0), (2, 3.0)])
+def test_a_robot_held_back_gives_way_after_its_turn(robot, gives_way_after):
+    """Robot k, blocked (another robot in the way), backs off after (k + 1) yield_s: of two
+    robots in each other's way, one moves first."""
+    from sim.agent import Plan
+
+    agent = _agent(_wall(0.2))
+    agent.id = robot
+    agent.plan = Plan("frontier", (1.0, 0.0), np.array([[0.0, 0.0], [0.5, 0.0], [1.0, 0.0]]))
+    t0 = 1.0
+    assert agent.command(t0, (0.0, 0.0, 0.0)) == (0.0, 0.0)
+    assert agent.command(t0 + gives_way_after - 0.05, (0.0, 0.0, 0.0)) == (0.0, 0.0)
+    assert agent.command(t0 + gives_way_after + 0.05, (0.0, 0.0, 0.0)) == (-0.1, 0.0)
+    assert agent.command(t0 + gives_way_after + 0.5, (0.0, 0.0, 0.0)) == (-0.1, 0.0)  # a second
