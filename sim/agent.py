@@ -150,7 +150,7 @@ class Agent:
         self._pose_odom = np.eye(4)
         self._pose_stamp = 0.0
         self._pose_cache: tuple = (None, None)
-        self._scan_base = np.empty((0, 2))   # the last 2D scan, base frame, for the safety stop
+        self._scan_base = np.empty((0, 2))   # the last 2D scan, base frame, for the driving guard
         self._scan_stamp = 0.0
         self._near_cache: tuple = (None, None)
         self.victims: list[VictimTrack] = []
