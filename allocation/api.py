@@ -85,9 +85,10 @@ def allocate(grid: np.ndarray, robots: list[RobotState], *, strategy: Strategy =
     if distance == "path":
         graph = GridGraph(grid, resolution=resolution, origin=origin)
         gcells = _cells(goals, resolution, origin)
-        d = graph.distances(list(positions))[:, gcells[:, 0], gcells[:, 1]]
+        home = [] if access_point is None else [tuple(access_point)]
+        d = graph.distances_at(list(positions) + home, gcells)
         if access_point is not None:
-            d_home = graph.distances([tuple(access_point)])[0, gcells[:, 0], gcells[:, 1]]
+            d, d_home = d[:-1], d[-1]
     else:
         d = np.linalg.norm(positions[:, None, :] - goals[None, :, :], axis=2)
         if access_point is not None:

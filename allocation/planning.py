@@ -68,6 +68,20 @@ class GridGraph:
         out[:, self.free] = dist
         return out
 
+    def distances_at(self, sources: list, cells: np.ndarray) -> np.ndarray:
+        """(S, K) path lengths from each source (x, y) to each (row, col) of `cells`; inf where
+        a cell is unreachable, blocked or off the grid. One search for all sources."""
+        nodes = [self.node(s) for s in sources]
+        dist = dijkstra(self.graph, directed=False, indices=nodes)
+        cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+        h, w = self.free.shape
+        inside = (cells[:, 0] >= 0) & (cells[:, 0] < h) & (cells[:, 1] >= 0) & (cells[:, 1] < w)
+        node = np.full(len(cells), -1, dtype=np.int64)
+        node[inside] = self.index[cells[inside, 0], cells[inside, 1]]
+        out = np.full((len(nodes), len(cells)), np.inf)
+        out[:, node >= 0] = dist[:, node[node >= 0]]
+        return out
+
     def tree(self, start) -> PathTree:
         """Shortest paths from `start` to every free cell, to read many goals off one search."""
         a = self.node(start)

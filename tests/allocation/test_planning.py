@@ -65,3 +65,14 @@ def test_path_distance_changes_which_frontier_is_nearest():
                     distance="path")
     assert eu.assignments[0].goal[0] > 3.2
     assert path.assignments[0].goal[0] < 3.0
+
+
+def test_distances_at_cells_agree_with_the_distance_fields():
+    graph = GridGraph(two_rooms(), resolution=RES, origin=(0, 0))
+    sources = [(0.5, 0.5), (4.3, 0.5)]
+    cells = np.array([[5, 5], [5, 45], [0, 0], [16, 31], [-1, 3], [10, 99]])  # wall, off grid
+    at = graph.distances_at(sources, cells)
+    fields = graph.distances(sources)
+    assert at.shape == (2, 6)
+    assert np.array_equal(at[:, :4], fields[:, cells[:4, 0], cells[:4, 1]])
+    assert np.isinf(at[:, 2:]).all() and np.isfinite(at[:, :2]).all()
