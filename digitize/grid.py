@@ -109,6 +109,8 @@ class LogOddsGrid:
                  clamp: tuple[float, float] = (-2.0, 3.5), occupied_above: float = 0.6,
                  free_below: float = -0.6, chunk: float = 8.0):
         self.resolution = resolution
+        if not clamp[0] <= 0 <= clamp[1]:
+            raise ValueError(f"clamp {clamp}: must hold 0, the log-odds of an unseen cell")
         self.hit, self.miss, self.clamp = hit, miss, clamp
         self.occupied_above, self.free_below = occupied_above, free_below
         self._chunk = max(int(chunk / resolution), 16)  # growth step, cells
@@ -125,27 +127,29 @@ class LogOddsGrid:
             return
         hits = np.ones(len(ends), bool) if hits is None else np.asarray(hits, bool)
         self._fit(np.concatenate([origins, ends]))
-        # 1. Sample every ray at steps of 3/4 cell, all rays at once (one axis at a time:
-        # indexing 1D arrays is what costs, and it is cheaper so).
+        # 1. Sample every ray at steps of 3/4 cell, all rays at once (one axis at a time, each
+        # ray's values repeated over its samples: repeating is cheaper than indexing).
         step = self.resolution * 0.75
         span = (ends - origins).astype(np.float32)
         n = np.maximum(np.ceil(np.hypot(span[:, 0], span[:, 1]) / step).astype(np.int64), 1)
-        ray = np.repeat(np.arange(len(n)), n)
-        k = np.arange(n.sum(), dtype=np.float32) - np.repeat(np.cumsum(n) - n, n)
-        frac = k / n[ray]
-        cells = [((origins[:, a].astype(np.float32)[ray] + frac * span[:, a].copy()[ray]) -
-                  self.origin[a]) / self.resolution for a in (0, 1)]
+        k = np.arange(n.sum(), dtype=np.float32) - np.repeat((np.cumsum(n) - n).astype(
+            np.float32), n)
+        frac = k / np.repeat(n.astype(np.float32), n)
+        col, row = (((np.repeat(origins[:, a].astype(np.float32), n) +
+                      frac * np.repeat(span[:, a], n)) - self.origin[a]) / self.resolution
+                    for a in (0, 1))
         # 2. The cells the rays pass through are free, the end cells of hits are occupied;
         # a mask over the cells updates each cell once, whatever number of rays touched it.
+        # Only touched cells change, so only they are clamped (all cells stay within it).
         flat = self.log_odds.reshape(-1)
         free = np.zeros(flat.size, dtype=bool)
-        free[cells[1].astype(np.int64) * self.log_odds.shape[1] + cells[0].astype(np.int64)] = True
-        occupied = np.zeros(flat.size, dtype=bool)
-        occupied[self._flat(ends[hits])] = True
-        free &= ~occupied
-        flat[free] += self.miss
-        flat[occupied] += self.hit
-        np.clip(flat, *self.clamp, out=flat)
+        free[row.astype(np.int64) * self.log_odds.shape[1] + col.astype(np.int64)] = True
+        occupied = self._flat(ends[hits])
+        free[occupied] = False
+        free = np.flatnonzero(free)
+        low, high = np.float32(self.clamp[0]), np.float32(self.clamp[1])
+        flat[free] = np.maximum(flat[free] + np.float32(self.miss), low)
+        flat[occupied] = np.minimum(flat[occupied] + np.float32(self.hit), high)
 
     def _flat(self, xy: np.ndarray) -> np.ndarray:
         cells = ((xy - self.origin) / self.resolution).astype(np.int64)  # >= 0 inside the grid

@@ -56,6 +56,21 @@ def test_misses_free_the_ray_but_not_its_end():
     assert _value(occ, 1.0, 0.05) == FREE and (occ.data == OCCUPIED).sum() == 0
 
 
+def test_evidence_counts_once_per_update_and_stays_within_the_clamp():
+    grid = LogOddsGrid(resolution=0.1, hit=0.85, miss=-0.4, clamp=(-2.0, 3.5))
+    origins, ends = np.zeros((5, 2)), np.tile([[1.0, 0.0]], (5, 1))  # five rays, same cells
+    grid.update(origins, ends)
+    assert grid.log_odds.max() == pytest.approx(0.85) and grid.log_odds.min() == \
+        pytest.approx(-0.4)
+    for _ in range(10):
+        grid.update(origins, ends)
+    assert grid.log_odds.max() == pytest.approx(3.5) and grid.log_odds.min() == \
+        pytest.approx(-2.0)
+    assert np.count_nonzero(grid.log_odds) == 11  # ten free cells and the end, nothing else
+    with pytest.raises(ValueError, match="clamp"):
+        LogOddsGrid(clamp=(0.5, 3.5))
+
+
 def test_save_writes_a_nav2_map(tmp_path):
     grid = LogOddsGrid(resolution=0.05)
     _box_scan(grid)
