@@ -5,7 +5,9 @@ sensor noise and every robot's wheels) and a generated house (the seed changes t
 where the victims lie). On each: 3 collaborating robots (greedy, and utility), 3 robots alone
 and 1 robot, each until every victim is reached; then 3 collaborating (greedy) and 1 robot
 again with --explore-all (at most 10 simulated minutes) for coverage and T_90. Medians, and
-per-situation ratios, over the same situations.
+per-situation ratios, over the same situations. Against each, the bound from ground truth: how
+soon a team (and one robot) that knew where the victims lie could reach them all at full
+speed (`sim.mission.fastest_possible`), so the speedup over one robot that any team could show.
 
 Speed: full fidelity with 3 robots on the default house, and fast fidelity with 3 and 1, as
 simulated seconds per wall second (against real time), with and without writing the outputs.
@@ -57,6 +59,18 @@ def run_one(job: tuple) -> dict:
             "all_reached": s["max_duration_s"] is not None}
 
 
+def bounds(job: tuple) -> dict:
+    """Ground truth's fastest possible times for one situation: 3 robots and 1 robot."""
+    kind, seed = job
+    from sim.config import SimConfig
+    from sim.mission import fastest_possible, start_poses
+
+    scene, robot = _scene(kind, seed), SimConfig().robot
+    starts = start_poses(scene, 3, radius=robot.radius, seed=seed)
+    team, one = fastest_possible(scene, starts, radius=robot.radius, speed=robot.max_speed)
+    return {"kind": kind, "seed": seed, "team": team, "one": one}
+
+
 def median(values):
     values = [v for v in values if v is not None]
     return statistics.median(values) if values else float("nan")
@@ -87,6 +101,7 @@ def quality(seeds: int, workers: int) -> None:
         rows = list(pool.map(run_one, jobs))
     print(f"{len(rows)} missions in {time.perf_counter() - start:.0f} s with {workers} "
           "workers (fast fidelity)\n")
+    best = {(b["kind"], b["seed"]): b for b in map(bounds, sorted({j[:2] for j in jobs}))}
     for kind in ("house", "generated", "both"):
         mine = [r for r in rows if kind == "both" or r["kind"] == kind]
         label = {"house": "default house", "generated": "generated houses",
@@ -123,6 +138,19 @@ def quality(seeds: int, workers: int) -> None:
             print(f"speedup of {lead} over {other}: median of per-situation ratios "
                   f"{median(per):.2f}x (ratio of medians {ratio_of_medians:.2f}x, "
                   f"n={len(per)}){t90_text}")
+        # The bound: no team can beat ground truth's straight drive to the victims.
+        fast = {k: b for k, b in best.items() if kind == "both" or k[0] == kind}
+        alone = search["1 robot"]
+        room = [alone[k]["max_duration_s"] / b["team"] for k, b in fast.items()
+                if alone[k]["all_reached"]]
+        gap = [search["3 collab"][k]["max_duration_s"] / b["team"] for k, b in fast.items()
+               if search["3 collab"][k]["all_reached"]]
+        print(f"fastest possible (ground truth, straight to the victims): 3 robots median "
+              f"{median(b['team'] for b in fast.values()):.1f} s, 1 robot "
+              f"{median(b['one'] for b in fast.values()):.1f} s; the most any team could lead "
+              f"our 1 robot by: median {median(room):.2f}x per situation, >= 3x in "
+              f"{sum(r >= 3 for r in room)}/{len(room)}; 3 collab takes {median(gap):.2f}x "
+              "the bound")
         for c in EXPLORED:
             runs = [r for r in mine if r["explore_all"] and r["case"] == c]
             stops = [r["ended_because"] for r in runs]

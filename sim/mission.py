@@ -523,6 +523,57 @@ class _Evaluator:
         }
 
 
+def fastest_possible(scene: Scene, starts, *, reach_m: float = 1.0, radius: float,
+                     speed: float) -> tuple[float, float]:
+    """Lower bounds from ground truth, for evaluation: the seconds until every victim is
+    reached (within `reach_m` of its body) by a team starting at `starts` that knew where the
+    victims lie and drove straight there at `speed`, and by one robot from `starts[0]` (the
+    best order of victims). Paths run on the truth grid through cells with room for the
+    robot's `radius`; 8-connected grid lengths are divided by 1.0824, the most by which they
+    can exceed the straight line. inf when a victim cannot be reached."""
+    from itertools import permutations
+
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    from allocation.planning import GridGraph
+
+    grid = truth_grid(scene, include_victims=True)
+    room = clearance(grid) >= radius
+    graph = GridGraph(np.where(room, FREE, 100), resolution=grid.resolution,
+                      origin=grid.origin)
+    xs, ys = grid.centers()
+    gx, gy = np.meshgrid(xs, ys)
+    goals = [graph.index[room & (_footprint_distance(v, gx, gy) <= reach_m)]
+             for v in scene.victims]
+    from_starts = dijkstra(graph.graph, directed=False,
+                           indices=[graph.node(p[:2]) for p in starts])  # (S, nodes)
+    edges = graph.graph.tocoo()
+    n = graph.graph.shape[0]
+
+    def least(cost: np.ndarray, goal: np.ndarray) -> float:
+        return float(cost[goal].min()) if len(goal) else math.inf
+
+    def onward(cost: np.ndarray, ends: np.ndarray) -> np.ndarray:
+        """Least cost to every node after a first leg that ends at `ends` costing `cost`: a
+        search from an extra node joined to those ends by edges of their cost."""
+        ends = ends[np.isfinite(cost[ends])]
+        joined = coo_matrix((np.concatenate([edges.data, cost[ends] + 1e-9]),
+                             (np.concatenate([edges.row, np.full(len(ends), n)]),
+                              np.concatenate([edges.col, ends]))), shape=(n + 1, n + 1))
+        return dijkstra(joined.tocsr(), directed=True, indices=n)[:n]
+
+    team = max((least(from_starts.min(axis=0), g) for g in goals), default=0.0)
+    one = math.inf if goals else 0.0
+    for order in permutations(range(len(goals))):
+        cost = from_starts[0]
+        for reached in order[:-1]:   # cost: to every node, with the victims so far reached
+            cost = onward(cost, goals[reached])
+        one = min(one, least(cost, goals[order[-1]]))
+    scale = 1.0824 * speed
+    return team / scale, one / scale
+
+
 def _known_track(agent: Agent, victim, match_m: float):
     """The robot's own record of this victim, if it has one close to it."""
     best = None

@@ -10,7 +10,7 @@ import pytest
 from digitize.pcd import read_pcd
 from sim.config import BatteryConfig, SimConfig
 from sim.errors import ConfigError, SceneError
-from sim.mission import Failure, MissionConfig, run_mission, start_poses
+from sim.mission import Failure, MissionConfig, fastest_possible, run_mission, start_poses
 from sim.scene import Victim, load_scene, truth_grid
 from tests.helpers import HOUSE, box_room
 
@@ -152,6 +152,21 @@ def test_an_unreachable_victim_ends_the_mission_and_says_why(tmp_path):
     assert s["ended_because"] == "no_reachable_frontier"
     assert s["victims"][0]["time_s"] is None and s["max_duration_s"] is None
     assert s["sim_time_s"] < 170
+
+
+def test_the_fastest_possible_times_drive_straight_to_the_victims():
+    # A 10 m x 2 m hall with a victim at each end: its near edge is 1 m beyond x = 3.35 and
+    # x = 6.65. One robot from the middle drives 1.65 m, then 3.3 m; two from 4.5 and 5.5, 1.15 m.
+    victims = [Victim(position=(1.5, 1.0)), Victim(position=(8.5, 1.0))]
+    hall = box_room(10, 2, victims=victims)
+    grid_metric, speed = 1.0824, 0.3
+    team, _ = fastest_possible(hall, [(4.5, 1.0), (5.5, 1.0)], radius=0.1, speed=speed)
+    _, one = fastest_possible(hall, [(5.0, 1.0)], radius=0.1, speed=speed)
+    assert team * speed * grid_metric == pytest.approx(1.15, abs=0.08)
+    assert one * speed * grid_metric == pytest.approx(4.95, abs=0.08)
+    walled = hall.model_copy(update={"walls": [*hall.walls, (4.0, 0, 4.0, 2)]})
+    assert fastest_possible(walled, [(5.0, 1.0)], radius=0.1, speed=speed) == \
+        (math.inf, math.inf)
 
 
 def test_a_scene_without_victims_is_refused_unless_asked_to_map_it(tmp_path):
