@@ -2,7 +2,8 @@
 
 Used for the path-length distance option of the allocator (d of eq. 9 as the robot would drive
 it) and for paths to goals. Unknown and occupied cells are not traversed; `inflate` (m) keeps
-paths that far from obstacles.
+paths that far from obstacles. The graph holds each edge both ways, so the searches run it as a
+directed one: scipy's undirected search would scan every edge twice for the same answer.
 """
 
 from __future__ import annotations
@@ -10,12 +11,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import ndimage
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from allocation.errors import AllocationError
-from allocation.frontiers import FREE, OCCUPIED
+from allocation.frontiers import FREE, OCCUPIED, dilate
 
 _STEPS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
 
@@ -30,24 +30,23 @@ class GridGraph:
             blocked = np.asarray(grid) == OCCUPIED
             r = int(math.ceil(inflate / resolution))
             disk = np.hypot(*np.mgrid[-r:r + 1, -r:r + 1]) <= r
-            free &= ~ndimage.binary_dilation(blocked, structure=disk)
+            free &= ~dilate(blocked, disk)
         self.free = free
         h, w = free.shape
-        index = np.full(free.shape, -1, dtype=np.int64)
-        index[free] = np.arange(free.sum())
-        self.index = index
-        self.cells = np.argwhere(free)  # (row, col) of each node, in node order
-        src, dst, weight = [], [], []
-        for dr, dc in _STEPS:
-            a = index[max(dr, 0):h + min(dr, 0), max(dc, 0):w + min(dc, 0)]
-            b = index[max(-dr, 0):h + min(-dr, 0), max(-dc, 0):w + min(-dc, 0)]
-            ok = (a >= 0) & (b >= 0)
-            src.append(b[ok])
-            dst.append(a[ok])
-            weight.append(np.full(int(ok.sum()), math.hypot(dr, dc) * resolution))
         n = int(free.sum())
-        self.graph = csr_matrix((np.concatenate(weight), (np.concatenate(src),
-                                                          np.concatenate(dst))), shape=(n, n))
+        index = np.full((h + 2, w + 2), -1, dtype=np.int64)   # a border of -1 around the grid
+        index[1:-1, 1:-1][free] = np.arange(n)
+        self.index = index[1:-1, 1:-1]
+        self.cells = np.argwhere(free)  # (row, col) of each node, in node order
+        # The graph straight in CSR form: each node's neighbours in _STEPS order, which is
+        # ascending node order (nodes are numbered row by row), so the indices come sorted.
+        rows, cols = self.cells[:, 0] + 1, self.cells[:, 1] + 1
+        neighbour = np.stack([index[rows + dr, cols + dc] for dr, dc in _STEPS], axis=1)
+        edge = neighbour >= 0
+        weight = np.array([math.hypot(dr, dc) * resolution for dr, dc in _STEPS])
+        indptr = np.concatenate([[0], np.cumsum(edge.sum(axis=1))])
+        self.graph = csr_matrix((np.broadcast_to(weight, edge.shape)[edge], neighbour[edge],
+                                 indptr), shape=(n, n))
 
     def node(self, xy) -> int:
         """The graph node of the free cell at (or, if that is blocked, nearest to) `xy`."""
@@ -63,7 +62,7 @@ class GridGraph:
     def distances(self, sources: list) -> np.ndarray:
         """(S, H, W) path lengths from each source (x, y) to every cell; inf where unreachable."""
         nodes = [self.node(s) for s in sources]
-        dist = dijkstra(self.graph, directed=False, indices=nodes)
+        dist = dijkstra(self.graph, directed=True, indices=nodes)
         out = np.full((len(nodes), *self.free.shape), np.inf)
         out[:, self.free] = dist
         return out
@@ -72,7 +71,7 @@ class GridGraph:
         """(S, K) path lengths from each source (x, y) to each (row, col) of `cells`; inf where
         a cell is unreachable, blocked or off the grid. One search for all sources."""
         nodes = [self.node(s) for s in sources]
-        dist = dijkstra(self.graph, directed=False, indices=nodes)
+        dist = dijkstra(self.graph, directed=True, indices=nodes)
         cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
         h, w = self.free.shape
         inside = (cells[:, 0] >= 0) & (cells[:, 0] < h) & (cells[:, 1] >= 0) & (cells[:, 1] < w)
@@ -85,7 +84,7 @@ class GridGraph:
     def tree(self, start) -> PathTree:
         """Shortest paths from `start` to every free cell, to read many goals off one search."""
         a = self.node(start)
-        dist, pred = dijkstra(self.graph, directed=False, indices=a, return_predecessors=True)
+        dist, pred = dijkstra(self.graph, directed=True, indices=a, return_predecessors=True)
         return PathTree(self, a, dist, pred)
 
     def path(self, start, goal) -> tuple[np.ndarray, float]:

@@ -20,7 +20,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from scipy import ndimage
 
 from allocation import CostWeights, RobotState, allocate
-from allocation.frontiers import FREE, OCCUPIED, Frontier, find_frontiers
+from allocation.frontiers import FREE, OCCUPIED, Frontier, dilate, find_frontiers
 from allocation.planning import GridGraph
 from digitize.frames import SENSOR_2D, BaseFrame, FrameAssembler
 from digitize.grid import OccupancyGrid
@@ -655,7 +655,7 @@ def _fill_specks(grid: OccupancyGrid, max_cells: int) -> OccupancyGrid:
     sizes = np.bincount(labels.ravel(), minlength=count + 1)
     sizes[0] = max_cells + 1
     speck = (sizes <= max_cells)[labels]
-    near_obstacle = ndimage.binary_dilation(grid.data == OCCUPIED, structure=np.ones((3, 3)))
+    near_obstacle = dilate(grid.data == OCCUPIED, np.ones((3, 3)))
     speck &= ~np.isin(labels, np.unique(labels[near_obstacle & speck]))
     if not speck.any():
         return grid

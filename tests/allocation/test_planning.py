@@ -2,9 +2,10 @@ import math
 
 import numpy as np
 import pytest
+from scipy import ndimage
 
 from allocation import GridGraph, RobotState, allocate
-from allocation.frontiers import FREE, OCCUPIED, UNKNOWN
+from allocation.frontiers import FREE, OCCUPIED, UNKNOWN, dilate
 
 RES = 0.1
 
@@ -76,3 +77,26 @@ def test_distances_at_cells_agree_with_the_distance_fields():
     assert at.shape == (2, 6)
     assert np.array_equal(at[:, :4], fields[:, cells[:4, 0], cells[:4, 1]])
     assert np.isinf(at[:, 2:]).all() and np.isfinite(at[:, :2]).all()
+
+
+@pytest.mark.parametrize("radius", [1, 2, 5])
+def test_dilate_is_scipys_binary_dilation(radius):
+    rng = np.random.default_rng(radius)
+    mask = rng.random((40, 57)) < 0.03
+    mask[0, 3] = mask[-1, -1] = True   # at the border too
+    disk = np.hypot(*np.mgrid[-radius:radius + 1, -radius:radius + 1]) <= radius
+    assert np.array_equal(dilate(mask, disk), ndimage.binary_dilation(mask, structure=disk))
+
+
+def test_the_graph_holds_every_edge_both_ways_once():
+    rng = np.random.default_rng(0)
+    grid = np.where(rng.random((30, 40)) < 0.2, OCCUPIED, FREE).astype(np.int8)
+    graph = GridGraph(grid, resolution=RES, origin=(0, 0)).graph
+    assert (graph != graph.T).nnz == 0 and graph.has_sorted_indices
+    free = int((grid == FREE).sum())
+    assert graph.shape == (free, free)
+    # Every free cell links to each of its free 8-neighbours inside the grid.
+    padded = np.pad(grid == FREE, 1)
+    neighbours = sum(np.roll(np.roll(padded, dr, 0), dc, 1)
+                     for dr in (-1, 0, 1) for dc in (-1, 0, 1) if dr or dc)[1:-1, 1:-1]
+    assert graph.nnz == int(neighbours[grid == FREE].sum())
