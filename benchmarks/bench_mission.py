@@ -9,8 +9,9 @@ per-situation ratios, over the same situations. Against each, the bound from gro
 soon a team (and one robot) that knew where the victims lie could reach them all at full
 speed (`sim.mission.fastest_possible`), so the speedup over one robot that any team could show.
 
-Speed: full fidelity with 3 robots on the default house, and fast fidelity with 3 and 1, as
-simulated seconds per wall second (against real time), with and without writing the outputs.
+Speed: full fidelity with 3 robots on the default house (until every victim is reached, and
+3 minutes of exploring), and fast fidelity with 3 and 1, as simulated seconds per wall second
+(against real time), with and without writing the outputs.
 
     python benchmarks/bench_mission.py [--seeds 10] [--workers 2] [--no-speed | --speed-only]
 """
@@ -79,15 +80,18 @@ def median(values):
 def speed() -> None:
     print("Speed on the default house (simulated s per wall s, against real time): the whole "
           "run, and without writing the outputs (merge_maps, PCD, pictures)")
-    print(f"{'fidelity':<9} {'robots':>6} {'sim s':>7} {'wall s':>7} {'x real time':>12} "
-          f"{'without outputs':>16}")
-    for fidelity, case, explore in (("full", "3 collab", False), ("fast", "3 collab", True),
-                                    ("fast", "1 robot", True)):
+    print(f"{'fidelity':<9} {'robots':>6} {'run':>14} {'sim s':>7} {'wall s':>7} "
+          f"{'x real time':>12} {'without outputs':>16}")
+    # Full fidelity until both victims are reached (the demo's mission), and for 3 simulated
+    # minutes of exploring, where the maps grow larger.
+    for fidelity, case, explore in (("full", "3 collab", False), ("full", "3 collab", True),
+                                    ("fast", "3 collab", True), ("fast", "1 robot", True)):
         start = time.perf_counter()
         r = run_one(("house", 0, case, explore, fidelity, 3.0 if explore else 30))  # 3 min
         wall = time.perf_counter() - start
-        print(f"{fidelity:<9} {CASES[case][0]:>6} {r['sim_time_s']:>7.1f} {wall:>7.1f} "
-              f"{r['sim_time_s'] / wall:>12.2f} {r['loop_factor']:>16.2f}")
+        run = "explore 3 min" if explore else "to the victims"
+        print(f"{fidelity:<9} {CASES[case][0]:>6} {run:>14} {r['sim_time_s']:>7.1f} "
+              f"{wall:>7.1f} {r['sim_time_s'] / wall:>12.2f} {r['loop_factor']:>16.2f}")
     print()
 
 
