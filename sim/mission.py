@@ -27,7 +27,7 @@ from scipy import ndimage
 
 from allocation import STRATEGIES, CostWeights
 from digitize.atomic import atomic_open, ensure_output_dir, write_text
-from digitize.grid import FREE, UNKNOWN, OccupancyGrid
+from digitize.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 from digitize.merge import merge_grids
 from digitize.trajectory import PoseHistory, Trajectory, planar_matrix, poses_from_planar
 from sim.agent import Agent, Fidelity, NavConfig
@@ -540,13 +540,13 @@ def fastest_possible(scene: Scene, starts, *, reach_m: float = 1.0, radius: floa
 
     grid = truth_grid(scene, include_victims=True)
     room = clearance(grid) >= radius
-    graph = GridGraph(np.where(room, FREE, 100), resolution=grid.resolution,
+    graph = GridGraph(np.where(room, FREE, OCCUPIED), resolution=grid.resolution,
                       origin=grid.origin)
     xs, ys = grid.centers()
     gx, gy = np.meshgrid(xs, ys)
     goals = [graph.index[room & (_footprint_distance(v, gx, gy) <= reach_m)]
              for v in scene.victims]
-    from_starts = dijkstra(graph.graph, directed=False,
+    from_starts = dijkstra(graph.graph, directed=True,
                            indices=[graph.node(p[:2]) for p in starts])  # (S, nodes)
     edges = graph.graph.tocoo()
     n = graph.graph.shape[0]
