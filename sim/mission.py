@@ -50,7 +50,7 @@ from sim.world import MAX_ROBOTS, World, connect, ray_mask
 
 log = logging.getLogger(__name__)
 
-TUNED_WEIGHTS = (0.369, 0.573, 0.048, 0.010)   # 0.011 in weights.yaml; they sum to 1
+TUNED_WEIGHTS = (0.608, 0.003, 0.190, 0.199)   # weights.yaml rounded; they sum to 1
 EndReason = Literal["all_victims_reached", "no_reachable_frontier", "time_limit",
                     "no_robots_left"]
 
