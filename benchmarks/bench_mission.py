@@ -143,15 +143,15 @@ def quality(seeds: int, workers: int) -> None:
                   f"{median(per):.2f}x (ratio of medians {ratio_of_medians:.2f}x, "
                   f"n={len(per)}){t90_text}")
         # The bound: no team can beat ground truth's straight drive to the victims.
-        fast = {k: b for k, b in best.items() if kind == "both" or k[0] == kind}
+        bound = {k: b for k, b in best.items() if kind == "both" or k[0] == kind}
         alone = search["1 robot"]
-        room = [alone[k]["max_duration_s"] / b["team"] for k, b in fast.items()
+        room = [alone[k]["max_duration_s"] / b["team"] for k, b in bound.items()
                 if alone[k]["all_reached"]]
-        gap = [search["3 collab"][k]["max_duration_s"] / b["team"] for k, b in fast.items()
+        gap = [search["3 collab"][k]["max_duration_s"] / b["team"] for k, b in bound.items()
                if search["3 collab"][k]["all_reached"]]
         print(f"fastest possible (ground truth, straight to the victims): 3 robots median "
-              f"{median(b['team'] for b in fast.values()):.1f} s, 1 robot "
-              f"{median(b['one'] for b in fast.values()):.1f} s; the most any team could lead "
+              f"{median(b['team'] for b in bound.values()):.1f} s, 1 robot "
+              f"{median(b['one'] for b in bound.values()):.1f} s; the most any team could lead "
               f"our 1 robot by: median {median(room):.2f}x per situation, >= 3x in "
               f"{sum(r >= 3 for r in room)}/{len(room)}; 3 collab takes {median(gap):.2f}x "
               "the bound")

@@ -16,6 +16,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from itertools import permutations
 from pathlib import Path
 from typing import Literal
 
@@ -24,8 +25,11 @@ import numpy as np
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
 
 from allocation import STRATEGIES, CostWeights
+from allocation.planning import GridGraph
 from digitize.atomic import atomic_open, ensure_output_dir, write_text
 from digitize.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 from digitize.merge import merge_grids
@@ -531,13 +535,6 @@ def fastest_possible(scene: Scene, starts, *, reach_m: float = 1.0, radius: floa
     best order of victims). Paths run on the truth grid through cells with room for the
     robot's `radius`; 8-connected grid lengths are divided by 1.0824, the most by which they
     can exceed the straight line. inf when a victim cannot be reached."""
-    from itertools import permutations
-
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import dijkstra
-
-    from allocation.planning import GridGraph
-
     grid = truth_grid(scene, include_victims=True)
     room = clearance(grid) >= radius
     graph = GridGraph(np.where(room, FREE, OCCUPIED), resolution=grid.resolution,
