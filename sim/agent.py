@@ -387,10 +387,14 @@ class Agent:
             return grid.data
         data = grid.data.copy()
         xs, ys = grid.centers()
-        gx, gy = np.meshgrid(xs, ys)
+        reach = self.nav.teammate_radius + grid.resolution
         for m in self.teammates.values():
-            data[np.hypot(gx - m.position[0], gy - m.position[1]) < self.nav.teammate_radius] \
-                = OCCUPIED
+            # Only the cells around the teammate can lie within its radius.
+            c0, c1 = np.searchsorted(xs, [m.position[0] - reach, m.position[0] + reach])
+            r0, r1 = np.searchsorted(ys, [m.position[1] - reach, m.position[1] + reach])
+            gx, gy = np.meshgrid(xs[c0:c1], ys[r0:r1])
+            near = np.hypot(gx - m.position[0], gy - m.position[1]) < self.nav.teammate_radius
+            data[r0:r1, c0:c1][near] = OCCUPIED
         return data
 
     def _arrived(self, xy, now) -> bool:

@@ -109,8 +109,12 @@ class MessageBus:
         self.bytes_sent = 0
 
     def move(self, node: int, position) -> None:
-        self.positions[node] = (float(position[0]), float(position[1]))
-        self._links.clear()
+        position = (float(position[0]), float(position[1]))
+        if self.positions.get(node) == position:
+            return
+        self.positions[node] = position
+        # A link depends on its two ends only: the others keep their levels.
+        self._links = {key: level for key, level in self._links.items() if node not in key}
 
     def silence(self, node: int) -> None:
         self.silent.add(node)
