@@ -11,7 +11,9 @@ speed (`sim.mission.fastest_possible`), so the speedup over one robot that any t
 
 Speed: full fidelity with 3 robots on the default house (until every victim is reached, and
 3 minutes of exploring), and fast fidelity with 3 and 1, as simulated seconds per wall second
-(against real time), with and without writing the outputs.
+(against real time), with and without writing the outputs; then each run's wall time by phase,
+and the speed it would have if sensing and mapping cost nothing (the mission's own logic: driving,
+radio, decisions, evaluation).
 
     python benchmarks/bench_mission.py [--seeds 10] [--workers 2] [--no-speed | --speed-only]
 """
@@ -56,7 +58,7 @@ def run_one(job: tuple) -> dict:
             "coverage": s["coverage"], "overlap_rate": s["overlap_rate"],
             "ended_because": s["ended_because"], "contacts": s["robot_contacts"],
             "sim_time_s": s["sim_time_s"], "wall_time_s": s["wall_time_s"],
-            "loop_factor": s["real_time_factor"],
+            "loop_factor": s["real_time_factor"], "phases": s["wall_time_by_phase_s"],
             "all_reached": s["max_duration_s"] is not None}
 
 
@@ -78,10 +80,13 @@ def median(values):
 
 
 def speed() -> None:
+    from sim.mission import PHASES
+
     print("Speed on the default house (simulated s per wall s, against real time): the whole "
           "run, and without writing the outputs (merge_maps, PCD, pictures)")
     print(f"{'fidelity':<9} {'robots':>6} {'run':>14} {'sim s':>7} {'wall s':>7} "
           f"{'x real time':>12} {'without outputs':>16}")
+    runs = []
     # Full fidelity until both victims are reached (the demo's mission), and for 3 simulated
     # minutes of exploring, where the maps grow larger.
     for fidelity, case, explore in (("full", "3 collab", False), ("full", "3 collab", True),
@@ -92,6 +97,19 @@ def speed() -> None:
         run = "explore 3 min" if explore else "to the victims"
         print(f"{fidelity:<9} {CASES[case][0]:>6} {run:>14} {r['sim_time_s']:>7.1f} "
               f"{wall:>7.1f} {r['sim_time_s'] / wall:>12.2f} {r['loop_factor']:>16.2f}")
+        runs.append((fidelity, CASES[case][0], run, r))
+    print("\nWhere the wall time goes (share of the run, `wall_time_by_phase_s`), and how fast "
+          "the run would be if\nsensing and mapping cost nothing: the bound that the mission's "
+          "own logic sets")
+    print(f"{'fidelity':<9} {'robots':>6} {'run':>14} " +
+          " ".join(f"{p:>8}" for p in PHASES) + f" {'bound x':>8}")
+    for fidelity, robots, run, r in runs:
+        phases = r["phases"]
+        total = sum(phases.values())
+        logic = total - phases["sense"] - phases["map"]
+        print(f"{fidelity:<9} {robots:>6} {run:>14} " +
+              " ".join(f"{phases[p] / total:>8.0%}" for p in PHASES) +
+              f" {r['sim_time_s'] / logic:>8.1f}")
     print()
 
 

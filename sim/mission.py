@@ -175,10 +175,12 @@ def run_mission(*, scene: Scene, mission: MissionConfig, sim: SimConfig, out: st
     evaluator = _Evaluator(scene, world, robots, mission, sim)
     replay = _Replay()
     recording = _Recording(out / "run.mcap", robots, sim) if mcap else contextlib.nullcontext()
+    clock = _Clock(wall_start)
     with recording as rec:
         snapshot = MissionSnapshot(robots, evaluator, bus) if watch is not None else None
+        clock.lap("setup")
         run = _loop(robots, world, caster, bus, evaluator, replay, rec, mission, sim, rng,
-                    progress, None if watch is None else (lambda t: watch(t, snapshot)))
+                    progress, None if watch is None else (lambda t: watch(t, snapshot)), clock)
         if watch is not None:
             snapshot.done = True                   # the last look: the mission's end state
             watch(run.sim_time_s, snapshot)
@@ -190,6 +192,8 @@ def run_mission(*, scene: Scene, mission: MissionConfig, sim: SimConfig, out: st
     if rec is not None:
         files.append(out / "run.mcap")
     summary["wall_time_s"] = round(time.perf_counter() - wall_start, 2)
+    clock.lap("outputs")
+    summary["wall_time_by_phase_s"] = {k: round(v, 2) for k, v in clock.spent.items()}
     write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     files.append(out / "summary.json")
     return MissionResult(summary, out, files)
@@ -272,9 +276,28 @@ class _Run:
     ended_because: EndReason
 
 
+PHASES = ("setup", "drive", "sense", "map", "radio", "decide", "evaluate", "outputs")
+
+
+class _Clock:
+    """Wall time by phase of the mission (PHASES), for `wall_time_by_phase_s`: where a run's
+    time goes. sense is the simulated sensors (ray casting, rendering), map the robots' own
+    processing of what they sensed (odometry, fusion, grid, detection)."""
+
+    def __init__(self, start: float):
+        self.spent = dict.fromkeys(PHASES, 0.0)
+        self._last = start
+
+    def lap(self, phase: str) -> None:
+        """The time since the last lap was spent on `phase`."""
+        now = time.perf_counter()
+        self.spent[phase] += now - self._last
+        self._last = now
+
+
 def _loop(robots: list[_Robot], world, caster, bus: MessageBus, evaluator: _Evaluator,
           replay: _Replay, rec: _Recording | None, mission: MissionConfig, sim: SimConfig, rng,
-          progress, watch) -> _Run:
+          progress, watch, clock: _Clock) -> _Run:
     dt, max_time = sim.dt, mission.max_minutes * 60
     failures = sorted(mission.failures, key=lambda f: f.at_s)
     battery = sim.battery
@@ -301,19 +324,24 @@ def _loop(robots: list[_Robot], world, caster, bus: MessageBus, evaluator: _Eval
             r.energy_j -= (battery.idle_w + battery.drive_w * abs(v) / sim.robot.max_speed) * dt
             r.agent.battery = max(r.energy_j, 0.0) / (battery.capacity_wh * 3600)
         t = t_next
+        clock.lap("drive")
         # 2. Sense: LiDAR sweeps as they finish, camera images at the camera's rate.
         for r in robots:
             if not r.alive:
                 continue
             sweeps = r.lidar.poll(t, r.truth, caster, robot=r.index, rng=rng)
+            clock.lap("sense")
             for sweep in sweeps:
                 r.agent.on_sweep(sweep)
             if rec is not None and sweeps:
                 rec.sensed(r, sweeps, t)
+            clock.lap("map")
             if t >= r.next_image:
                 r.next_image += 1.0 / sim.camera.rate_hz
                 image = r.camera.capture(t, r.body.pose)
+                clock.lap("sense")
                 r.agent.on_detections(t, r.camera.detect(image))
+                clock.lap("map")
         # 3. Radio: where everyone is, the links they measure, what arrives, what they send.
         if step % max(int(round(0.25 / dt)), 1) == 0:
             for r in robots:
@@ -324,6 +352,7 @@ def _loop(robots: list[_Robot], world, caster, bus: MessageBus, evaluator: _Eval
             if isinstance(message.dst, int) and robots[message.dst].alive:
                 robots[message.dst].agent.on_message(message.src, message.kind,
                                                      message.payload, t)
+        clock.lap("radio")
         # 4. Decide: keep or replace each robot's goal.
         for r in robots:
             if not r.alive:
@@ -335,6 +364,7 @@ def _loop(robots: list[_Robot], world, caster, bus: MessageBus, evaluator: _Eval
             r.agent.decide(t, pose_est)
             busy = r.agent.plan is not None or r.agent.status.retired
             r.idle_since = None if busy else (r.idle_since if r.idle_since is not None else t)
+        clock.lap("decide")
         # 5. The world's events and the evaluation.
         while failures and failures[0].at_s <= t:
             _fail(failures.pop(0), robots, bus, t)
@@ -348,6 +378,7 @@ def _loop(robots: list[_Robot], world, caster, bus: MessageBus, evaluator: _Eval
         if watch is not None:
             watch(t)
         ended = _ended(robots, evaluator, mission, t, max_time)
+        clock.lap("evaluate")
         if ended is not None:
             if progress is not None:
                 progress(evaluator.progress(t, max_time))

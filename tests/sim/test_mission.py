@@ -10,7 +10,14 @@ import pytest
 from digitize.pcd import read_pcd
 from sim.config import BatteryConfig, SimConfig
 from sim.errors import ConfigError, SceneError
-from sim.mission import Failure, MissionConfig, fastest_possible, run_mission, start_poses
+from sim.mission import (
+    PHASES,
+    Failure,
+    MissionConfig,
+    fastest_possible,
+    run_mission,
+    start_poses,
+)
 from sim.scene import Victim, load_scene, truth_grid
 from tests.helpers import HOUSE, box_room
 
@@ -101,8 +108,19 @@ def test_the_same_seed_gives_the_same_mission(team_run, house, tmp_path):
     again = run_mission(scene=house, mission=MissionConfig(robots=2, fidelity="fast", seed=3),
                         sim=SimConfig(), out=tmp_path)
     def keep(s):
-        return {k: v for k, v in s.items() if k not in ("wall_time_s", "real_time_factor")}
+        return {k: v for k, v in s.items()
+                if k not in ("wall_time_s", "real_time_factor", "wall_time_by_phase_s")}
     assert keep(again.summary) == keep(team_run.summary)
+
+
+def test_the_wall_time_is_told_by_phase(team_run):
+    s = team_run.summary
+    phases = s["wall_time_by_phase_s"]
+    assert list(phases) == list(PHASES)
+    # Every phase of a mission with sensors, maps, radio and outputs took some time, and the
+    # phases account for the whole run (less the summary's own writing, and rounding).
+    assert all(v > 0 for v in phases.values()), phases
+    assert sum(phases.values()) == pytest.approx(s["wall_time_s"], abs=0.05)
 
 
 def test_robots_alone_share_nothing(house, tmp_path):
