@@ -111,28 +111,30 @@ class LidarOdometry:
     def register(self, frame: BaseFrame, wheel: PoseHistory) -> OdometryStep:
         """Estimate T_odom_base at `frame.stamp` from the frame and the wheel odometry."""
         cfg = self.config
-        # 1. Deskew with the wheel motion during the sweep; keep what lies within range.
+        # 1. Deskew with the wheel motion during the sweep.
         deskewed = deskew(frame, wheel)
-        r = np.linalg.norm(deskewed - frame.origin, axis=1)
-        points = deskewed[(r >= cfg.min_range) & (r <= cfg.max_range)]
-        # 2. KISS-ICP's double down-sampling, on what is not floor.
-        above = points[points[:, 2] >= cfg.floor_z]
-        frame_down = self._voxelize(above, cfg.voxel_size * 0.5)
-        source = self._voxelize(frame_down, cfg.voxel_size * 1.5)
-        # 3. Initial guess: the last registered pose moved by the wheels since (or held still).
+        # 2. Initial guess: the last registered pose moved by the wheels since (or held still).
         delta = self._wheel_delta(frame.stamp, wheel) if cfg.wheel_prior else np.eye(4)
         guess = self._key_pose @ delta
         first = self._key_stamp is None
         self.frames += 1
-        icp, reason, new_pose = True, "", guess
         moved = float(np.hypot(delta[0, 3], delta[1, 3]))
         turned = abs(math.degrees(math.atan2(delta[1, 0], delta[0, 0])))
-        if first:
-            reason = "first frame"  # the map is empty; the odometry frame starts here
-        elif cfg.wheel_prior and moved < cfg.key_distance and turned < cfg.key_angle_deg:
+        if not first and cfg.wheel_prior and moved < cfg.key_distance and \
+                turned < cfg.key_angle_deg:
             # Too little motion for ICP to measure against a map of the same sampling pattern.
             self.pose = guess
             return OdometryStep(frame.stamp, guess.copy(), deskewed, False, "between keyframes")
+        # 3. A keyframe: what lies within range, KISS-ICP's double down-sampling of what is
+        # not floor.
+        r = np.linalg.norm(deskewed - frame.origin, axis=1)
+        points = deskewed[(r >= cfg.min_range) & (r <= cfg.max_range)]
+        above = points[points[:, 2] >= cfg.floor_z]
+        frame_down = self._voxelize(above, cfg.voxel_size * 0.5)
+        source = self._voxelize(frame_down, cfg.voxel_size * 1.5)
+        icp, reason, new_pose = True, "", guess
+        if first:
+            reason = "first frame"  # the map is empty; the odometry frame starts here
         elif len(source) < cfg.min_points:
             icp, reason = False, f"{len(source)} points to register"
         else:
