@@ -153,6 +153,7 @@ class Agent:
         self._scan_base = np.empty((0, 2))   # the last 2D scan, base frame, for the driving guard
         self._scan_stamp = 0.0
         self._near_cache: tuple = (None, None)
+        self._guard_t = np.linspace(0, nav.guard_s, 5)   # the instants a move is checked at
         self.victims: list[VictimTrack] = []
         self.teammates: dict[int, Teammate] = {}
         self.battery = 1.0
@@ -616,7 +617,7 @@ class Agent:
         if len(p) == 0:
             return True
         cfg, gap = self.sim.robot, self.nav.safety_gap
-        t = np.linspace(0, self.nav.guard_s, 5)
+        t = self._guard_t
         th = w * t
         if abs(w) > 1e-6:
             ox, oy = v / w * np.sin(th), v / w * (1 - np.cos(th))

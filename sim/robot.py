@@ -46,15 +46,16 @@ class DiffDriveRobot:
     def step(self, v: float, w: float, dt: float) -> StepResult:
         """Drive at speed v (m/s) and turn rate w (rad/s), clipped to the robot's limits."""
         cfg, wh = self.config, self.wheels
-        v = float(np.clip(v, -cfg.max_speed, cfg.max_speed))
-        w = float(np.clip(w, -cfg.max_turn_rate, cfg.max_turn_rate))
+        # (Python's min and max on these scalars: numpy's clip costs more than the step.)
+        v = min(max(float(v), -cfg.max_speed), cfg.max_speed)
+        w = min(max(float(w), -cfg.max_turn_rate), cfg.max_turn_rate)
         # The motor controller turns the wheels for the nominal geometry.
         turn = np.array([v - w * wh.base / 2, v + w * wh.base / 2]) / wh.radius * dt
         self._wheel_angle += turn
         self._tick_noise = self.rng.normal(0, wh.tick_noise, 2)  # jitter of this reading
-        slip = np.clip(np.abs(self.rng.normal(0, wh.slip, 2)), 0, 0.5)
-        ground = turn * self._true_radius * (1 - slip)
-        ds, dyaw = ground.mean(), (ground[1] - ground[0]) / self._true_base
+        slip = np.minimum(np.abs(self.rng.normal(0, wh.slip, 2)), 0.5)
+        left, right = (turn * self._true_radius * (1 - slip)).tolist()
+        ds, dyaw = (left + right) / 2, (right - left) / self._true_base
         x, y, yaw = self.pose
         mid = yaw + dyaw / 2
         proposal = (x + ds * math.cos(mid), y + ds * math.sin(mid), _wrap(yaw + dyaw))
