@@ -15,7 +15,11 @@ Speed: full fidelity with 3 robots on the default house (until every victim is r
 and the speed it would have if sensing and mapping cost nothing (the mission's own logic: driving,
 radio, decisions, evaluation).
 
+With --full N: 3 collaborating robots at the full fidelity (KISS-ICP's poses) on N situations of
+each kind, for the victims reached, their time, the worst ATE and contacts.
+
     python benchmarks/bench_mission.py [--seeds 10] [--workers 2] [--no-speed | --speed-only]
+                                       [--full N]
 """
 
 from __future__ import annotations
@@ -59,6 +63,7 @@ def run_one(job: tuple) -> dict:
             "ended_because": s["ended_because"], "contacts": s["robot_contacts"],
             "sim_time_s": s["sim_time_s"], "wall_time_s": s["wall_time_s"],
             "loop_factor": s["real_time_factor"], "phases": s["wall_time_by_phase_s"],
+            "ate_m": max(s["ate_rmse_m"]) if s.get("ate_rmse_m") else None,
             "all_reached": s["max_duration_s"] is not None}
 
 
@@ -182,17 +187,44 @@ def quality(seeds: int, workers: int) -> None:
         print()
 
 
+def full(seeds: int, workers: int) -> None:
+    """The full fidelity's own quality: 3 collaborating robots, KISS-ICP's poses, the 3D
+    LiDAR, on `seeds` situations of each kind (the quality runs above are at the fast one)."""
+    jobs = [(kind, seed, "3 collab", False, "full", 8)
+            for kind in ("house", "generated") for seed in range(seeds)]
+    start = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        rows = list(pool.map(run_one, jobs))
+    print(f"Full fidelity, 3 collab: {len(rows)} missions in {time.perf_counter() - start:.0f} s "
+          f"with {workers} workers (their real-time factors are with {workers} at once)")
+    print(f"{'situations':<17} {'all victims':>11} {'median max duration':>20} "
+          f"{'worst ATE':>10} {'contacts':>9} {'median x real time':>19}")
+    for kind in ("house", "generated", "both"):
+        mine = [r for r in rows if kind == "both" or r["kind"] == kind]
+        print(f"{kind:<17} {sum(r['all_reached'] for r in mine):>5}/{len(mine):<5} "
+              f"{median(r['max_duration_s'] for r in mine):>18.1f} s "
+              f"{max(r['ate_m'] for r in mine) * 100:>7.2f} cm "
+              f"{sum(r['contacts'] for r in mine):>9} "
+              f"{median(r['loop_factor'] for r in mine):>19.2f}")
+    print()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=10,
-                        help="per scene kind: 10 gives 20 situations")
+                        help="per scene kind: 10 gives 20 situations (0: none)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--no-speed", action="store_true")
     parser.add_argument("--speed-only", action="store_true")
+    parser.add_argument("--full", type=int, default=0, metavar="SEEDS",
+                        help="also run 3 collaborating robots at the full fidelity on SEEDS "
+                        "situations of each kind")
     args = parser.parse_args()
     if not args.no_speed:
         speed()
-    if not args.speed_only:
+    if args.full:
+        full(args.full, args.workers)
+    if not args.speed_only and args.seeds > 0:
         quality(args.seeds, args.workers)
 
 
