@@ -31,7 +31,7 @@ from scipy.sparse.csgraph import dijkstra
 from allocation import STRATEGIES, CostWeights
 from allocation.planning import GridGraph
 from digitize.atomic import atomic_open, ensure_output_dir, write_text
-from digitize.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
+from digitize.grid import FREE, OCCUPIED, LogOddsGrid, OccupancyGrid
 from digitize.merge import merge_grids
 from digitize.trajectory import PoseHistory, Trajectory, planar_matrix, poses_from_planar
 from sim.agent import Agent, Fidelity, NavConfig
@@ -442,6 +442,7 @@ class _Evaluator:
         self.robot_coverage = [0.0] * len(robots)
         self.t90: float | None = None
         self._next_coverage = 0.0
+        self._lookup: dict[int, tuple] = {}   # robot -> (its grid's extent, where _cells lie)
 
     def _unreachable_victims(self, grid) -> list[int]:
         """Victims with no place within reach_m that a robot can drive to from its start."""
@@ -496,12 +497,31 @@ class _Evaluator:
             grid = r.agent.mapper.grid
             if not len(grid.log_odds):
                 continue
-            mine = _known_at(grid.to_grid(), self._cells)
+            mine = self._known(r.index, grid)
             self.robot_coverage[r.index] = float(mine.mean())
             known |= mine
         self.coverage = float(known.mean()) if len(known) else 0.0
         if self.t90 is None and self.coverage >= 0.9:
             self.t90 = round(t, 2)
+
+    def _known(self, k: int, grid: LogOddsGrid) -> np.ndarray:
+        """Which of the area's cells robot k's grid knows, free or occupied, as its to_grid()
+        would say, read straight off the log-odds; where the cells lie in the grid is kept
+        until the grid grows."""
+        origin = (float(grid.origin[0]), float(grid.origin[1]))
+        extent = (origin, grid.log_odds.shape)
+        if k not in self._lookup or self._lookup[k][0] != extent:
+            cells = OccupancyGrid(np.empty(grid.log_odds.shape, np.int8), grid.resolution,
+                                  origin).cell_of(self._cells)
+            h, w = grid.log_odds.shape
+            inside = (cells[:, 0] >= 0) & (cells[:, 0] < h) & (cells[:, 1] >= 0) & \
+                (cells[:, 1] < w)
+            self._lookup[k] = (extent, inside, cells[inside, 0] * w + cells[inside, 1])
+        _, inside, flat = self._lookup[k]
+        odds = grid.log_odds.reshape(-1)[flat]
+        out = np.zeros(len(self._cells), bool)
+        out[inside] = (odds <= grid.free_below) | (odds >= grid.occupied_above)
+        return out
 
     def all_reached(self) -> bool:
         return all(v["time_s"] is not None for v in self.victims)
@@ -627,15 +647,6 @@ def _nearest_on_footprint(victim, xy) -> tuple[float, float]:
     u = np.clip(c * dx + s * dy, -VICTIM_LENGTH / 2, VICTIM_LENGTH / 2)
     v = np.clip(-s * dx + c * dy, -VICTIM_WIDTH / 2, VICTIM_WIDTH / 2)
     return victim.position[0] + c * u - s * v, victim.position[1] + s * u + c * v
-
-
-def _known_at(grid: OccupancyGrid, xy: np.ndarray) -> np.ndarray:
-    cells = grid.cell_of(xy)
-    h, w = grid.shape
-    inside = (cells[:, 0] >= 0) & (cells[:, 0] < h) & (cells[:, 1] >= 0) & (cells[:, 1] < w)
-    out = np.zeros(len(xy), bool)
-    out[inside] = grid.data[cells[inside, 0], cells[inside, 1]] != UNKNOWN
-    return out
 
 
 class _Replay:
