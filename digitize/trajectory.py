@@ -141,8 +141,13 @@ class PoseHistory:
         """(N, 3) planar motion from the pose at `t_ref` to the poses at `times`, in the frame
         of the pose at `t_ref` (how the body moved since then)."""
         ref = self._at_one(float(t_ref)) if self._n else self.at(np.array([t_ref]))[0]
-        now = self.at(times)
         c, s = math.cos(ref[2]), math.sin(ref[2])
+        times = np.asarray(times, dtype=np.float64)
+        if self._n and times.size == 1:   # the mission asks this every step: no numpy arrays
+            (rx, ry, ryaw), (x, y, yaw) = ref.tolist(), self._at_one(float(times.flat[0])).tolist()
+            dx, dy = x - rx, y - ry
+            return np.array([[c * dx + s * dy, -s * dx + c * dy, yaw - ryaw]])
+        now = self.at(times)
         dx, dy = now[:, 0] - ref[0], now[:, 1] - ref[1]
         return np.stack([c * dx + s * dy, -s * dx + c * dy, now[:, 2] - ref[2]], axis=1)
 
