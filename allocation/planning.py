@@ -40,11 +40,13 @@ class GridGraph:
         self.cells = np.argwhere(free)  # (row, col) of each node, in node order
         # The graph straight in CSR form: each node's neighbours in _STEPS order, which is
         # ascending node order (nodes are numbered row by row), so the indices come sorted.
-        rows, cols = self.cells[:, 0] + 1, self.cells[:, 1] + 1
-        neighbour = np.stack([index[rows + dr, cols + dc] for dr, dc in _STEPS], axis=1)
+        # One gather in the flat bordered index: each node's 8 neighbours at fixed offsets.
+        at = (self.cells[:, 0] + 1) * (w + 2) + self.cells[:, 1] + 1
+        offsets = np.array([dr * (w + 2) + dc for dr, dc in _STEPS])
+        neighbour = index.reshape(-1)[at[:, None] + offsets]
         edge = neighbour >= 0
         weight = np.array([math.hypot(dr, dc) * resolution for dr, dc in _STEPS])
-        indptr = np.concatenate([[0], np.cumsum(edge.sum(axis=1))])
+        indptr = np.concatenate([[0], np.cumsum(np.count_nonzero(edge, axis=1))])
         self.graph = csr_matrix((np.broadcast_to(weight, edge.shape)[edge], neighbour[edge],
                                  indptr), shape=(n, n))
 
