@@ -428,7 +428,7 @@ def merge_grids(grids: list[tuple[OccupancyGrid, np.ndarray]], *, evidence: floa
     per-cell maximum."""
     res = min(g.resolution for g, _ in grids)
     if all(_on_lattice(g, T, res) for g, T in grids):
-        return _merge_aligned([g for g, _ in grids], res, evidence)
+        return _merge_aligned([g for g, _ in grids], res)
     corners = []
     for g, T in grids:
         h, w = g.shape
@@ -466,17 +466,19 @@ def _on_lattice(g: OccupancyGrid, T: np.ndarray, res: float) -> bool:
             np.allclose(cells, np.round(cells), atol=1e-4))
 
 
-def _merge_aligned(grids: list[OccupancyGrid], res: float, evidence: float) -> OccupancyGrid:
+def _merge_aligned(grids: list[OccupancyGrid], res: float) -> OccupancyGrid:
     """merge_grids for grids that share one lattice: add the votes by whole-cell offsets."""
     lo = np.min([np.round(np.asarray(g.origin) / res) for g in grids], axis=0).astype(np.int64)
     hi = np.max([np.round(np.asarray(g.origin) / res) + g.shape[::-1] for g in grids],
                 axis=0).astype(np.int64)
-    votes = np.zeros((hi[1] - lo[1], hi[0] - lo[0]), dtype=np.float32)
+    # Each vote is worth `evidence`, so only the count matters: occupied minus free votes.
+    votes = np.zeros((hi[1] - lo[1], hi[0] - lo[0]), dtype=np.int32)
     for g in grids:
         c, r = np.round(np.asarray(g.origin) / res).astype(np.int64) - lo
         h, w = g.shape
-        votes[r:r + h, c:c + w] += np.where(g.data == FREE, -evidence,
-                                            np.where(g.data == OCCUPIED, evidence, 0.0))
+        view = votes[r:r + h, c:c + w]
+        view += g.data == OCCUPIED
+        view -= g.data == FREE
     data = np.full(votes.shape, UNKNOWN, dtype=np.int8)
     data[votes < 0] = FREE
     data[votes > 0] = OCCUPIED
