@@ -68,6 +68,10 @@ class World:
 
     def __init__(self, client, scene: Scene):
         self.client = client
+        # Bound once: a BulletClient builds a new partial on every attribute it is asked for,
+        # and a mission asks for these every step.
+        self._closest_points = client.getClosestPoints
+        self._reset_pose = client.resetBasePositionAndOrientation
         self.scene = scene
         self.mesh = scene_mesh(scene)
         self.material_of: dict[int, str] = {}
@@ -115,8 +119,8 @@ class World:
     def place(self, robot: RobotBody, pose: tuple[float, float, float]) -> None:
         x, y, yaw = pose
         z = robot.config.ground_clearance + robot.config.height / 2
-        self.client.resetBasePositionAndOrientation(
-            robot.body, [x, y, z], [0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)])
+        self._reset_pose(robot.body, [x, y, z],
+                         [0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)])
 
     def collides(self, robot: RobotBody) -> bool:
         """Does the robot's body touch the house or another robot where it stands now?"""
@@ -126,11 +130,11 @@ class World:
         """What the robot's body touches first: a material name, another robot's index, or
         None."""
         for body, material in self.material_of.items():
-            if self.client.getClosestPoints(robot.body, body, distance=0.0):
+            if self._closest_points(robot.body, body, distance=0.0):
                 return material
         for other in self.robots:
-            if other is not robot and self.client.getClosestPoints(robot.body, other.body,
-                                                                   distance=0.0):
+            if other is not robot and self._closest_points(robot.body, other.body,
+                                                           distance=0.0):
                 return other.index
         return None
 
