@@ -471,7 +471,8 @@ def _merge_aligned(grids: list[OccupancyGrid], res: float) -> OccupancyGrid:
     lo = np.min([np.round(np.asarray(g.origin) / res) for g in grids], axis=0).astype(np.int64)
     hi = np.max([np.round(np.asarray(g.origin) / res) + g.shape[::-1] for g in grids],
                 axis=0).astype(np.int64)
-    # Each vote is worth `evidence`, so only the count matters: occupied minus free votes.
+    # Every vote weighs the same (merge_grids' evidence), so only their count matters: the
+    # occupied votes minus the free ones, in integers.
     votes = np.zeros((hi[1] - lo[1], hi[0] - lo[0]), dtype=np.int32)
     for g in grids:
         c, r = np.round(np.asarray(g.origin) / res).astype(np.int64) - lo
