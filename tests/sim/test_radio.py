@@ -79,3 +79,16 @@ def test_delivery_chance_and_delay_follow_the_link_level():
     assert radio.delivery(0.25) == pytest.approx(0.5)
     assert radio.delivery(0.9) == 1.0
     assert radio.delay(0.2, 10_000) > radio.delay(1.0, 10_000) > radio.delay(1.0, 10)
+
+
+def test_a_move_changes_the_links_of_the_robot_that_moved_only():
+    radio = Radio(_two_rooms(), RadioConfig(loss_1m_db=70.0))
+    bus = MessageBus(radio, (1, 1), rng=np.random.default_rng(0))
+    for node, xy in enumerate([(1, 2), (3, 2), (4, 1)]):
+        bus.move(node, xy)
+    before = {pair: bus.link(*pair) for pair in ((0, 1), (1, 2), (0, 2), (2, ACCESS_POINT))}
+    bus.move(2, (9, 2))                                  # into the other room
+    assert bus.link(0, 1) == before[(0, 1)]
+    for pair in ((1, 2), (0, 2), (2, ACCESS_POINT)):
+        assert bus.link(*pair) == radio.level(bus.positions[pair[0]], bus.positions[pair[1]])
+        assert bus.link(*pair) < before[pair]
