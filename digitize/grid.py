@@ -174,6 +174,12 @@ class LogOddsGrid:
             self.log_odds = grown
             self.origin = self.origin - pad_lo * self.resolution
 
+    def known(self, flat: np.ndarray) -> np.ndarray:
+        """(K,) bool: which cells (flat indices into `log_odds`) are free or occupied, as
+        `to_grid` calls them, without building the whole grid."""
+        odds = self.log_odds.reshape(-1)[flat]
+        return (odds <= self.free_below) | (odds >= self.occupied_above)
+
     def to_grid(self) -> OccupancyGrid:
         """ROS values: 100 where likely occupied, 0 where likely free, -1 elsewhere."""
         data = np.full(self.log_odds.shape, UNKNOWN, dtype=np.int8)

@@ -505,22 +505,17 @@ class _Evaluator:
             self.t90 = round(t, 2)
 
     def _known(self, k: int, grid: LogOddsGrid) -> np.ndarray:
-        """Which of the area's cells robot k's grid knows, free or occupied, as its to_grid()
-        would say, read straight off the log-odds; where the cells lie in the grid is kept
-        until the grid grows."""
-        origin = (float(grid.origin[0]), float(grid.origin[1]))
-        extent = (origin, grid.log_odds.shape)
+        """Which of the area's cells robot k's grid knows (free or occupied), read off its
+        log-odds; where the cells lie in the grid is found once per extent (it grows)."""
+        extent = (tuple(grid.origin), grid.log_odds.shape)
         if k not in self._lookup or self._lookup[k][0] != extent:
-            cells = OccupancyGrid(np.empty(grid.log_odds.shape, np.int8), grid.resolution,
-                                  origin).cell_of(self._cells)
-            h, w = grid.log_odds.shape
-            inside = (cells[:, 0] >= 0) & (cells[:, 0] < h) & (cells[:, 1] >= 0) & \
-                (cells[:, 1] < w)
-            self._lookup[k] = (extent, inside, cells[inside, 0] * w + cells[inside, 1])
+            located = grid.to_grid()
+            inside = located.contains(self._cells)
+            rows, cols = located.cell_of(self._cells[inside]).T
+            self._lookup[k] = (extent, inside, rows * located.shape[1] + cols)
         _, inside, flat = self._lookup[k]
-        odds = grid.log_odds.reshape(-1)[flat]
         out = np.zeros(len(self._cells), bool)
-        out[inside] = (odds <= grid.free_below) | (odds >= grid.occupied_above)
+        out[inside] = grid.known(flat)
         return out
 
     def all_reached(self) -> bool:

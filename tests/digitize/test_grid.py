@@ -102,3 +102,16 @@ def test_a_saved_map_loads_back_cell_for_cell_with_unknown_kept_unknown(tmp_path
     (tmp_path / "map.pgm").write_bytes(b"P5\n")
     with pytest.raises(MapFileError, match="map.yaml: image 'map.pgm' cannot be read"):
         OccupancyGrid.load(tmp_path / "map.yaml")
+
+
+def test_known_cells_are_those_to_grid_calls_free_or_occupied():
+    grid = LogOddsGrid(resolution=0.1)
+    rng = np.random.default_rng(0)
+    origins = np.zeros((200, 2))
+    ends = rng.uniform(-3, 3, (200, 2))
+    grid.update(origins, ends, hits=rng.random(200) < 0.5)
+    grid.update(origins[:50], ends[:50])          # some cells seen twice: more certain
+    data = grid.to_grid().data.reshape(-1)
+    flat = np.arange(data.size)
+    assert np.array_equal(grid.known(flat), data != UNKNOWN)
+    assert grid.known(flat).any() and not grid.known(flat).all()
