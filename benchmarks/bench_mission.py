@@ -209,14 +209,24 @@ def full(seeds: int, workers: int) -> None:
     print()
 
 
+def _count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a whole number: {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be 0 or more, got {value}")
+    return value
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", type=int, default=10,
+    parser.add_argument("--seeds", type=_count, default=10,
                         help="per scene kind: 10 gives 20 situations (0: none)")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--no-speed", action="store_true")
     parser.add_argument("--speed-only", action="store_true")
-    parser.add_argument("--full", type=int, default=0, metavar="SEEDS",
+    parser.add_argument("--full", type=_count, default=0, metavar="SEEDS",
                         help="also run 3 collaborating robots at the full fidelity on SEEDS "
                         "situations of each kind")
     args = parser.parse_args()
