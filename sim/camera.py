@@ -41,6 +41,17 @@ class Detection:
     distance: float
 
 
+@dataclass
+class Sight:
+    """How far the camera saw clear floor in each image column: `bearing` (W,) radians in the
+    robot's base frame, `range` (W,) metres from the camera's (x, y) to the first thing above
+    the floor (at most the range asked for), `origin` the camera's (x, y) in the base frame."""
+
+    bearing: np.ndarray
+    range: np.ndarray
+    origin: tuple[float, float]
+
+
 class Camera:
     """A pinhole camera on the robot; `capture(pose)` renders at the planar pose (x, y, yaw)."""
 
@@ -56,6 +67,10 @@ class Camera:
         v = (1 - 2 * (np.arange(config.height) + 0.5) / config.height) * tan_v
         uu, vv = np.meshgrid(u, v)
         self._rays = np.stack([np.ones_like(uu), -uu, vv], axis=-1).astype(np.float32)
+        # Each column's bearing in the base frame (the tilt is about the y axis only).
+        R = self.T_robot_camera[:3, :3]
+        middle = self._rays[config.height // 2] @ R.T
+        self._bearing = np.arctan2(middle[:, 1], middle[:, 0])
 
     def capture(self, stamp: float, pose: tuple[float, float, float]) -> Image:
         cfg = self.config
@@ -97,3 +112,16 @@ class Camera:
             base = self.T_robot_camera[:3, :3] @ median + self.T_robot_camera[:3, 3]
             out.append(Detection(base, int(ok.sum()), float(np.linalg.norm(median))))
         return out
+
+    def sight(self, image: Image, max_range: float) -> Sight:
+        """What the image shows clear, column by column: the floor up to the first point
+        more than 5 cm above it (a wall, furniture, a victim), or `max_range`. The robot
+        knows from it where its camera has looked, and so where a victim could still lie."""
+        T = self.T_robot_camera
+        seen = np.isfinite(image.depth)
+        depth = np.where(seen, image.depth, 0)[..., None]
+        points = (self._rays * depth) @ T[:3, :3].T.astype(np.float32)   # from the camera
+        z = points[..., 2] + T[2, 3]
+        gap = np.where(seen & (z > 0.05), np.hypot(points[..., 0], points[..., 1]), np.inf)
+        reach = np.minimum(gap.min(axis=0), max_range)
+        return Sight(self._bearing.copy(), reach, (float(T[0, 3]), float(T[1, 3])))

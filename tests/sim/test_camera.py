@@ -49,3 +49,22 @@ def test_a_victim_behind_the_camera_or_beyond_range_is_not_reported(client):
     short = Camera(world.client, CameraConfig(max_range=5.0, far=12.0))
     assert short.detect(short.capture(0.0, (1.5, 2.0, 0.0))) == []
     assert near.detect(near.capture(0.0, (1.5, 2.0, math.pi))) == []
+
+
+def test_the_sight_reaches_the_first_thing_above_the_floor_in_each_column(client):
+    # A 0.4 m post 1.7 m ahead of the camera; walls at x = 5.95 and y = 0.05, 3.95.
+    scene = box_room(6, 4, furniture=[Furniture(center=(3.5, 2.0), size=(0.4, 0.4, 0.75))],
+                     robots=[(1.0, 2.0, 0.0)])
+    camera = Camera(World(client, scene).client, CameraConfig())
+    sight = camera.sight(camera.capture(0.0, (1.5, 2.0, 0.0)), max_range=8.0)
+    eye = 1.5 + sight.origin[0]                                   # the camera's x
+    half = math.atan(math.tan(math.radians(30)) * 4 / 3)          # half the horizontal view
+    assert sight.bearing.max() == pytest.approx(half, abs=0.02)
+    assert sight.bearing.min() == pytest.approx(-half, abs=0.02)
+    ahead = np.argmin(np.abs(sight.bearing))
+    assert sight.range[ahead] == pytest.approx(3.3 - eye, abs=0.03)
+    for k in (0, len(sight.range) - 1):                           # the side walls
+        lateral = 1.95 / abs(math.sin(sight.bearing[k]))
+        assert sight.range[k] == pytest.approx(lateral, abs=0.05)
+    short = camera.sight(camera.capture(0.0, (1.5, 2.0, 0.0)), max_range=1.0)
+    assert np.all(short.range == 1.0)
