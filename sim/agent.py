@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal
 
+import cv2
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 from scipy import ndimage
@@ -23,12 +24,12 @@ from allocation import CostWeights, RobotState, allocate
 from allocation.frontiers import FREE, OCCUPIED, Frontier, dilate, find_frontiers
 from allocation.planning import GridGraph
 from digitize.frames import SENSOR_2D, BaseFrame, FrameAssembler
-from digitize.grid import OccupancyGrid
+from digitize.grid import LogOddsGrid, OccupancyGrid
 from digitize.mapping import RobotMapper
 from digitize.merge import merge_grids
 from digitize.odometry import LidarOdometry, deskew
 from digitize.trajectory import PoseHistory, planar_matrix, to_planar
-from sim.camera import Detection
+from sim.camera import Detection, Sight
 from sim.config import SimConfig
 
 log = logging.getLogger(__name__)
@@ -75,6 +76,11 @@ class NavConfig(BaseModel):
     state_period_s: float = Field(0.5, gt=0)
     map_period_s: float = Field(2.0, gt=0)
     stale_s: float = Field(5.0, gt=0, description="a teammate unheard this long is gone")
+    look_range: float = Field(3.0, gt=0, description="how far a camera is trusted to spot a "
+                              "victim, m: once no frontier is left, known free space that no "
+                              "camera has looked at from this close is searched")
+    look_min_area: float = Field(0.25, ge=0, description="unlooked-at patches smaller than "
+                                 "this, m^2, are not worth a trip")
 
 
 @dataclass
@@ -100,11 +106,12 @@ class Teammate:
     resources: dict[str, bool]
     goal: tuple[float, float] | None
     grid: OccupancyGrid | None = None
+    viewed: OccupancyGrid | None = None   # free where its camera has looked
 
 
 @dataclass
 class Plan:
-    kind: Literal["frontier", "victim", "home"]
+    kind: Literal["frontier", "victim", "look", "home"]
     goal: tuple[float, float]
     path: np.ndarray
     victim: int | None = None
@@ -155,6 +162,9 @@ class Agent:
         self._near_cache: tuple = (None, None)
         self._guard_t = np.linspace(0, nav.guard_s, 5)   # the instants a move is checked at
         self.victims: list[VictimTrack] = []
+        # Where this robot's camera has looked (free cells): one look is enough.
+        self.viewed = LogOddsGrid(resolution=0.1, miss=-1.0)
+        self._viewed_dirty = False
         self.teammates: dict[int, Teammate] = {}
         self.battery = 1.0
         self.link = 1.0
@@ -252,6 +262,28 @@ class Agent:
             self._victims_dirty = True
         return new
 
+    def on_view(self, stamp: float, sight: Sight) -> None:
+        """Mark where the camera has looked clear, with the pose estimate at the image's time,
+        and the floor under the robot itself: no victim lies there."""
+        if not self.resources["camera"]:
+            return
+        x, y, yaw = self.pose(stamp)
+        c, s = math.cos(yaw), math.sin(yaw)
+        eye = np.array([x + c * sight.origin[0] - s * sight.origin[1],
+                        y + s * sight.origin[0] + c * sight.origin[1]])
+        # One cell further: a ray's samples stop short of the cell its end lies in.
+        reach = sight.range[:, None] + self.viewed.resolution
+        ends = eye + reach * np.stack([np.cos(yaw + sight.bearing),
+                                       np.sin(yaw + sight.bearing)], axis=1)
+        around = np.linspace(0, 2 * math.pi, 8, endpoint=False)
+        body = np.array([x, y]) + self.sim.robot.radius * np.stack([np.cos(around),
+                                                                    np.sin(around)], axis=1)
+        ends = np.concatenate([ends, body])
+        origins = np.concatenate([np.broadcast_to(eye, (len(sight.range), 2)),
+                                  np.broadcast_to((x, y), (len(body), 2))])
+        self.viewed.update(origins, ends, hits=np.zeros(len(ends), bool))
+        self._viewed_dirty = True
+
     def _track_near(self, p: np.ndarray) -> VictimTrack | None:
         near = [v for v in self.victims
                 if np.linalg.norm(v.position - p) < self.nav.victim_merge]
@@ -280,6 +312,10 @@ class Agent:
             self._last_map = now
             grid = _crop_known(self.mapper.grid.to_grid())
             out.append(("map", grid, grid.data.size + 32))
+            if self._viewed_dirty:
+                self._viewed_dirty = False
+                viewed = _crop_known(self.viewed.to_grid())
+                out.append(("viewed", viewed, viewed.data.size // 8 + 32))   # one bit a cell
         return out
 
     def on_message(self, src: int, kind: str, payload, now: float) -> None:
@@ -299,6 +335,8 @@ class Agent:
             mate.resources, mate.goal = payload["resources"], payload["goal"]
         elif kind == "map" and src in self.teammates:
             self.teammates[src].grid = payload
+        elif kind == "viewed" and src in self.teammates:
+            self.teammates[src].viewed = payload
         elif kind == "victims":
             for position, weight, seen_at, seen_by, reached, reached_by in payload:
                 track = self._track_near(position)
@@ -355,13 +393,21 @@ class Agent:
             return
         self._victim_news = False
         self.status.replans += 1
+        trees = []
         for inflate in (self.nav.inflate, self.nav.inflate_tight):
             graph = GridGraph(cells, resolution=grid.resolution, origin=grid.origin,
                               inflate=inflate)
             tree = graph.tree(tuple(xy))
+            trees.append(tree)
             plan = self._victim_plan(xy, tree, now) or self._frontier_plan(grid, xy, tree, now)
             if plan is not None:
                 break
+        else:
+            # Nothing left to map: search what no camera has looked at yet.
+            for tree in trees:
+                plan = self._look_plan(grid, xy, tree, now)
+                if plan is not None:
+                    break
         if plan is None:
             self.status.idle = True
             self.plan = None
@@ -414,7 +460,8 @@ class Agent:
             self.status.retired = True
             self.status.events.append(f"{now:.1f} s: home, retired")
         else:
-            # Been there: whatever is still unknown there cannot be seen from it.
+            # Been there: whatever is still unknown (or unlooked-at) there cannot be seen
+            # from it.
             self.visited.append(tuple(plan.goal))
         # Progress resumed: goals given up earlier may be reachable now.
         self.blacklist.clear()
@@ -449,7 +496,7 @@ class Agent:
     def _still_valid(self, grid: OccupancyGrid, cells: np.ndarray) -> bool:
         """Keep the plan while its path is clear on the newer grid and, for a frontier, while
         the goal is still next to the unknown and no victim waits; for a victim, until a
-        teammate reaches it."""
+        teammate reaches it; a search goal, never."""
         plan = self.plan
         if plan.kind == "frontier":
             if self._victim_news:
@@ -460,6 +507,10 @@ class Agent:
             if not (0 <= r < h and 0 <= c < w) or not (patch == -1).any():
                 return False
         elif plan.kind == "victim" and self.victims[plan.victim].reached:
+            return False
+        elif plan.kind == "look":
+            # Chosen afresh at every check: a frontier, once one is free, comes first, and the
+            # nearest cell no camera has looked at moves as the cameras look.
             return False
         on_path = grid.cell_of(plan.path)
         h, w = grid.shape
@@ -525,6 +576,52 @@ class Agent:
         f, cell = reachable[choice]
         path, _ = tree.path(cell)
         return Plan("frontier", f.goal, path, since=now)
+
+    def _look_plan(self, grid: OccupancyGrid, xy, tree, now) -> Plan | None:
+        """The nearest reachable free cell that no camera of the team has looked at, in a patch
+        of at least `look_min_area`, away from given-up and visited goals and from teammates'
+        goals (they look there). Without a camera, nothing: it could not see a victim."""
+        if not self.resources["camera"]:
+            return None
+        free = grid.data == FREE
+        rows, cols = np.nonzero(free)
+        xs, ys = grid.centers()
+        centres = np.stack([xs[cols], ys[rows]], axis=1)
+        unviewed = np.zeros(grid.shape, bool)
+        unviewed[rows, cols] = ~self._team_viewed(centres)
+        count, labels, stats, _ = cv2.connectedComponentsWithStats(
+            unviewed.astype(np.uint8), connectivity=8)
+        big = stats[:, cv2.CC_STAT_AREA] * grid.resolution ** 2 >= self.nav.look_min_area
+        big[0] = False
+        target = big[labels] & np.isfinite(tree.distance)
+        rows, cols = np.nonzero(target)
+        if not len(rows):
+            return None
+        at = np.stack([xs[cols], ys[rows]], axis=1)
+        keep = np.ones(len(at), bool)
+        for b in (*self.blacklist, *self.visited):
+            keep &= np.hypot(*(at - b).T) >= self.nav.blacklist_radius
+        for m in self.teammates.values():
+            if m.goal is not None:
+                keep &= np.hypot(*(at - m.goal).T) >= self.nav.look_range
+        if not keep.any():
+            return None
+        k = np.flatnonzero(keep)[np.argmin(tree.distance[rows[keep], cols[keep]])]
+        path, _ = tree.path((int(rows[k]), int(cols[k])))
+        return Plan("look", tuple(at[k]), path, since=now)
+
+    def _team_viewed(self, xy: np.ndarray) -> np.ndarray:
+        """(N,) bool: which world points (N, 2) this robot's camera, or a teammate's (as last
+        heard), has looked at."""
+        out = np.zeros(len(xy), bool)
+        own = self.viewed.to_grid() if len(self.viewed.log_odds) else None
+        for g in (own, *(m.viewed for m in self.teammates.values())):
+            if g is None:
+                continue
+            inside = g.contains(xy)
+            cells = g.cell_of(xy[inside])
+            out[inside] |= g.data[cells[:, 0], cells[:, 1]] == FREE
+        return out
 
     def _allocate(self, grid, xy, frontiers: list[Frontier], tree) -> int | None:
         robots = [RobotState(self.id, tuple(xy), battery=self.battery, link=self.link,

@@ -55,7 +55,7 @@ from sim.world import MAX_ROBOTS, World, connect, ray_mask
 log = logging.getLogger(__name__)
 
 TUNED_WEIGHTS = (0.608, 0.003, 0.190, 0.199)   # weights.yaml rounded; they sum to 1
-EndReason = Literal["all_victims_reached", "no_reachable_frontier", "time_limit",
+EndReason = Literal["all_victims_reached", "nothing_left_to_search", "time_limit",
                     "no_robots_left"]
 
 
@@ -341,6 +341,7 @@ def _loop(robots: list[_Robot], world, caster, bus: MessageBus, evaluator: _Eval
                 image = r.camera.capture(t, r.body.pose)
                 clock.lap("sense")
                 r.agent.on_detections(t, r.camera.detect(image))
+                r.agent.on_view(t, r.camera.sight(image, mission.nav.look_range))
                 clock.lap("map")
         # 3. Radio: where everyone is, the links they measure, what arrives, what they send.
         if step % max(int(round(0.25 / dt)), 1) == 0:
@@ -404,10 +405,11 @@ def _ended(robots: list[_Robot], evaluator: _Evaluator, mission: MissionConfig, 
     active = [r for r in robots if r.alive and not r.agent.status.retired]
     if not active:
         return "no_robots_left"
-    # Exhausted: every working robot has had nothing it can reach for a while.
+    # Exhausted: every working robot has had nothing it can reach (no frontier, and nothing
+    # its camera has yet to look at) for a while.
     patience = 2.5 * mission.nav.replan_s
     if all(r.idle_since is not None and t - r.idle_since >= patience for r in active):
-        return "no_reachable_frontier"
+        return "nothing_left_to_search"
     if t >= max_time:
         return "time_limit"
     return None
@@ -518,6 +520,18 @@ class _Evaluator:
         out[inside] = grid.known(flat)
         return out
 
+    def camera_coverage(self) -> float:
+        """The share of the area some robot's camera has looked at (from each robot's own
+        record of where it looked, `Agent.viewed`)."""
+        seen = np.zeros(len(self._cells), bool)
+        for r in self.robots:
+            if len(r.agent.viewed.log_odds):
+                viewed = r.agent.viewed.to_grid()
+                inside = viewed.contains(self._cells)
+                rows, cols = viewed.cell_of(self._cells[inside]).T
+                seen[inside] |= viewed.data[rows, cols] == FREE
+        return float(seen.mean()) if len(seen) else 0.0
+
     def all_reached(self) -> bool:
         return all(v["time_s"] is not None for v in self.victims)
 
@@ -553,6 +567,7 @@ class _Evaluator:
             "seed": m.seed, "victims": victims,
             "max_duration_s": max(times) if times and None not in times else None,
             "coverage": round(self.coverage, 4), "t90_s": self.t90,
+            "camera_coverage": round(self.camera_coverage(), 4),
             "path_length_m": [round(r.path_m, 2) for r in self.robots],
             "robot_coverage": [round(c, 4) for c in self.robot_coverage],
             "overlap_rate": round(sum(self.robot_coverage) / union - 1, 4),

@@ -1,5 +1,7 @@
 """One robot's driving guard: no command may bring its body closer to what its 2D LiDAR sees."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -95,3 +97,48 @@ def test_a_robot_held_back_gives_way_after_its_turn(robot, gives_way_after):
     assert agent.command(t0 + gives_way_after - 0.05, (0.0, 0.0, 0.0)) == (0.0, 0.0)
     assert agent.command(t0 + gives_way_after + 0.05, (0.0, 0.0, 0.0)) == (-0.1, 0.0)
     assert agent.command(t0 + gives_way_after + 0.5, (0.0, 0.0, 0.0)) == (-0.1, 0.0)  # a second
+
+
+def test_the_camera_marks_where_it_looked_and_the_floor_under_the_robot():
+    from sim.camera import Sight
+
+    agent = _agent([])
+    bearing = np.linspace(-0.6, 0.6, 40)
+    agent.on_view(0.0, Sight(bearing, np.full(40, 2.0), (0.1, 0.0)))
+    grid = np.array([(x, 0.0) for x in (0.0, 1.0, 2.0, 2.3, -0.5)] + [(1.0, 1.0)])
+    assert agent._team_viewed(grid).tolist() == [True, True, True, False, False, False]
+    blind = _agent([])
+    blind.resources["camera"] = False
+    blind.on_view(0.0, Sight(bearing, np.full(40, 2.0), (0.1, 0.0)))
+    assert not blind._team_viewed(grid).any()
+
+
+def _look(agent, x0, x1):
+    """The agent's camera has looked at the band x0 <= x <= x1 of the room."""
+    y = np.linspace(0, 3, 61)
+    agent.viewed.update(np.stack([np.full(61, x0), y], axis=1),
+                        np.stack([np.full(61, x1), y], axis=1), hits=np.zeros(61, bool))
+
+
+def test_with_nothing_left_to_map_a_robot_searches_what_no_camera_has_seen():
+    from allocation.planning import GridGraph
+    from sim.agent import Teammate
+
+    grid = _room_with((slice(0, 0), slice(0, 0)))            # all known: no frontier
+    xy = np.array([0.5, 1.5])
+    tree = GridGraph(grid.data, resolution=0.05, origin=grid.origin, inflate=0.22).tree(xy)
+    agent = _agent([])
+    assert agent._frontier_plan(grid, xy, tree, 0.0) is None
+    _look(agent, 0.0, 1.45)
+    plan = agent._look_plan(grid, xy, tree, 0.0)
+    assert plan.kind == "look" and 1.35 <= plan.goal[0] <= 1.6   # just beyond the band
+    assert math.dist(plan.path[-1], plan.goal) < 0.05
+    # A teammate going there will look at all the rest (within 3 m): nothing left for this one.
+    agent.teammates[1] = Teammate(1, 0.0, (1.5, 1.5), 1.0, 1.0, {"camera": True}, plan.goal)
+    assert agent._look_plan(grid, xy, tree, 0.0) is None
+    agent.teammates.clear()
+    _look(agent, 1.45, 2.95)
+    assert agent._look_plan(grid, xy, tree, 0.0) is None       # every cell looked at
+    blind = _agent([])
+    blind.resources["camera"] = False
+    assert blind._look_plan(grid, xy, tree, 0.0) is None       # it could not see a victim

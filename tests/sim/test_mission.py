@@ -142,6 +142,23 @@ def test_a_robot_that_dies_has_its_work_taken_over(house, tmp_path):
     assert s["path_length_m"][1] < 1.6      # at 0.3 m/s it stopped within 5 s
 
 
+@pytest.mark.slow
+def test_with_two_cameras_failed_the_third_searches_until_it_has_seen_every_victim(house,
+                                                                                   tmp_path):
+    # On seed 2 the map is finished long before the one camera left has looked everywhere:
+    # when the robots stopped with the frontiers, a victim was never seen.
+    blind = [Failure(robot=k, at_s=3.0, what="camera") for k in (0, 1)]
+    mission = MissionConfig(robots=3, fidelity="fast", seed=2, failures=blind)
+    s = run_mission(scene=house, mission=mission, sim=SimConfig(), out=tmp_path).summary
+    assert s["ended_because"] == "all_victims_reached"
+    assert [v["robot"] for v in s["victims"]] == [2, 2]
+    tasks = set()
+    for line in (tmp_path / "replay.jsonl").read_text().splitlines()[1:]:
+        tasks.update((r["id"], r["task"]) for r in json.loads(line).get("robots", []))
+    assert (2, "look") in tasks
+    assert not {(0, "look"), (1, "look")} & tasks   # a robot without a camera cannot look
+
+
 def test_a_low_battery_sends_the_robot_home(house, tmp_path):
     # 300 J: about 25 s of the 11 W a robot draws while driving.
     sim = SimConfig(battery=BatteryConfig(capacity_wh=300 / 3600))
@@ -167,7 +184,7 @@ def test_an_unreachable_victim_ends_the_mission_and_says_why(tmp_path):
     mission = MissionConfig(robots=1, fidelity="fast", max_minutes=3)
     s = run_mission(scene=scene, mission=mission, sim=SimConfig(), out=tmp_path).summary
     assert s["unreachable_victims"] == [0]
-    assert s["ended_because"] == "no_reachable_frontier"
+    assert s["ended_because"] == "nothing_left_to_search"
     assert s["victims"][0]["time_s"] is None and s["max_duration_s"] is None
     assert s["sim_time_s"] < 170
 
@@ -195,8 +212,9 @@ def test_a_scene_without_victims_is_refused_unless_asked_to_map_it(tmp_path):
     s = run_mission(scene=scene, mission=MissionConfig(robots=1, fidelity="fast",
                                                        explore_all=True, max_minutes=3),
                     sim=SimConfig(), out=tmp_path).summary
-    assert s["ended_because"] == "no_reachable_frontier"
+    assert s["ended_because"] == "nothing_left_to_search"
     assert s["coverage"] > 0.97
+    assert s["camera_coverage"] > 0.95    # it stopped once its camera had looked everywhere
 
 
 def test_failures_name_robots_that_exist(house, tmp_path):
