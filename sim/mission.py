@@ -73,7 +73,8 @@ class Failure(BaseModel):
         head, _, what = text.partition(":")
         robot, at, seconds = head.partition("@")
         if not at:
-            raise ConfigError(f"--fail {text!r}: expected ROBOT@SECONDS, e.g. 1@60")
+            raise ConfigError(f"--fail {text!r}: expected ROBOT@SECONDS[:camera], e.g. 1@60 or "
+                              "1@60:camera")
         try:
             return cls(robot=int(robot), at_s=float(seconds), what=what or "robot")
         except ValueError as exc:
