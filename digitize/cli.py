@@ -431,7 +431,8 @@ def _print_summary(result) -> None:
     console.print(table)
     print(f"ended: {s['ended_because']} after {s['sim_time_s']:.1f} s simulated "
           f"({s['wall_time_s']:.1f} s wall, {s['real_time_factor']:.2f}x real time)")
-    print(f"max duration {_seconds(s['max_duration_s'])}, coverage {s['coverage']:.1%}, "
+    print(f"max duration {_seconds(s['max_duration_s'])}, coverage {s['coverage']:.1%} "
+          f"(looked at by a camera {s['camera_coverage']:.1%}), "
           f"T90 {_seconds(s['t90_s'])}, overlap rate {s['overlap_rate']:.2f}, paths "
           + ", ".join(f"{m:.1f} m" for m in s["path_length_m"]))
     m = s["messages"]

@@ -177,6 +177,7 @@ class Agent:
         self._next_replan = 0.0
         self._progress = (0.0, math.inf)   # (time, path left) at the last progress to the goal
         self._backing_until = -1.0
+        self._backing = (-0.1, 0.0)   # (v, w) until then: backing off, or making room to turn
         self._blocked_since: float | None = None   # the driving guard has held it back since
         self._last_state = -math.inf
         self._last_map = -math.inf
@@ -480,7 +481,7 @@ class Agent:
         if now - t0 < self.nav.stuck_s:
             return False
         self._give_up(self.plan.goal, now, "no progress")
-        self._backing_until = now + 1.0
+        self._backing_until, self._backing = now + 1.0, (-0.1, 0.0)
         return True
 
     def _give_up(self, goal, now, why: str) -> None:
@@ -657,7 +658,7 @@ class Agent:
         up."""
         cfg = self.sim.robot
         if now < self._backing_until:
-            return (-0.1, 0.0) if self._safe(now, -0.1, 0.0) else (0.0, 0.0)
+            return self._backing if self._safe(now, *self._backing) else (0.0, 0.0)
         plan = self.plan
         if plan is None or len(plan.path) == 0 or self.status.retired:
             return 0.0, 0.0
@@ -675,14 +676,17 @@ class Agent:
             return v, w
         # Blocked: slow down, or line up with the path where the body has room to turn, but do
         # not push on. Blocked for long (two robots each in the other's way), back off: robot k
-        # after (k + 1) `yield_s`, so that one of them gives way first.
+        # after (k + 1) `yield_s`, so that one of them gives way first. With no room behind
+        # (a wall along the side, which a corner would swing into when turning on the spot),
+        # creep ahead, on a gentle arc the way the path turns if there is room: room to turn.
         if self._blocked_since is None:
             self._blocked_since = now
-        elif now - self._blocked_since > self.nav.yield_s * (self.id + 1) and \
-                self._safe(now, -0.1, 0.0):
-            self._blocked_since = None
-            self._backing_until = now + 1.0
-            return -0.1, 0.0
+        elif now - self._blocked_since > self.nav.yield_s * (self.id + 1):
+            for move in ((0.1, w / 4), (0.1, w / 8), (-0.1, 0.0), (-0.1, w / 4), (0.1, 0.0)):
+                if self._safe(now, *move):
+                    self._blocked_since = None
+                    self._backing_until, self._backing = now + 1.0, move
+                    return move
         for v_try, w_try in ((v / 2, w), (0.0, w)):
             if self._safe(now, v_try, w_try):
                 return v_try, w_try

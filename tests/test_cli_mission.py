@@ -21,7 +21,7 @@ def test_mission_reaches_the_victim_and_prints_where_the_outputs_are(tmp_path, r
     run = mustaksheef("mission", "--scene", room, "--robots", 3, "--fidelity", "fast",
                       "--out", out, "--seed", 1, "--mcap")
     assert run.returncode == 0, run.stderr
-    assert "ended: all_victims_reached" in run.stdout
+    assert "ended: all_victims_reached" in run.stdout and "looked at by a camera" in run.stdout
     assert f"ROS 2 recording: {out / 'run.mcap'}" in run.stdout and (out / "run.mcap").is_file()
     assert str(out / "merged.pcd") in run.stdout and str(out / "partition.png") in run.stdout
     summary = json.loads((out / "summary.json").read_text())
