@@ -3,8 +3,10 @@
 Quality (fast fidelity, a process pool): for each seed, the default house (the seed changes the
 sensor noise and every robot's wheels) and a generated house (the seed changes the layout and
 where the victims lie). On each: 3 collaborating robots (greedy, and utility), 3 robots alone
-and 1 robot, each until every victim is reached; then 3 collaborating (greedy) and 1 robot
-again with --explore-all (at most 10 simulated minutes) for coverage and T_90. Medians, and
+and 1 robot, each until every victim is reached, and 3 collaborating robots of which two lose
+their cameras at 3 s (the third must search for both victims); then 3 collaborating (greedy)
+and 1 robot again with --explore-all (at most 10 simulated minutes) for coverage and T_90. A
+mission that did not reach every victim counts as the slowest in its case's median. Medians, and
 per-situation ratios, over the same situations. Against each, the bound from ground truth: how
 soon a team (and one robot) that knew where the victims lie could reach them all at full
 speed (`sim.mission.fastest_possible`), so the speedup over one robot that any team could show.
@@ -25,6 +27,7 @@ each kind, for the victims reached, their time, the worst ATE and contacts.
 from __future__ import annotations
 
 import argparse
+import math
 import statistics
 import sys
 import tempfile
@@ -34,9 +37,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-# case: (robots, collaboration, strategy)
-CASES = {"3 collab": (3, True, "greedy"), "3 collab utility": (3, True, "utility"),
-         "3 alone": (3, False, "greedy"), "1 robot": (1, True, "greedy")}
+# case: (robots, collaboration, strategy, robots whose cameras fail at 3 s)
+CASES = {"3 collab": (3, True, "greedy", ()), "3 collab utility": (3, True, "utility", ()),
+         "3 alone": (3, False, "greedy", ()), "1 robot": (1, True, "greedy", ()),
+         "3 collab 2 blind": (3, True, "greedy", (0, 1))}
 EXPLORED = ("3 collab", "1 robot")   # also run to exhaustion
 HOUSE = Path(__file__).resolve().parents[1] / "data" / "scenes" / "house.yaml"
 
@@ -49,11 +53,13 @@ def _scene(kind: str, seed: int):
 def run_one(job: tuple) -> dict:
     kind, seed, case, explore_all, fidelity, minutes = (*job, 30)[:6]
     from sim.config import SimConfig
-    from sim.mission import MissionConfig, run_mission
+    from sim.mission import Failure, MissionConfig, run_mission
 
-    robots, collab, strategy = CASES[case]
+    robots, collab, strategy, blind = CASES[case]
+    failures = [Failure(robot=k, at_s=3.0, what="camera") for k in blind]
     mission = MissionConfig(robots=robots, collab=collab, strategy=strategy, fidelity=fidelity,
-                            seed=seed, max_minutes=minutes, explore_all=explore_all)
+                            seed=seed, max_minutes=minutes, explore_all=explore_all,
+                            failures=failures)
     with tempfile.TemporaryDirectory() as out:
         s = run_mission(scene=_scene(kind, seed), mission=mission, sim=SimConfig(),
                         out=out).summary
@@ -81,6 +87,12 @@ def bounds(job: tuple) -> dict:
 
 def median(values):
     values = [v for v in values if v is not None]
+    return statistics.median(values) if values else float("nan")
+
+
+def median_or_slower(values):
+    """The median with None (never reached) as infinitely slow."""
+    values = [math.inf if v is None else v for v in values]
     return statistics.median(values) if values else float("nan")
 
 
@@ -143,8 +155,9 @@ def quality(seeds: int, workers: int) -> None:
         for c in CASES:
             s, e = list(search[c].values()), list(explore[c].values())
             covs = [r["coverage"] for r in e] or [float("nan")]
+            # A mission that did not reach every victim counts as the slowest.
             print(f"{c:<17} {sum(r['all_reached'] for r in s):>5}/{len(s):<5} "
-                  f"{median(r['max_duration_s'] for r in s):>18.1f} s "
+                  f"{median_or_slower(r['max_duration_s'] for r in s):>18.1f} s "
                   f"{median(r['t90_s'] for r in e):>9.1f} s "
                   f"{min(covs):>9.3f}/{median(covs):.3f} "
                   f"{median(r['overlap_rate'] for r in e):>8.2f} "

@@ -676,13 +676,16 @@ class Agent:
             return v, w
         # Blocked: slow down, or line up with the path where the body has room to turn, but do
         # not push on. Blocked for long (two robots each in the other's way), back off: robot k
-        # after (k + 1) `yield_s`, so that one of them gives way first. With no room behind
-        # (a wall along the side, which a corner would swing into when turning on the spot),
-        # creep ahead, on a gentle arc the way the path turns if there is room: room to turn.
+        # after (k + 1) `yield_s`, so that one of them gives way first. With room straight
+        # ahead, what blocks it is beside it (a wall a corner would swing into when turning on
+        # the spot): it creeps ahead instead, on a gentle arc the way the path turns if there is
+        # room, and so gets room to turn.
         if self._blocked_since is None:
             self._blocked_since = now
         elif now - self._blocked_since > self.nav.yield_s * (self.id + 1):
-            for move in ((0.1, w / 4), (0.1, w / 8), (-0.1, 0.0), (-0.1, w / 4), (0.1, 0.0)):
+            ahead = self._safe(now, 0.1, 0.0)
+            moves = ((0.1, w / 4), (0.1, w / 8), (0.1, 0.0)) if ahead else ((-0.1, 0.0),)
+            for move in moves:
                 if self._safe(now, *move):
                     self._blocked_since = None
                     self._backing_until, self._backing = now + 1.0, move
