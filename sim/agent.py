@@ -178,6 +178,8 @@ class Agent:
         self._progress = (0.0, math.inf)   # (time, path left) at the last progress to the goal
         self._backing_until = -1.0
         self._backing = (-0.1, 0.0)   # (v, w) until then: backing off, or making room to turn
+        self._wedged = False          # gave a goal up twice without moving: creep out
+        self._gave_up_at: tuple[float, float] | None = None
         self._blocked_since: float | None = None   # the driving guard has held it back since
         self._last_state = -math.inf
         self._last_map = -math.inf
@@ -477,9 +479,12 @@ class Agent:
         remaining = _remaining(self.plan.path, xy)
         if remaining < remaining0 - 0.1:
             self._progress = (now, remaining)
+            self._wedged = False
             return False
         if now - t0 < self.nav.stuck_s:
             return False
+        self._wedged = self._gave_up_at is not None and math.dist(xy, self._gave_up_at) < 0.05
+        self._gave_up_at = (float(xy[0]), float(xy[1]))
         self._give_up(self.plan.goal, now, "no progress")
         self._backing_until, self._backing = now + 1.0, (-0.1, 0.0)
         return True
@@ -676,15 +681,15 @@ class Agent:
             return v, w
         # Blocked: slow down, or line up with the path where the body has room to turn, but do
         # not push on. Blocked for long (two robots each in the other's way), back off: robot k
-        # after (k + 1) `yield_s`, so that one of them gives way first. With room straight
-        # ahead, what blocks it is beside it (a wall a corner would swing into when turning on
-        # the spot): it creeps ahead instead, on a gentle arc the way the path turns if there is
-        # room, and so gets room to turn.
+        # after (k + 1) `yield_s`, so that one of them gives way first. Wedged (goals given up
+        # twice where it stands) with room straight ahead, what holds it is beside it, a wall
+        # a corner would swing into when turning on the spot: it creeps ahead instead, on a
+        # gentle arc the way the path turns if there is room, and so gets room to turn.
         if self._blocked_since is None:
             self._blocked_since = now
         elif now - self._blocked_since > self.nav.yield_s * (self.id + 1):
-            ahead = self._safe(now, 0.1, 0.0)
-            moves = ((0.1, w / 4), (0.1, w / 8), (0.1, 0.0)) if ahead else ((-0.1, 0.0),)
+            creep = self._wedged and self._safe(now, 0.1, 0.0)
+            moves = ((0.1, w / 4), (0.1, w / 8), (0.1, 0.0)) if creep else ((-0.1, 0.0),)
             for move in moves:
                 if self._safe(now, *move):
                     self._blocked_since = None

@@ -102,7 +102,8 @@ def test_a_robot_held_back_gives_way_after_its_turn(robot, gives_way_after):
 def test_a_robot_along_a_wall_creeps_out_on_an_arc_to_turn():
     """A wall along its left side, 2.6 cm from the rear corner, which turning on the spot
     would swing into, and its path turns back to the right; backing off only gets it closer.
-    (A robot was wedged so for 340 s of a mission.)"""
+    Once it has given goals up there (a robot was wedged so for 340 s of a mission), it creeps
+    out ahead."""
     from sim.agent import Plan
 
     agent = _agent([(x, 0.131 + (x + 0.1575) / 12) for x in np.linspace(-0.6, 0.6, 121)])
@@ -110,9 +111,11 @@ def test_a_robot_along_a_wall_creeps_out_on_an_arc_to_turn():
                                                           [-0.2, -0.4], [-1.0, -0.5]]))
     assert agent.command(1.0, (0.0, 0.0, 0.0)) == (0.0, 0.0)        # blocked
     assert not agent._safe(1.0, -0.1, 0.0)
-    v, w = agent.command(2.05, (0.0, 0.0, 0.0))                     # after yield_s
-    assert v > 0 and w <= 0 and agent._safe(2.05, v, w)
-    assert agent.command(2.5, (0.0, 0.0, 0.0)) == (v, w)            # for a second
+    assert agent.command(2.05, (0.0, 0.0, 0.0)) == (0.0, 0.0)       # it cannot back off
+    agent._wedged = True      # it has given a goal up twice where it stands
+    v, w = agent.command(3.1, (0.0, 0.0, 0.0))                      # after yield_s
+    assert v > 0 and w <= 0 and agent._safe(3.1, v, w)
+    assert agent.command(3.5, (0.0, 0.0, 0.0)) == (v, w)            # for a second
 
 
 def test_the_camera_marks_where_it_looked_and_the_floor_under_the_robot():
