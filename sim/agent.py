@@ -595,7 +595,7 @@ class Agent:
         centres = np.stack([xs[cols], ys[rows]], axis=1)
         unviewed = np.zeros(grid.shape, bool)
         unviewed[rows, cols] = ~self._team_viewed(centres)
-        count, labels, stats, _ = cv2.connectedComponentsWithStats(
+        _, labels, stats, _ = cv2.connectedComponentsWithStats(
             unviewed.astype(np.uint8), connectivity=8)
         big = stats[:, cv2.CC_STAT_AREA] * grid.resolution ** 2 >= self.nav.look_min_area
         big[0] = False
