@@ -48,6 +48,15 @@ class OccupancyGrid:
         h, w = self.data.shape
         return (cells[:, 0] >= 0) & (cells[:, 0] < h) & (cells[:, 1] >= 0) & (cells[:, 1] < w)
 
+    def at(self, xy: np.ndarray) -> np.ndarray:
+        """(N,) the grid's values at world points (N, 2); UNKNOWN off the grid."""
+        xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        out = np.full(len(xy), UNKNOWN, dtype=np.int8)
+        inside = self.contains(xy)
+        rows, cols = self.cell_of(xy[inside]).T
+        out[inside] = self.data[rows, cols]
+        return out
+
     def centers(self) -> tuple[np.ndarray, np.ndarray]:
         """World x (W,) and y (H,) of the cell centres."""
         h, w = self.data.shape

@@ -622,11 +622,8 @@ class Agent:
         out = np.zeros(len(xy), bool)
         own = self.viewed.to_grid() if len(self.viewed.log_odds) else None
         for g in (own, *(m.viewed for m in self.teammates.values())):
-            if g is None:
-                continue
-            inside = g.contains(xy)
-            cells = g.cell_of(xy[inside])
-            out[inside] |= g.data[cells[:, 0], cells[:, 1]] == FREE
+            if g is not None:
+                out |= g.at(xy) == FREE
         return out
 
     def _allocate(self, grid, xy, frontiers: list[Frontier], tree) -> int | None:

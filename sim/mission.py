@@ -527,10 +527,7 @@ class _Evaluator:
         seen = np.zeros(len(self._cells), bool)
         for r in self.robots:
             if len(r.agent.viewed.log_odds):
-                viewed = r.agent.viewed.to_grid()
-                inside = viewed.contains(self._cells)
-                rows, cols = viewed.cell_of(self._cells[inside]).T
-                seen[inside] |= viewed.data[rows, cols] == FREE
+                seen |= r.agent.viewed.to_grid().at(self._cells) == FREE
         return float(seen.mean()) if len(seen) else 0.0
 
     def all_reached(self) -> bool:

@@ -115,3 +115,12 @@ def test_known_cells_are_those_to_grid_calls_free_or_occupied():
     flat = np.arange(data.size)
     assert np.array_equal(grid.known(flat), data != UNKNOWN)
     assert grid.known(flat).any() and not grid.known(flat).all()
+
+
+def test_a_grid_reads_its_value_at_world_points_and_unknown_off_it():
+    from digitize.grid import OccupancyGrid
+
+    data = np.array([[FREE, OCCUPIED], [UNKNOWN, FREE]], np.int8)
+    grid = OccupancyGrid(data, 0.5, (1.0, 2.0))
+    xy = [(1.2, 2.2), (1.7, 2.2), (1.2, 2.7), (1.7, 2.9), (0.9, 2.2), (2.1, 2.2), (1.2, 3.1)]
+    assert grid.at(xy).tolist() == [FREE, OCCUPIED, UNKNOWN, FREE, UNKNOWN, UNKNOWN, UNKNOWN]
