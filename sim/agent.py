@@ -65,8 +65,12 @@ class NavConfig(BaseModel):
                                "range)")
     safety_gap: float = Field(0.025, gt=0, description="no move may bring the body closer than "
                               "this to anything the 2D LiDAR sees, m")
-    guard_s: float = Field(0.3, gt=0, description="a move is checked this far ahead, s: it "
-                           "covers teammates moving towards the robot since the last scan")
+    guard_s: float = Field(0.3, gt=0, description="a move is checked this far ahead, s")
+    moving_s: float = Field(0.3, gt=0, description="a scan point near a teammate is moving when "
+                            "the scan this long before had nothing within `moving_gap` of it")
+    moving_gap: float = Field(0.04, gt=0, description="m")
+    mate_reach: float = Field(0.3, gt=0, description="scan points this far beyond a teammate's "
+                              "body from where it last said it was may be that teammate, m")
     victim_approach: float = Field(0.6, gt=0, description="stop this far from a victim, m")
     victim_merge: float = Field(1.2, gt=0, description="sightings closer than this are one victim")
     teammate_radius: float = Field(0.12, gt=0, description="a teammate's body, planned around "
@@ -159,8 +163,14 @@ class Agent:
         self._pose_cache: tuple = (None, None)
         self._scan_base = np.empty((0, 2))   # the last 2D scan, base frame, for the driving guard
         self._scan_stamp = 0.0
+        self._scan_moving = np.zeros(0, bool)   # its points that are a teammate on the move
+        self._scans: list[tuple[float, np.ndarray]] = []   # the scans before it (stamp, points)
         self._near_cache: tuple = (None, None)
         self._guard_t = np.linspace(0, nav.guard_s, 5)   # the instants a move is checked at
+        cfg = sim.robot
+        # Scan points farther than this cannot come within the gap while a move is checked,
+        # even a teammate coming on at full speed (`_safe`).
+        self._guard_reach = cfg.radius + nav.safety_gap + 3 * cfg.max_speed * nav.guard_s + 0.1
         self.victims: list[VictimTrack] = []
         # Where this robot's camera has looked (free cells): one look is enough.
         self.viewed = LogOddsGrid(resolution=0.1, miss=-1.0)
@@ -196,8 +206,7 @@ class Agent:
         if sweep.sensor == "lidar_2d":
             T = sweep.T_robot_sensor
             xy = sweep.points[:, :2] @ T[:2, :2].T + T[:2, 3]
-            self._scan_base = xy.astype(np.float64)
-            self._scan_stamp = sweep.stamp + sweep.period / 2
+            self._take_scan(xy.astype(np.float64), sweep.stamp + sweep.period / 2)
         if self.fidelity == "full":
             for frame in self.assembler.add(sweep):
                 step = self.odometry.register(frame, self.motion)
@@ -697,20 +706,60 @@ class Agent:
                 return v_try, w_try
         return 0.0, 0.0
 
-    def _scan_near(self, now: float) -> np.ndarray:
+    def _take_scan(self, points: np.ndarray, stamp: float) -> None:
+        """The newest 2D scan, (N, 2) in the base frame at `stamp`, for the driving guard."""
+        self._scan_base, self._scan_stamp = points, stamp
+        self._scans = [(t, q) for t, q in self._scans if stamp - t <= 2 * self.nav.moving_s]
+        self._scan_moving = self._mates_moving()
+        self._scans.append((stamp, points))
+
+    def _mates_moving(self) -> np.ndarray:
+        """(N,) bool: the newest scan's points, near the body, that may be a teammate on the
+        move: near where a teammate last said it was, with no point of the scan `moving_s`
+        before within `moving_gap` (both in the body's frame at the newest scan). A wall, or a
+        teammate standing still, was there before."""
+        p, stamp = self._scan_base, self._scan_stamp
+        moving = np.zeros(len(p), bool)
+        older = [(t, q) for t, q in self._scans if stamp - t >= self.nav.moving_s]
+        near = np.flatnonzero(np.einsum("ij,ij->i", p, p) < self._guard_reach ** 2)
+        if not self.teammates or not older or not len(near):
+            return moving
+        x, y, yaw = self.pose(stamp)
+        c, s = math.cos(yaw), math.sin(yaw)
+        wx, wy = x + c * p[near, 0] - s * p[near, 1], y + s * p[near, 0] + c * p[near, 1]
+        reach2 = (self.sim.robot.radius + self.nav.mate_reach) ** 2
+        mate = np.zeros(len(near), bool)
+        for m in self.teammates.values():
+            mate |= (wx - m.position[0]) ** 2 + (wy - m.position[1]) ** 2 < reach2
+        near = near[mate]
+        if not len(near):
+            return moving
+        t, q = older[-1]
+        dx, dy, dyaw = self.motion.relative(t, np.array([stamp]))[0]
+        c, s = math.cos(dyaw), math.sin(dyaw)
+        q = (q - (dx, dy)) @ np.array([[c, -s], [s, c]])
+        q = q[np.einsum("ij,ij->i", q, q) < (self._guard_reach + 0.2) ** 2]
+        if not len(q):
+            moving[near] = True
+            return moving
+        gap2 = ((p[near, None, :] - q[None, :, :]) ** 2).sum(axis=2).min(axis=1)
+        moving[near] = gap2 > self.nav.moving_gap ** 2
+        return moving
+
+    def _scan_near(self, now: float) -> tuple[np.ndarray, np.ndarray]:
         """The last 2D scan's points that any command could bring the body near within
-        `guard_s`, in the body's frame at `now` (dead-reckoned on since the scan)."""
+        `guard_s`, in the body's frame at `now` (dead-reckoned on since the scan), and which of
+        them may be a teammate on the move (`_mates_moving`)."""
         key = (now, self._scan_stamp, len(self._scan_base))
         if self._near_cache[0] != key:
             p = self._scan_base
-            cfg = self.sim.robot
-            reach = cfg.radius + self.nav.safety_gap + cfg.max_speed * self.nav.guard_s + 0.1
-            p = p[np.einsum("ij,ij->i", p, p) < reach ** 2]
+            near = np.einsum("ij,ij->i", p, p) < self._guard_reach ** 2
+            p, moving = p[near], self._scan_moving[near]
             if len(p):
                 dx, dy, dyaw = self.motion.relative(self._scan_stamp, np.array([now]))[0]
                 c, s = math.cos(dyaw), math.sin(dyaw)
                 p = (p - (dx, dy)) @ np.array([[c, -s], [s, c]])
-            self._near_cache = (key, p)
+            self._near_cache = (key, (p, moving))
         return self._near_cache[1]
 
     def _safe(self, now: float, v: float, w: float) -> bool:
@@ -719,11 +768,16 @@ class Agent:
         A point already closer may only get farther: the robot can always back away."""
         if v == 0 and w == 0:
             return True
-        p = self._scan_near(now)
+        p, moving = self._scan_near(now)
         if len(p) == 0:
             return True
         cfg, gap = self.sim.robot, self.nav.safety_gap
         t = self._guard_t
+        if moving.any():
+            # A teammate on the move may come on at full speed, since the scan and while this
+            # move lasts: the gap to it grows by that much.
+            age = now - self._scan_stamp
+            gap = gap + np.where(moving[None, :], cfg.max_speed * (age + t[1:, None]), 0.0)
         th = w * t
         if abs(w) > 1e-6:
             ox, oy = v / w * np.sin(th), v / w * (1 - np.cos(th))

@@ -7,7 +7,7 @@ import pytest
 
 from allocation import CostWeights
 from digitize.trajectory import PoseHistory
-from sim.agent import Agent, NavConfig
+from sim.agent import Agent, NavConfig, Teammate
 from sim.config import SimConfig
 
 
@@ -20,8 +20,7 @@ def _agent(scan, *, moved=0.0):
     agent = Agent(0, start=(0.0, 0.0, 0.0), sim=SimConfig(), nav=NavConfig(), fidelity="fast",
                   collab=False, strategy="greedy", weights=CostWeights(), access_point=(0, 0),
                   energy_per_m=0.002, motion=motion)
-    agent._scan_base = np.asarray(scan, float).reshape(-1, 2)
-    agent._scan_stamp = 0.0
+    agent._take_scan(np.asarray(scan, float).reshape(-1, 2), 0.0)
     return agent
 
 
@@ -57,6 +56,24 @@ def test_the_scan_is_moved_on_by_the_robots_own_motion(moved, safe):
     # 0.35 m ahead when scanned; after driving 0.1 m it is 0.25 m ahead, too close to go on.
     assert _agent(_wall(0.35), moved=moved)._safe(1.0, 0.3, 0.0) is safe
 
+
+
+@pytest.mark.parametrize("before, mate_at, moving", [
+    (0.35, (0.5, 0.0), False),    # a teammate standing still
+    (0.45, (0.5, 0.0), True),     # a teammate coming on
+    (0.45, (3.0, 0.0), False),    # no teammate there: a wall
+])
+def test_a_teammate_coming_on_since_the_scan_before_is_kept_farther_from(before, mate_at,
+                                                                          moving):
+    # A face 0.35 m ahead; 0.36 s before, it was at `before`. Standing still, driving on at
+    # full speed is safe (10 cm left after the checked 0.3 s); a teammate coming on could
+    # close that gap too, so then only backing away is.
+    agent = _agent(_wall(before, -0.1, 0.1))
+    agent.teammates[1] = Teammate(1, 0.0, mate_at, 1.0, 1.0, {"camera": True}, None)
+    agent._take_scan(np.asarray(_wall(0.35, -0.1, 0.1)), 0.36)
+    assert bool(agent._scan_moving.all()) is moving
+    assert agent._safe(0.36, 0.3, 0.0) is not moving
+    assert agent._safe(0.36, -0.1, 0.0)
 
 def _room_with(unknown):
     """A 3 m x 3 m room, known free inside its walls, with the cells of `unknown` unknown."""

@@ -18,7 +18,7 @@ from sim.mission import (
     run_mission,
     start_poses,
 )
-from sim.scene import Victim, load_scene, truth_grid
+from sim.scene import Victim, generate_house, load_scene, truth_grid
 from tests.helpers import HOUSE, box_room
 
 OUTPUTS = ["summary.json", "robot_0.pcd", "robot_1.pcd", "merged.pcd", "map.pgm", "map.yaml",
@@ -122,6 +122,17 @@ def test_the_wall_time_is_told_by_phase(team_run):
     assert all(v > 0 for v in phases.values()), phases
     assert sum(phases.values()) == pytest.approx(s["wall_time_s"], abs=0.05)
 
+
+
+@pytest.mark.parametrize("seed", [59, 78])
+def test_robots_setting_off_side_by_side_do_not_touch(seed, tmp_path):
+    # Generated houses where, in their first seconds, one robot drove into a teammate that had
+    # moved on since its last scan (1 and 5 contact steps), before the guard kept farther from
+    # what moved between scans.
+    s = run_mission(scene=generate_house(seed), sim=SimConfig(), out=tmp_path,
+                    mission=MissionConfig(robots=3, fidelity="fast", seed=seed,
+                                          max_minutes=10 / 60)).summary
+    assert s["robot_contacts"] == 0
 
 def test_robots_alone_share_nothing(house, tmp_path):
     s = run_mission(scene=house, mission=MissionConfig(robots=2, collab=False, fidelity="fast",
