@@ -168,9 +168,10 @@ class Agent:
         self._near_cache: tuple = (None, None)
         self._guard_t = np.linspace(0, nav.guard_s, 5)   # the instants a move is checked at
         cfg = sim.robot
-        # Scan points farther than this cannot come within the gap while a move is checked,
-        # even a teammate coming on at full speed (`_safe`).
-        self._guard_reach = cfg.radius + nav.safety_gap + 3 * cfg.max_speed * nav.guard_s + 0.1
+        # Scan points farther than this cannot come within the gap while a move is checked; a
+        # teammate coming on at full speed (`_safe`), from twice as far beyond.
+        self._guard_reach = cfg.radius + nav.safety_gap + cfg.max_speed * nav.guard_s + 0.1
+        self._moving_reach = self._guard_reach + 2 * cfg.max_speed * nav.guard_s
         self.victims: list[VictimTrack] = []
         # Where this robot's camera has looked (free cells): one look is enough.
         self.viewed = LogOddsGrid(resolution=0.1, miss=-1.0)
@@ -721,7 +722,7 @@ class Agent:
         p, stamp = self._scan_base, self._scan_stamp
         moving = np.zeros(len(p), bool)
         older = [(t, q) for t, q in self._scans if stamp - t >= self.nav.moving_s]
-        near = np.flatnonzero(np.einsum("ij,ij->i", p, p) < self._guard_reach ** 2)
+        near = np.flatnonzero(np.einsum("ij,ij->i", p, p) < self._moving_reach ** 2)
         if not self.teammates or not older or not len(near):
             return moving
         x, y, yaw = self.pose(stamp)
@@ -738,7 +739,7 @@ class Agent:
         dx, dy, dyaw = self.motion.relative(t, np.array([stamp]))[0]
         c, s = math.cos(dyaw), math.sin(dyaw)
         q = (q - (dx, dy)) @ np.array([[c, -s], [s, c]])
-        q = q[np.einsum("ij,ij->i", q, q) < (self._guard_reach + 0.2) ** 2]
+        q = q[np.einsum("ij,ij->i", q, q) < (self._moving_reach + 0.2) ** 2]
         if not len(q):
             moving[near] = True
             return moving
@@ -752,9 +753,10 @@ class Agent:
         them may be a teammate on the move (`_mates_moving`)."""
         key = (now, self._scan_stamp, len(self._scan_base))
         if self._near_cache[0] != key:
-            p = self._scan_base
-            near = np.einsum("ij,ij->i", p, p) < self._guard_reach ** 2
-            p, moving = p[near], self._scan_moving[near]
+            p, moving = self._scan_base, self._scan_moving
+            r2 = np.einsum("ij,ij->i", p, p)
+            near = (r2 < self._guard_reach ** 2) | (moving & (r2 < self._moving_reach ** 2))
+            p, moving = p[near], moving[near]
             if len(p):
                 dx, dy, dyaw = self.motion.relative(self._scan_stamp, np.array([now]))[0]
                 c, s = math.cos(dyaw), math.sin(dyaw)
