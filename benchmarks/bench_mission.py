@@ -18,10 +18,11 @@ and the speed it would have if sensing and mapping cost nothing (the mission's o
 radio, decisions, evaluation).
 
 With --full N: 3 collaborating robots at the full fidelity (KISS-ICP's poses) on N situations of
-each kind, for the victims reached, their time, the worst ATE and contacts.
+each kind, for the victims reached, their time, the worst ATE and contacts. With --sweep FIRST
+COUNT: 3 collaborating robots on COUNT more generated houses, for the victims and contacts.
 
     python benchmarks/bench_mission.py [--seeds 10] [--workers 2] [--no-speed | --speed-only]
-                                       [--full N]
+                                       [--full N] [--sweep FIRST COUNT]
 """
 
 from __future__ import annotations
@@ -222,6 +223,24 @@ def full(seeds: int, workers: int) -> None:
     print()
 
 
+def sweep(first: int, count: int, workers: int) -> None:
+    """3 collaborating robots (greedy, fast fidelity) on `count` generated houses from seed
+    `first` on: every victim reached, and no contact, beyond the situations above."""
+    jobs = [("generated", seed, "3 collab", False, "fast", 30)
+            for seed in range(first, first + count)]
+    start = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        rows = list(pool.map(run_one, jobs))
+    print(f"Sweep, 3 collab on generated houses {first}-{first + count - 1}: {len(rows)} "
+          f"missions in {time.perf_counter() - start:.0f} s with {workers} workers")
+    unreached = [r["seed"] for r in rows if not r["all_reached"]]
+    touched = [(r["seed"], r["contacts"]) for r in rows if r["contacts"]]
+    print(f"all victims {len(rows) - len(unreached)}/{len(rows)} (not: {unreached or 'none'}), "
+          f"median max duration {median_or_slower([r['max_duration_s'] for r in rows]):.1f} s, "
+          f"contact steps {sum(c for _, c in touched)} (house, steps: {touched or 'none'})")
+    print()
+
+
 def _count(text: str) -> int:
     try:
         value = int(text)
@@ -242,11 +261,16 @@ def main() -> None:
     parser.add_argument("--full", type=_count, default=0, metavar="SEEDS",
                         help="also run 3 collaborating robots at the full fidelity on SEEDS "
                         "situations of each kind")
+    parser.add_argument("--sweep", type=_count, nargs=2, metavar=("FIRST", "COUNT"),
+                        help="also run 3 collaborating robots on COUNT generated houses from "
+                        "seed FIRST on")
     args = parser.parse_args()
     if not args.no_speed:
         speed()
     if args.full:
         full(args.full, args.workers)
+    if args.sweep:
+        sweep(*args.sweep, args.workers)
     if not args.speed_only and args.seeds > 0:
         quality(args.seeds, args.workers)
 
