@@ -766,8 +766,9 @@ class Agent:
 
     def _safe(self, now: float, v: float, w: float) -> bool:
         """Does the body, driven at (v, w) for the next `guard_s`, keep `safety_gap` from every
-        point of the last 2D scan (moved into the body's present frame by dead reckoning)?
-        A point already closer may only get farther: the robot can always back away."""
+        point of the last 2D scan (moved into the body's present frame by dead reckoning), and
+        more from a teammate on the move? A point already closer may only get farther: the
+        robot can always back away."""
         if v == 0 and w == 0:
             return True
         p, moving = self._scan_near(now)

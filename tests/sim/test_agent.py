@@ -57,11 +57,10 @@ def test_the_scan_is_moved_on_by_the_robots_own_motion(moved, safe):
     assert _agent(_wall(0.35), moved=moved)._safe(1.0, 0.3, 0.0) is safe
 
 
-
 @pytest.mark.parametrize("before, mate_at, moving", [
     (0.35, (0.5, 0.0), False),    # a teammate standing still
     (0.45, (0.5, 0.0), True),     # a teammate coming on
-    (0.45, (3.0, 0.0), False),    # no teammate there: a wall
+    (0.45, (3.0, 0.0), False),    # no teammate near it: taken as still
 ])
 def test_a_teammate_coming_on_since_the_scan_before_is_kept_farther_from(before, mate_at,
                                                                           moving):
@@ -74,6 +73,7 @@ def test_a_teammate_coming_on_since_the_scan_before_is_kept_farther_from(before,
     assert bool(agent._scan_moving.all()) is moving
     assert agent._safe(0.36, 0.3, 0.0) is not moving
     assert agent._safe(0.36, -0.1, 0.0)
+
 
 def _room_with(unknown):
     """A 3 m x 3 m room, known free inside its walls, with the cells of `unknown` unknown."""

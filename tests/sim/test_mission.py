@@ -123,7 +123,6 @@ def test_the_wall_time_is_told_by_phase(team_run):
     assert sum(phases.values()) == pytest.approx(s["wall_time_s"], abs=0.05)
 
 
-
 @pytest.mark.parametrize("seed", [59, 78])
 def test_robots_setting_off_side_by_side_do_not_touch(seed, tmp_path):
     # Generated houses where, in their first seconds, one robot drove into a teammate that had
@@ -133,6 +132,7 @@ def test_robots_setting_off_side_by_side_do_not_touch(seed, tmp_path):
                     mission=MissionConfig(robots=3, fidelity="fast", seed=seed,
                                           max_minutes=10 / 60)).summary
     assert s["robot_contacts"] == 0
+
 
 def test_robots_alone_share_nothing(house, tmp_path):
     s = run_mission(scene=house, mission=MissionConfig(robots=2, collab=False, fidelity="fast",
