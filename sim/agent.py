@@ -229,16 +229,21 @@ class Agent:
         T = self.T_world_odom @ T_odom_base
         x = points[:, 0] * T[0, 0] + points[:, 1] * T[0, 1] + T[0, 3]
         y = points[:, 0] * T[1, 0] + points[:, 1] * T[1, 1] + T[1, 3]
-        keep = np.ones(len(points), bool)
-        r2 = (self.sim.robot.radius + 0.05) ** 2
-        for mate in self.teammates.values():
-            keep &= (x - mate.position[0]) ** 2 + (y - mate.position[1]) ** 2 > r2
+        keep = ~self._near_teammates(x, y, self.sim.robot.radius + 0.05)
         if keep.all():
             return points
         frame.points, frame.times = frame.points[keep], frame.times[keep]
         frame.intensity, frame.sensor = frame.intensity[keep], frame.sensor[keep]
         frame.origin = frame.origin[keep]
         return points[keep]
+
+    def _near_teammates(self, x: np.ndarray, y: np.ndarray, reach: float) -> np.ndarray:
+        """(N,) bool: which world points lie within `reach` of where a teammate last said it
+        was."""
+        near = np.zeros(len(x), bool)
+        for m in self.teammates.values():
+            near |= (x - m.position[0]) ** 2 + (y - m.position[1]) ** 2 <= reach ** 2
+        return near
 
     def pose(self, now: float) -> tuple[float, float, float]:
         """World (x, y, yaw) at `now`: the last mapped pose moved on by dead reckoning."""
@@ -722,23 +727,17 @@ class Agent:
         p, stamp = self._scan_base, self._scan_stamp
         moving = np.zeros(len(p), bool)
         older = [(t, q) for t, q in self._scans if stamp - t >= self.nav.moving_s]
-        near = np.flatnonzero(np.einsum("ij,ij->i", p, p) < self._moving_reach ** 2)
-        if not self.teammates or not older or not len(near):
+        if not self.teammates or not older:
             return moving
+        near = np.flatnonzero(np.einsum("ij,ij->i", p, p) < self._moving_reach ** 2)
         x, y, yaw = self.pose(stamp)
         c, s = math.cos(yaw), math.sin(yaw)
         wx, wy = x + c * p[near, 0] - s * p[near, 1], y + s * p[near, 0] + c * p[near, 1]
-        reach2 = (self.sim.robot.radius + self.nav.mate_reach) ** 2
-        mate = np.zeros(len(near), bool)
-        for m in self.teammates.values():
-            mate |= (wx - m.position[0]) ** 2 + (wy - m.position[1]) ** 2 < reach2
-        near = near[mate]
+        near = near[self._near_teammates(wx, wy, self.sim.robot.radius + self.nav.mate_reach)]
         if not len(near):
             return moving
         t, q = older[-1]
-        dx, dy, dyaw = self.motion.relative(t, np.array([stamp]))[0]
-        c, s = math.cos(dyaw), math.sin(dyaw)
-        q = (q - (dx, dy)) @ np.array([[c, -s], [s, c]])
+        q = self._moved_on(q, t, stamp)
         q = q[np.einsum("ij,ij->i", q, q) < (self._moving_reach + 0.2) ** 2]
         if not len(q):
             moving[near] = True
@@ -758,11 +757,16 @@ class Agent:
             near = (r2 < self._guard_reach ** 2) | (moving & (r2 < self._moving_reach ** 2))
             p, moving = p[near], moving[near]
             if len(p):
-                dx, dy, dyaw = self.motion.relative(self._scan_stamp, np.array([now]))[0]
-                c, s = math.cos(dyaw), math.sin(dyaw)
-                p = (p - (dx, dy)) @ np.array([[c, -s], [s, c]])
+                p = self._moved_on(p, self._scan_stamp, now)
             self._near_cache = (key, (p, moving))
         return self._near_cache[1]
+
+    def _moved_on(self, points: np.ndarray, since: float, now: float) -> np.ndarray:
+        """Points (N, 2) in the body's frame at `since`, in its frame at `now` (dead
+        reckoning)."""
+        dx, dy, dyaw = self.motion.relative(since, np.array([now]))[0]
+        c, s = math.cos(dyaw), math.sin(dyaw)
+        return (points - (dx, dy)) @ np.array([[c, -s], [s, c]])
 
     def _safe(self, now: float, v: float, w: float) -> bool:
         """Does the body, driven at (v, w) for the next `guard_s`, keep `safety_gap` from every
