@@ -112,6 +112,12 @@ class LogOddsGrid:
     Cells along each ray become more likely free, the end cell more likely occupied; all rays of
     one update are traced together with numpy (no per-cell Python loop), and each cell is
     updated at most once per update.
+
+    A cell's value (`to_grid`) has hysteresis: it becomes occupied when its log-odds reach
+    `occupied_above` and free when they fall to `free_below`, and keeps the last of the two in
+    between. A known cell never turns unknown again: a cell on an obstacle's face, grazed by
+    some rays and hit by others, would otherwise flicker between occupied and unknown, and
+    every flicker is a frontier that comes and goes.
     """
 
     def __init__(self, *, resolution: float = 0.05, hit: float = 0.85, miss: float = -0.4,
@@ -125,6 +131,7 @@ class LogOddsGrid:
         self._chunk = max(int(chunk / resolution), 16)  # growth step, cells
         self.origin = np.zeros(2)
         self.log_odds = np.zeros((0, 0), dtype=np.float32)
+        self._value = np.zeros((0, 0), dtype=np.int8)   # ROS values, kept by `_settle`
 
     def update(self, origins: np.ndarray, ends: np.ndarray, *, hits: np.ndarray | None = None
                ) -> None:
@@ -159,6 +166,15 @@ class LogOddsGrid:
         low, high = np.float32(self.clamp[0]), np.float32(self.clamp[1])
         flat[free] = np.maximum(flat[free] + np.float32(self.miss), low)
         flat[occupied] = np.minimum(flat[occupied] + np.float32(self.hit), high)
+        self._settle(free)
+        self._settle(occupied)
+
+    def _settle(self, cells: np.ndarray) -> None:
+        """The values of changed cells (flat indices): occupied or free once past a threshold,
+        as they were in between."""
+        odds, value = self.log_odds.reshape(-1)[cells], self._value.reshape(-1)
+        value[cells[odds >= self.occupied_above]] = OCCUPIED
+        value[cells[odds <= self.free_below]] = FREE
 
     def _flat(self, xy: np.ndarray) -> np.ndarray:
         cells = ((xy - self.origin) / self.resolution).astype(np.int64)  # >= 0 inside the grid
@@ -181,19 +197,18 @@ class LogOddsGrid:
                              dtype=np.float32)
             grown[pad_lo[1]:pad_lo[1] + h, pad_lo[0]:pad_lo[0] + w] = self.log_odds
             self.log_odds = grown
+            value = np.full(grown.shape, UNKNOWN, dtype=np.int8)
+            value[pad_lo[1]:pad_lo[1] + h, pad_lo[0]:pad_lo[0] + w] = self._value
+            self._value = value
             self.origin = self.origin - pad_lo * self.resolution
 
     def known(self, flat: np.ndarray) -> np.ndarray:
         """(K,) bool: which cells (flat indices into `log_odds`) are free or occupied, as
         `to_grid` calls them, without building the whole grid."""
-        odds = self.log_odds.reshape(-1)[flat]
-        return (odds <= self.free_below) | (odds >= self.occupied_above)
+        return self._value.reshape(-1)[flat] != UNKNOWN
 
     def to_grid(self) -> OccupancyGrid:
-        """ROS values: 100 where likely occupied, 0 where likely free, -1 elsewhere."""
-        data = np.full(self.log_odds.shape, UNKNOWN, dtype=np.int8)
-        data[self.log_odds <= self.free_below] = FREE
-        data[self.log_odds >= self.occupied_above] = OCCUPIED
-        return OccupancyGrid(data=data, resolution=self.resolution,
+        """ROS values: 100 where occupied, 0 where free, -1 where not yet known (see the class
+        for when a cell is which)."""
+        return OccupancyGrid(data=self._value.copy(), resolution=self.resolution,
                              origin=(float(self.origin[0]), float(self.origin[1])))
-

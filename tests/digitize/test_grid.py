@@ -56,6 +56,28 @@ def test_misses_free_the_ray_but_not_its_end():
     assert _value(occ, 1.0, 0.05) == FREE and (occ.data == OCCUPIED).sum() == 0
 
 
+def test_a_cell_on_an_obstacles_face_stays_known_when_rays_graze_it():
+    """Hit once, then passed through by a ray, a face cell is between the thresholds: it stays
+    occupied (it was a frontier's unknown cell, flickering with every scan, before). Enough
+    misses free it, and a free cell hit once stays free until it is likely occupied."""
+    grid = LogOddsGrid(resolution=0.1)
+    origin = np.array([[0.05, 0.05]])
+    face, beyond = np.array([[1.05, 0.05]]), np.array([[2.05, 0.05]])
+    grid.update(origin, face)                                 # hit: 0.85, occupied
+    grid.update(origin, beyond, hits=np.array([False]))       # grazed: 0.45
+    assert _value(grid.to_grid(), 1.05, 0.05) == OCCUPIED
+    for _ in range(3):                                        # -0.75: free
+        grid.update(origin, beyond, hits=np.array([False]))
+    assert _value(grid.to_grid(), 1.05, 0.05) == FREE
+    grid.update(origin, face)                                 # 0.1: still free
+    assert _value(grid.to_grid(), 1.05, 0.05) == FREE
+    grid.update(origin, face)                                 # 0.95: occupied
+    assert _value(grid.to_grid(), 1.05, 0.05) == OCCUPIED
+    grid.update(origin, np.array([[30.0, 0.05]]), hits=np.array([False]))   # 0.55; it grows
+    assert _value(grid.to_grid(), 1.05, 0.05) == OCCUPIED    # the values moved with the grid
+    assert _value(grid.to_grid(), 0.55, 0.05) == FREE
+
+
 def test_evidence_counts_once_per_update_and_stays_within_the_clamp():
     grid = LogOddsGrid(resolution=0.1, hit=0.85, miss=-0.4, clamp=(-2.0, 3.5))
     origins, ends = np.zeros((5, 2)), np.tile([[1.0, 0.0]], (5, 1))  # five rays, same cells
