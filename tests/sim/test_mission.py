@@ -229,6 +229,20 @@ def test_a_scene_without_victims_is_refused_unless_asked_to_map_it(tmp_path):
     assert s["camera_coverage"] > 0.95    # it stopped once its camera had looked everywhere
 
 
+@pytest.mark.slow
+def test_a_lone_robot_maps_a_generated_house_to_the_end_without_chasing_flickering_frontiers(
+        tmp_path):
+    # Faces of furniture and walls whose grid cells flickered between occupied and unknown
+    # made frontiers that came and went: on house 13 the robot drove after them for 8 minutes
+    # at 99.5 % coverage and was still at it after 10 (it ended at 955 s).
+    mission = MissionConfig(robots=1, fidelity="fast", seed=13, explore_all=True,
+                            max_minutes=10)
+    s = run_mission(scene=generate_house(13), mission=mission, sim=SimConfig(),
+                    out=tmp_path).summary
+    assert s["ended_because"] == "nothing_left_to_search"
+    assert s["coverage"] > 0.99
+
+
 def test_failures_name_robots_that_exist(house, tmp_path):
     with pytest.raises(ConfigError, match="no robot_4"):
         run_mission(scene=house, mission=MissionConfig(robots=2, failures=[
