@@ -131,16 +131,22 @@ def speed() -> None:
     print()
 
 
+def run_all(jobs: list[tuple], workers: int) -> tuple[list[dict], float]:
+    """`run_one` of every job on a pool of `workers`: the rows, in job order, and the wall
+    seconds they took."""
+    start = time.perf_counter()
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        rows = list(pool.map(run_one, jobs))
+    return rows, time.perf_counter() - start
+
+
 def quality(seeds: int, workers: int) -> None:
     jobs = [(kind, seed, case, explore_all, "fast", 10 if explore_all else 30)
             for kind in ("house", "generated") for seed in range(seeds)
             for case in CASES for explore_all in (False, True)
             if not explore_all or case in EXPLORED]
-    start = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        rows = list(pool.map(run_one, jobs))
-    print(f"{len(rows)} missions in {time.perf_counter() - start:.0f} s with {workers} "
-          "workers (fast fidelity)\n")
+    rows, wall = run_all(jobs, workers)
+    print(f"{len(rows)} missions in {wall:.0f} s with {workers} workers (fast fidelity)\n")
     best = {(b["kind"], b["seed"]): b for b in map(bounds, sorted({j[:2] for j in jobs}))}
     for kind in ("house", "generated", "both"):
         mine = [r for r in rows if kind == "both" or r["kind"] == kind]
@@ -206,10 +212,8 @@ def full(seeds: int, workers: int) -> None:
     LiDAR, on `seeds` situations of each kind (the quality runs above are at the fast one)."""
     jobs = [(kind, seed, "3 collab", False, "full", 8)
             for kind in ("house", "generated") for seed in range(seeds)]
-    start = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        rows = list(pool.map(run_one, jobs))
-    print(f"Full fidelity, 3 collab: {len(rows)} missions in {time.perf_counter() - start:.0f} s "
+    rows, wall = run_all(jobs, workers)
+    print(f"Full fidelity, 3 collab: {len(rows)} missions in {wall:.0f} s "
           f"with {workers} workers (their real-time factors are with {workers} at once)")
     print(f"{'situations':<17} {'all victims':>11} {'median max duration':>20} "
           f"{'worst ATE':>10} {'contacts':>9} {'median x real time':>19}")
@@ -228,11 +232,9 @@ def sweep(first: int, count: int, workers: int) -> None:
     `first` on: every victim reached, and no contact, beyond the situations above."""
     jobs = [("generated", seed, "3 collab", False, "fast", 30)
             for seed in range(first, first + count)]
-    start = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        rows = list(pool.map(run_one, jobs))
+    rows, wall = run_all(jobs, workers)
     print(f"Sweep, 3 collab on generated houses {first}-{first + count - 1}: {len(rows)} "
-          f"missions in {time.perf_counter() - start:.0f} s with {workers} workers")
+          f"missions in {wall:.0f} s with {workers} workers")
     unreached = [r["seed"] for r in rows if not r["all_reached"]]
     touched = [(r["seed"], r["contacts"]) for r in rows if r["contacts"]]
     print(f"all victims {len(rows) - len(unreached)}/{len(rows)} (not: {unreached or 'none'}), "
