@@ -51,7 +51,7 @@ def scan(
     scene: Path = typer.Option(None, "--scene", help="scene YAML file"),
     route: Path = typer.Option(None, "--route", help="route YAML file (speed, waypoints)"),
     out: Path = typer.Option(..., "--out", help="output folder"),
-    seed: int = typer.Option(0, "--seed", help="noise seed: same seed, same frames"),
+    seed: int = typer.Option(0, "--seed", min=0, help="noise seed: same seed, same frames"),
     frames: bool = typer.Option(False, "--frames", help="also write each 3D frame to OUT/frames/"),
     config: Path = typer.Option(None, "--config", help="YAML overriding the simulation config"),
     raycast: str = typer.Option(None, "--raycast", help="ray-cast backend: embree or pybullet"),
@@ -176,7 +176,7 @@ def mission(
     collab: bool = typer.Option(True, "--collab/--no-collab",
                                 help="share maps, bids and victims, or each robot alone"),
     out: Path = typer.Option(..., "--out", help="output folder"),
-    seed: int = typer.Option(0, "--seed", help="same seed, same mission"),
+    seed: int = typer.Option(0, "--seed", min=0, help="same seed, same mission"),
     fidelity: str = typer.Option("full", "--fidelity",
                                  help="full (dual LiDAR, KISS-ICP) or fast (2D, true poses)"),
     strategy: str = typer.Option("greedy", "--strategy",
@@ -190,7 +190,8 @@ def mission(
     mcap: bool = typer.Option(False, "--mcap", help="also record OUT/run.mcap (ROS 2 messages)"),
     view: bool = typer.Option(False, "--view", help="watch it live in the browser"),
     host: str = typer.Option("127.0.0.1", "--host", help="with --view: address to bind"),
-    port: int = typer.Option(8080, "--port", help="with --view: port (or the next free one)"),
+    port: int = typer.Option(8080, "--port", min=0, max=65535,
+                             help="with --view: port (or the next free one)"),
 ):
     """Search a house for its victims with 1-N robots; write OUT/summary.json, clouds, maps."""
     with _bad_input_is_one_line():
@@ -234,7 +235,8 @@ def mission(
 def view(
     run: Path = typer.Argument(..., help="a mission's output folder"),
     host: str = typer.Option("127.0.0.1", "--host", help="address to bind (0.0.0.0: all)"),
-    port: int = typer.Option(8080, "--port", help="port (or the next free one)"),
+    port: int = typer.Option(8080, "--port", min=0, max=65535,
+                             help="port (or the next free one)"),
 ):
     """Replay a recorded mission in the browser, with play/pause and a time slider."""
     with _bad_input_is_one_line():
@@ -319,7 +321,7 @@ def tune_weights(
                                help="scene YAML (victims placed by each seed)"),
     generated: bool = typer.Option(False, "--generated", help="a generated house per seed"),
     workers: int = typer.Option(None, "--workers", help="local processes (default: cores)"),
-    seed: int = typer.Option(0, "--seed", help="the swarm's seed"),
+    seed: int = typer.Option(0, "--seed", min=0, help="the swarm's seed"),
     uneven: bool = typer.Option(True, "--uneven/--even",
                                 help="robots of unequal charge and cameras (the weights only "
                                      "matter when robots differ)"),

@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from sim.config import RobotConfig
-from sim.errors import SceneError
+from sim.errors import SceneError, check_seed
 from sim.scene import (
     VICTIM_LENGTH,
     VICTIM_WIDTH,
@@ -40,7 +40,7 @@ def generate_house(seed: int, *, width: float | None = None, depth: float | None
     """A random house for `seed` (same seed, same house). Sizes in metres; default ~12 x 9 m."""
     if victims < 0 or robots < 1:
         raise SceneError("generate_house: victims must be >= 0 and robots >= 1")
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(check_seed(seed, "generate_house: seed", SceneError))
     radius = robot_radius if robot_radius is not None else RobotConfig().radius
     W = float(width if width is not None else rng.uniform(10.5, 13.5))
     D = float(depth if depth is not None else rng.uniform(8.0, 10.0))
@@ -210,7 +210,7 @@ def place_victims(scene: Scene, seed: int, *, count: int | None = None,
     `count`): at least `min_apart` from every start and from each other, every one reachable."""
     count = len(scene.victims) if count is None else count
     radius = robot_radius if robot_radius is not None else RobotConfig().radius
-    rng = np.random.default_rng([seed, 7])
+    rng = np.random.default_rng([check_seed(seed, "place_victims: seed", SceneError), 7])
     grid = truth_grid(scene.model_copy(update={"victims": []}))
     xs, ys = grid.centers()
     cells = np.argwhere(clearance(grid) >= _VICTIM_HALF[1] + 2 * radius + 0.1)

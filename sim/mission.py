@@ -90,7 +90,7 @@ class MissionConfig(BaseModel):
     collab: bool = True
     strategy: str = "greedy"
     fidelity: Fidelity = "full"
-    seed: int = 0
+    seed: int = Field(0, ge=0)
     max_minutes: float = Field(30.0, gt=0)
     explore_all: bool = Field(False, description="keep exploring after every victim is reached")
     reach_m: float = Field(1.0, gt=0, description="a victim is reached this close, in sight")

@@ -34,6 +34,7 @@ from digitize.trajectory import (
     write_tum,
 )
 from sim.config import SimConfig
+from sim.errors import check_seed
 from sim.lidar import LidarFrame
 from sim.route import Route, RouteFollower, check_route
 from sim.run import simulate
@@ -70,6 +71,7 @@ def run_scan(*, scene: Scene, route: Route, config: SimConfig, out: str | Path, 
     progress(sim_time, expected_total) is called as the simulation advances.
     sources: where the scene and route came from, recorded in config.yaml.
     """
+    seed = check_seed(seed)
     check_route(route, scene, config.robot)
     out = ensure_output_dir(out)
     odometry = odometry or OdometryConfig()

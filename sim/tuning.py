@@ -19,7 +19,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from sim.cases import Job, Situation, run_job
-from sim.errors import ConfigError
+from sim.errors import ConfigError, check_seed
 
 log = logging.getLogger(__name__)
 
@@ -61,7 +61,7 @@ def tune_weights(*, situation: Situation, train_seeds: list[int], test_seeds: li
                           "train and test on")
     if set(train_seeds) & set(test_seeds):
         raise ConfigError("tune-weights: training and held-out seeds must differ")
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(check_seed(seed, "tune-weights: seed"))
     total = particles * (iterations + 1) * len(train_seeds) + 2 * len(test_seeds)
     done = [0]
 

@@ -39,6 +39,10 @@ def test_mission_reaches_the_victim_and_prints_where_the_outputs_are(tmp_path, r
     (["--fail", "3@10"], "no robot_3"),
     (["--max-minutes", "0"], "--max-minutes"),
     (["--bogus"], "No such option"),
+    (["--seed", "-1"], "--seed"),
+    # A port or host the viewer cannot serve on: viser would wait for its server forever.
+    (["--view", "--port", "70000"], "--port"),
+    (["--view", "--host", "192.0.2.1"], "host '192.0.2.1': cannot listen there"),
 ])
 def test_bad_mission_input_gets_one_line_and_exit_code_2(tmp_path, args, message):
     out = tmp_path / "out"

@@ -124,6 +124,8 @@ def test_bad_input_is_one_line_exit_2_and_no_files(tmp_path, room):
     _fails_cleanly(mustaksheef("scan", "--scene", scene, "--route", route, "--out", out,
                                "--raycast", "magic"), "--raycast")
     _fails_cleanly(mustaksheef("scan", "--scene", scene, "--route", route, "--nope", 1), "--nope")
+    _fails_cleanly(mustaksheef("scan", "--scene", scene, "--route", route, "--out", out,
+                               "--seed", -1), "--seed")
     assert not out.exists()
     blocker = tmp_path / "a_file"
     blocker.write_text("")

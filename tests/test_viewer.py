@@ -120,11 +120,41 @@ def test_the_viewer_binds_to_this_machine_and_says_where_it_is(server):
     srv, url = server
     assert url == f"http://127.0.0.1:{srv.get_port()}" and srv.get_host() == "127.0.0.1"
     taken = srv.get_port()
-    other, other_url = start_server(port=taken)     # the port is taken: viser moves on
+    other, other_url = start_server(port=taken)     # the port is taken: the next one
     try:
         assert other.get_port() != taken and other_url.endswith(f":{other.get_port()}")
     finally:
         other.stop()
+
+
+@pytest.mark.parametrize("host, port, message", [
+    ("127.0.0.1", 65536, "port must be a whole number from 0 to 65535, got 65536"),
+    ("127.0.0.1", -1, "port must be"),
+    ("192.0.2.1", 8080, "host '192.0.2.1': cannot listen there"),   # not this machine's
+    ("no-such-host.invalid", 8080, "not an address or a name this machine knows"),
+])
+def test_a_host_or_port_it_cannot_serve_on_is_a_clear_error(host, port, message):
+    # viser itself waits forever for a server that cannot start: run it where it can be
+    # abandoned.
+    import threading
+
+    from viewer import ViewerError, start_server
+
+    outcome = []
+
+    def start():
+        try:
+            outcome.append(start_server(host=host, port=port)[0])
+        except ViewerError as exc:
+            outcome.append(exc)
+
+    worker = threading.Thread(target=start, daemon=True)
+    worker.start()
+    worker.join(timeout=30)
+    assert outcome, "start_server never returned"
+    if not isinstance(outcome[0], ViewerError):
+        outcome[0].stop()
+    assert isinstance(outcome[0], ViewerError) and message in str(outcome[0])
 
 
 def test_a_bad_run_folder_gets_a_clear_error(tmp_path, run):

@@ -38,6 +38,8 @@ def test_impossible_requests_are_refused():
         generate_house(0, width=3, depth=3)
     with pytest.raises(SceneError):
         generate_house(0, robots=0)
+    with pytest.raises(SceneError, match="seed must be a whole number >= 0, got -1"):
+        generate_house(-1)   # numpy's ValueError before
 
 
 def test_rooms_are_separated_by_walls_with_doors():

@@ -229,6 +229,13 @@ def test_a_scene_without_victims_is_refused_unless_asked_to_map_it(tmp_path):
     assert s["camera_coverage"] > 0.95    # it stopped once its camera had looked everywhere
 
 
+def test_a_negative_seed_is_refused_before_anything_runs(tmp_path):
+    from pydantic import ValidationError
+
+    with pytest.raises(ValidationError, match="seed"):   # numpy's ValueError mid-run before
+        MissionConfig(seed=-1)
+
+
 @pytest.mark.slow
 def test_a_lone_robot_maps_a_generated_house_to_the_end_without_chasing_flickering_frontiers(
         tmp_path):
