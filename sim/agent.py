@@ -401,10 +401,10 @@ class Agent:
             self.plan, self._next_replan = None, now
         if now < self._next_replan or self.status.retired:
             return
-        self._next_replan = now + self.nav.replan_s
         grid = self.team_grid()
-        if grid is None:
-            return
+        if grid is None or not (grid.data == FREE).any():
+            return   # nothing sensed yet: decide as soon as something is
+        self._next_replan = now + self.nav.replan_s
         self.last_grid = grid
         cells = self._planning_cells(grid)
         if self.plan is not None and self._still_valid(grid, cells):

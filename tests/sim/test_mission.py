@@ -143,6 +143,16 @@ def test_robots_alone_share_nothing(house, tmp_path):
     assert s["robot_contacts"] == 0
 
 
+def test_robots_set_off_as_soon_as_they_have_sensed_something(house, tmp_path):
+    # They stood still for the first replanning period (2 s) before: the first decision, made
+    # before any scan, set the clock for the next one.
+    s = run_mission(scene=house, mission=MissionConfig(robots=2, fidelity="fast", seed=3,
+                                                       max_minutes=1.5 / 60),
+                    sim=SimConfig(), out=tmp_path).summary
+    assert s["ended_because"] == "time_limit"
+    assert min(s["path_length_m"]) > 0.1
+
+
 def test_a_robot_that_dies_has_its_work_taken_over(house, tmp_path):
     mission = MissionConfig(robots=2, fidelity="fast", seed=3,
                             failures=[Failure(robot=1, at_s=5.0)])
@@ -156,11 +166,11 @@ def test_a_robot_that_dies_has_its_work_taken_over(house, tmp_path):
 @pytest.mark.slow
 def test_with_two_cameras_failed_the_third_searches_until_it_has_seen_every_victim(house,
                                                                                    tmp_path):
-    # On seed 3 the one camera left starts looking where the frontiers did not take it at
-    # 61 s, and sees the second victim at 98 s: when the robots stopped with the frontiers, a
+    # On seed 7 the one camera left starts looking where the frontiers did not take it at
+    # 63.5 s, and sees the second victim at 80 s: when the robots stopped with the frontiers, a
     # victim was never seen.
     blind = [Failure(robot=k, at_s=3.0, what="camera") for k in (0, 1)]
-    mission = MissionConfig(robots=3, fidelity="fast", seed=3, failures=blind)
+    mission = MissionConfig(robots=3, fidelity="fast", seed=7, failures=blind)
     s = run_mission(scene=house, mission=mission, sim=SimConfig(), out=tmp_path).summary
     assert s["ended_because"] == "all_victims_reached"
     assert [v["robot"] for v in s["victims"]] == [2, 2]
