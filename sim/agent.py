@@ -721,19 +721,22 @@ class Agent:
 
     def _mates_moving(self) -> np.ndarray:
         """(N,) bool: the newest scan's points, near the body, that may be a teammate on the
-        move: near where a teammate last said it was, with no point of the scan `moving_s`
-        before within `moving_gap` (both in the body's frame at the newest scan). A wall, or a
-        teammate standing still, was there before."""
+        move: near where a teammate last said it was (anywhere, for a robot alone: it does not
+        know where the others are), with no point of the scan `moving_s` before within
+        `moving_gap` (both in the body's frame at the newest scan). A wall, or a teammate
+        standing still, was there before."""
         p, stamp = self._scan_base, self._scan_stamp
         moving = np.zeros(len(p), bool)
         older = [(t, q) for t, q in self._scans if stamp - t >= self.nav.moving_s]
-        if not self.teammates or not older:
+        if (self.collab and not self.teammates) or not older:
             return moving
         near = np.flatnonzero(np.einsum("ij,ij->i", p, p) < self._moving_reach ** 2)
-        x, y, yaw = self.pose(stamp)
-        c, s = math.cos(yaw), math.sin(yaw)
-        wx, wy = x + c * p[near, 0] - s * p[near, 1], y + s * p[near, 0] + c * p[near, 1]
-        near = near[self._near_teammates(wx, wy, self.sim.robot.radius + self.nav.mate_reach)]
+        if self.collab:
+            x, y, yaw = self.pose(stamp)
+            c, s = math.cos(yaw), math.sin(yaw)
+            wx, wy = x + c * p[near, 0] - s * p[near, 1], y + s * p[near, 0] + c * p[near, 1]
+            near = near[self._near_teammates(wx, wy,
+                                             self.sim.robot.radius + self.nav.mate_reach)]
         if not len(near):
             return moving
         t, q = older[-1]

@@ -123,13 +123,14 @@ def test_the_wall_time_is_told_by_phase(team_run):
     assert sum(phases.values()) == pytest.approx(s["wall_time_s"], abs=0.05)
 
 
-@pytest.mark.parametrize("seed", [59, 78])
-def test_robots_setting_off_side_by_side_do_not_touch(seed, tmp_path):
+@pytest.mark.parametrize("seed, collab", [(59, True), (78, True), (17, False)])
+def test_robots_setting_off_side_by_side_do_not_touch(seed, collab, tmp_path):
     # Generated houses where, in their first seconds, one robot drove into a teammate that had
-    # moved on since its last scan (1 and 5 contact steps), before the guard kept farther from
-    # what moved between scans.
+    # moved on since its last scan (1, 5 and 2 contact steps), before the guard kept farther
+    # from what moved between scans: near where teammates said they were, and, for robots
+    # alone (17: two swapping places at 3.8 s), anywhere.
     s = run_mission(scene=generate_house(seed), sim=SimConfig(), out=tmp_path,
-                    mission=MissionConfig(robots=3, fidelity="fast", seed=seed,
+                    mission=MissionConfig(robots=3, collab=collab, fidelity="fast", seed=seed,
                                           max_minutes=10 / 60)).summary
     assert s["robot_contacts"] == 0
 
