@@ -11,14 +11,14 @@ from sim.agent import Agent, NavConfig, Teammate
 from sim.config import SimConfig
 
 
-def _agent(scan, *, moved=0.0):
+def _agent(scan, *, moved=0.0, collab=False):
     """An agent at the origin facing +x whose last scan (taken at t = 0) is `scan`; by t = 1
     it has driven `moved` metres ahead."""
     motion = PoseHistory()
     motion.append(0.0, (0.0, 0.0, 0.0))
     motion.append(1.0, (moved, 0.0, 0.0))
     agent = Agent(0, start=(0.0, 0.0, 0.0), sim=SimConfig(), nav=NavConfig(), fidelity="fast",
-                  collab=False, strategy="greedy", weights=CostWeights(), access_point=(0, 0),
+                  collab=collab, strategy="greedy", weights=CostWeights(), access_point=(0, 0),
                   energy_per_m=0.002, motion=motion)
     agent._take_scan(np.asarray(scan, float).reshape(-1, 2), 0.0)
     return agent
@@ -61,14 +61,17 @@ def test_the_scan_is_moved_on_by_the_robots_own_motion(moved, safe):
     (0.35, (0.5, 0.0), False),    # a teammate standing still
     (0.45, (0.5, 0.0), True),     # a teammate coming on
     (0.45, (3.0, 0.0), False),    # no teammate near it: taken as still
+    (0.35, None, False),          # alone: a face standing still
+    (0.45, None, True),           # alone, it knows no teammate: whatever comes on may be one
 ])
 def test_a_teammate_coming_on_since_the_scan_before_is_kept_farther_from(before, mate_at,
                                                                           moving):
     # A face 0.35 m ahead; 0.36 s before, it was at `before`. Standing still, driving on at
     # full speed is safe (10 cm left after the checked 0.3 s); a teammate coming on could
     # close that gap too, so then only backing away is.
-    agent = _agent(_wall(before, -0.1, 0.1))
-    agent.teammates[1] = Teammate(1, 0.0, mate_at, 1.0, 1.0, {"camera": True}, None)
+    agent = _agent(_wall(before, -0.1, 0.1), collab=mate_at is not None)
+    if mate_at is not None:
+        agent.teammates[1] = Teammate(1, 0.0, mate_at, 1.0, 1.0, {"camera": True}, None)
     agent._take_scan(np.asarray(_wall(0.35, -0.1, 0.1)), 0.36)
     assert bool(agent._scan_moving.all()) is moving
     assert agent._safe(0.36, 0.3, 0.0) is not moving
