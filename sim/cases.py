@@ -22,7 +22,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
-from sim.errors import ConfigError
+from sim.errors import ConfigError, check_seed
 
 log = logging.getLogger(__name__)
 
@@ -152,7 +152,7 @@ def uneven_team(robots: int, seed: int) -> tuple[list[float], list]:
     from sim.config import BatteryConfig
     from sim.mission import Failure
 
-    rng = np.random.default_rng([seed, 11])
+    rng = np.random.default_rng([check_seed(seed), 11])
     reserve = BatteryConfig().reserve
     batteries = [round(float(b), 4) for b in reserve + rng.uniform(0.002, 0.03, robots)]
     failures = [Failure(robot=int(rng.integers(robots)), at_s=0.0, what="camera")] \

@@ -37,7 +37,7 @@ from digitize.trajectory import PoseHistory, Trajectory, planar_matrix, poses_fr
 from sim.agent import Agent, Fidelity, NavConfig
 from sim.camera import Camera
 from sim.config import SimConfig
-from sim.errors import ConfigError, SceneError
+from sim.errors import ConfigError, SceneError, check_seed
 from sim.lidar import DualLidar
 from sim.radio import MessageBus, Radio
 from sim.raycast import make_caster
@@ -220,6 +220,7 @@ def start_poses(scene: Scene, n: int, *, radius: float, seed: int
                 ) -> list[tuple[float, float, float]]:
     """The scene's start poses, and for more robots, free places near them: at least 0.5 m
     from every other start, with room to turn, nearest to the given ones first."""
+    seed = check_seed(seed)
     given = [tuple(map(float, p)) for p in scene.robots[:n]]
     if n <= len(given):
         return given

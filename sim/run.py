@@ -14,7 +14,7 @@ import numpy as np
 
 from digitize.trajectory import PoseHistory
 from sim.config import SimConfig
-from sim.errors import RouteError
+from sim.errors import RouteError, check_seed
 from sim.lidar import DualLidar, LidarFrame
 from sim.raycast import make_caster
 from sim.robot import DiffDriveRobot, WheelOdometry
@@ -66,6 +66,7 @@ def simulate(*, scene: Scene, config: SimConfig, seed: int, start: tuple[float, 
     on_frame(frame, wheel, truth) gets every sweep as it finishes: the wheel-odometry history
     (what the robot knows) and the true history (for evaluation only).
     """
+    seed = check_seed(seed)
     world = world if world is not None else World(connect(), scene)
     robot = DiffDriveRobot(world, start, config=config.robot, wheels=config.wheels,
                            rng=np.random.default_rng([seed, 0, 0]))

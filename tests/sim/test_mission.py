@@ -247,6 +247,20 @@ def test_a_negative_seed_is_refused_before_anything_runs(tmp_path):
         MissionConfig(seed=-1)
 
 
+def test_the_lower_level_calls_refuse_a_negative_seed_with_a_typed_error():
+    from sim.cases import uneven_team
+    from sim.run import simulate
+
+    scene = box_room()
+    with pytest.raises(ConfigError, match="seed"):   # numpy's ValueError before
+        start_poses(scene, 3, radius=0.2, seed=-1)
+    with pytest.raises(ConfigError, match="seed"):
+        uneven_team(3, -1)
+    with pytest.raises(ConfigError, match="seed"):
+        simulate(scene=scene, config=SimConfig(), seed=-1, start=(1.0, 1.0, 0.0), driver=None,
+                 on_frame=lambda *a: None, max_time=1.0)
+
+
 @pytest.mark.slow
 def test_a_lone_robot_maps_a_generated_house_to_the_end_without_chasing_flickering_frontiers(
         tmp_path):
