@@ -707,8 +707,13 @@ class Agent:
                     self._blocked_since = None
                     self._backing_until, self._backing = now + 1.0, move
                     return move
-        for v_try, w_try in ((v / 2, w), (0.0, w)):
-            if self._safe(now, v_try, w_try):
+        # Turning swings the body's corners out: where a door jamb stands beside a corner,
+        # straight ahead may still be free and still brings the path nearer (it lies ahead).
+        ahead = max(v / 2, 0.05) if abs(err) < math.pi / 2 else 0.0
+        for v_try, w_try in ((v / 2, w), (0.0, w), (ahead, 0.0)):
+            if (v_try or w_try) and self._safe(now, v_try, w_try):
+                if v_try > 0:   # getting on, if slowly: no call to back off and give way
+                    self._blocked_since = None
                 return v_try, w_try
         return 0.0, 0.0
 

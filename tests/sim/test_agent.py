@@ -121,14 +121,14 @@ def test_a_robot_held_back_gives_way_after_its_turn(robot, gives_way_after):
 
 def test_a_robot_along_a_wall_creeps_out_on_an_arc_to_turn():
     """A wall along its left side, 2.6 cm from the rear corner, which turning on the spot
-    would swing into, and its path turns back to the right; backing off only gets it closer.
-    Once it has given goals up there (a robot was wedged so for 340 s of a mission), it creeps
-    out ahead."""
+    would swing into, and its path turns back to the right behind it; backing off only gets
+    it closer. Once it has given goals up there (a robot was wedged so for 340 s of a
+    mission), it creeps out ahead."""
     from sim.agent import Plan
 
     agent = _agent([(x, 0.131 + (x + 0.1575) / 12) for x in np.linspace(-0.6, 0.6, 121)])
-    agent.plan = Plan("frontier", (-1.0, -0.5), np.array([[0.0, 0.0], [0.4, -0.2],
-                                                          [-0.2, -0.4], [-1.0, -0.5]]))
+    agent.plan = Plan("frontier", (-1.0, -0.5), np.array([[0.0, 0.0], [-0.1, -0.3],
+                                                          [-0.4, -0.4], [-1.0, -0.5]]))
     assert agent.command(1.0, (0.0, 0.0, 0.0)) == (0.0, 0.0)        # blocked
     assert not agent._safe(1.0, -0.1, 0.0)
     assert agent.command(2.05, (0.0, 0.0, 0.0)) == (0.0, 0.0)       # it cannot back off
@@ -136,6 +136,12 @@ def test_a_robot_along_a_wall_creeps_out_on_an_arc_to_turn():
     v, w = agent.command(3.1, (0.0, 0.0, 0.0))                      # after yield_s
     assert v > 0 and w <= 0 and agent._safe(3.1, v, w)
     assert agent.command(3.5, (0.0, 0.0, 0.0)) == (v, w)            # for a second
+    # Had the path bent back gently, ahead of it, it would have driven on at once.
+    agent = _agent([(x, 0.131 + (x + 0.1575) / 12) for x in np.linspace(-0.6, 0.6, 121)])
+    agent.plan = Plan("frontier", (-1.0, -0.5), np.array([[0.0, 0.0], [0.4, -0.2],
+                                                          [-0.2, -0.4], [-1.0, -0.5]]))
+    v, w = agent.command(1.0, (0.0, 0.0, 0.0))
+    assert v > 0 and w == 0
 
 
 def test_the_camera_marks_where_it_looked_and_the_floor_under_the_robot():
@@ -181,3 +187,21 @@ def test_with_nothing_left_to_map_a_robot_searches_what_no_camera_has_seen():
     blind = _agent([])
     blind.resources["camera"] = False
     assert blind._look_plan(grid, xy, tree, 0.0) is None       # it could not see a victim
+
+
+def test_a_robot_beside_a_door_jamb_drives_on_past_it_before_turning():
+    """A door jamb 3.5 cm beside the body's front-left corner and the path bending gently
+    left: any turn now swings the corner into the jamb, but straight ahead is clear and brings
+    the path nearer. (Two robots stood so in doorways, backing off and coming back, until
+    they gave their goals up.)"""
+    from sim.agent import Plan
+
+    agent = _agent([(0.145, 0.14)])
+    agent.plan = Plan("frontier", (1.0, 0.3), np.array([[0.0, 0.0], [0.3, 0.08], [1.0, 0.3]]))
+    assert not agent._safe(1.0, 0.0, 0.5) and not agent._safe(1.0, 0.15, 0.5)
+    v, w = agent.command(1.0, (0.0, 0.0, 0.0))
+    assert v > 0 and w == 0
+    # Getting on, it is not held back: no backing off to give way after yield_s (it backed
+    # off for a second, came back for one, and so made no progress).
+    assert agent.command(2.2, (0.0, 0.0, 0.0)) == (v, w)
+
