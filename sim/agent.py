@@ -85,6 +85,9 @@ class NavConfig(BaseModel):
                               "camera has looked at from this close is searched")
     look_min_area: float = Field(0.25, ge=0, description="unlooked-at patches smaller than "
                                  "this, m^2, are not worth a trip")
+    make_way: float = Field(1.0, gt=0, description="a robot with nothing to do this close to "
+                            "a teammate moves off (it may stand in a doorway the teammate "
+                            "needs), m")
 
 
 @dataclass
@@ -115,7 +118,7 @@ class Teammate:
 
 @dataclass
 class Plan:
-    kind: Literal["frontier", "victim", "look", "home"]
+    kind: Literal["frontier", "victim", "look", "home", "away"]   # away: making way
     goal: tuple[float, float]
     path: np.ndarray
     victim: int | None = None
@@ -316,7 +319,9 @@ class Agent:
         out = []
         if now - self._last_state >= self.nav.state_period_s:
             self._last_state = now
-            goal = self.plan.goal if self.plan is not None else None
+            # Making way is no task: it holds no frontier (P) and looks at nothing.
+            goal = self.plan.goal if self.plan is not None and self.plan.kind != "away" \
+                else None
             out.append(("state", {"id": self.id, "t": now, "position": tuple(position[:2]),
                                   "battery": self.battery, "link": self.link,
                                   "resources": dict(self.resources), "goal": goal,
@@ -426,11 +431,17 @@ class Agent:
                 plan = self._look_plan(grid, xy, tree, now)
                 if plan is not None:
                     break
+        self.status.idle = plan is None
         if plan is None:
-            self.status.idle = True
-            self.plan = None
-            return
-        if self._must_go_home(plan, xy):
+            # Nothing to do: out of a teammate's way, if near one.
+            for tree in trees:
+                plan = self._away_plan(xy, tree, now)
+                if plan is not None:
+                    break
+            else:
+                self.plan = None
+                return
+        elif self._must_go_home(plan, xy):
             self.status.events.append(f"{now:.1f} s: battery {self.battery:.0%}, going home")
             cell = tree.nearest(self.start[:2], within=0.5, by="gap")
             if cell is None:
@@ -438,7 +449,6 @@ class Agent:
                 return
             path, _ = tree.path(cell)
             plan = Plan("home", tuple(self.start[:2]), path, since=now)
-        self.status.idle = False
         same = self.plan is not None and \
             math.dist(self.plan.goal, plan.goal) < self.nav.blacklist_radius
         self.plan = plan
@@ -477,6 +487,8 @@ class Agent:
         elif plan.kind == "home":
             self.status.retired = True
             self.status.events.append(f"{now:.1f} s: home, retired")
+        elif plan.kind == "away":
+            return True   # made way: no progress on the search, nothing learnt about goals
         else:
             # Been there: whatever is still unknown (or unlooked-at) there cannot be seen
             # from it.
@@ -498,6 +510,8 @@ class Agent:
             return False
         if now - t0 < self.nav.stuck_s:
             return False
+        if self.plan.kind == "away":
+            return True   # somewhere else next time: making way is no search goal to give up
         self._wedged = self._gave_up_at is not None and math.dist(xy, self._gave_up_at) < 0.05
         self._gave_up_at = (float(xy[0]), float(xy[1]))
         self._give_up(self.plan.goal, now, "no progress")
@@ -529,9 +543,10 @@ class Agent:
                 return False
         elif plan.kind == "victim" and self.victims[plan.victim].reached:
             return False
-        elif plan.kind == "look":
+        elif plan.kind in ("look", "away"):
             # Chosen afresh at every check: a frontier, once one is free, comes first, and the
-            # nearest cell no camera has looked at moves as the cameras look.
+            # nearest cell no camera has looked at moves as the cameras look (and teammates,
+            # for a robot making way).
             return False
         on_path = grid.cell_of(plan.path)
         h, w = grid.shape
@@ -630,6 +645,27 @@ class Agent:
         k = np.flatnonzero(keep)[np.argmin(tree.distance[rows[keep], cols[keep]])]
         path, _ = tree.path((int(rows[k]), int(cols[k])))
         return Plan("look", tuple(at[k]), path, since=now)
+
+    def _away_plan(self, xy, tree, now) -> Plan | None:
+        """With nothing to do and a teammate within `make_way`: the nearest reachable cell
+        at least `make_way` + 0.2 m from every teammate (where they last said they were).
+        An idle robot that stays put may block the one doorway a teammate needs."""
+        if not self.collab or not self.teammates:
+            return None
+        mates = np.array([m.position for m in self.teammates.values()])
+        if np.hypot(*(mates - xy).T).min() >= self.nav.make_way:
+            return None
+        rows, cols = np.nonzero(np.isfinite(tree.distance))
+        g = tree.graph
+        at = np.stack([g.origin[0] + (cols + 0.5) * g.resolution,
+                       g.origin[1] + (rows + 0.5) * g.resolution], axis=1)
+        gap = np.hypot(at[:, None, 0] - mates[None, :, 0], at[:, None, 1] - mates[None, :, 1])
+        clear = np.flatnonzero(gap.min(axis=1) >= self.nav.make_way + 0.2)
+        if not len(clear):
+            return None
+        k = clear[np.argmin(tree.distance[rows[clear], cols[clear]])]
+        path, _ = tree.path((int(rows[k]), int(cols[k])))
+        return Plan("away", tuple(at[k]), path, since=now)
 
     def _team_viewed(self, xy: np.ndarray) -> np.ndarray:
         """(N,) bool: which world points (N, 2) this robot's camera, or a teammate's (as last

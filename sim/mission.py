@@ -365,7 +365,7 @@ def _loop(robots: list[_Robot], world, caster, bus: MessageBus, evaluator: _Eval
                 bus.broadcast(t, r.index, kind, payload, size=size)
             r.agent.forget_stale(t)
             r.agent.decide(t, pose_est)
-            busy = r.agent.plan is not None or r.agent.status.retired
+            busy = not r.agent.status.idle or r.agent.status.retired
             r.idle_since = None if busy else (r.idle_since if r.idle_since is not None else t)
         clock.lap("decide")
         # 5. The world's events and the evaluation.

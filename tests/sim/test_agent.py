@@ -205,3 +205,22 @@ def test_a_robot_beside_a_door_jamb_drives_on_past_it_before_turning():
     # off for a second, came back for one, and so made no progress).
     assert agent.command(2.2, (0.0, 0.0, 0.0)) == (v, w)
 
+
+def test_a_robot_with_nothing_to_do_makes_way_for_a_teammate_near_it():
+    """Nothing to map and no camera to search with: idle. With a teammate 0.4 m away (a robot
+    idle in a doorway kept two teammates out of a room to the end of a mission), it moves off
+    to 1.2 m from it, and still counts as idle, holding no goal."""
+    grid = _room_with((slice(0, 0), slice(0, 0)))            # all known: no frontier
+    agent = _agent([], collab=True)
+    agent.resources["camera"] = False
+    agent.team_grid = lambda: grid
+    agent.decide(1.0, (0.5, 1.5, 0.0))
+    assert agent.plan is None and agent.status.idle          # nobody near: it stays put
+    agent.teammates[1] = Teammate(1, 0.0, (0.9, 1.5), 1.0, 1.0, {"camera": True}, None)
+    agent.decide(3.0, (0.5, 1.5, 0.0))
+    plan = agent.plan
+    assert plan.kind == "away" and agent.status.idle
+    assert 1.2 <= math.dist(plan.goal, (0.9, 1.5)) < 1.3
+    assert math.dist(plan.path[0], (0.5, 1.5)) < 0.05 and math.dist(plan.path[-1], plan.goal) < 0.05
+    (_, state, _), = agent.outbox(3.0, (0.5, 1.5, 0.0))[:1]
+    assert state["goal"] is None
