@@ -46,6 +46,9 @@ class NavConfig(BaseModel):
     inflate_tight: float = Field(0.14, ge=0, description="when nothing is reachable so, paths "
                                  "may pass this close (a stopped robot in a doorway)")
     lookahead: float = Field(0.35, gt=0)
+    lookahead_tight: float = Field(0.15, gt=0, description="held back, the path is followed "
+                                   "this closely: cutting its bends brings the body near "
+                                   "the corner they go round")
     speed: float = Field(0.3, gt=0, description="cruise speed, m/s")
     goal_tolerance: float = Field(0.3, gt=0)
     frontier_min_cells: int = Field(8, ge=1)
@@ -709,21 +712,12 @@ class Agent:
         """(v, w): follow the plan's path (pure pursuit); never a move that brings the body
         closer to what the 2D LiDAR sees (`_safe`); back off for a moment after giving a goal
         up."""
-        cfg = self.sim.robot
         if now < self._backing_until:
             return self._backing if self._safe(now, *self._backing) else (0.0, 0.0)
         plan = self.plan
         if plan is None or len(plan.path) == 0 or self.status.retired:
             return 0.0, 0.0
-        x, y, yaw = pose
-        target = _lookahead(plan.path, np.array([x, y]), self.nav.lookahead)
-        heading = math.atan2(target[1] - y, target[0] - x)
-        err = math.remainder(heading - yaw, 2 * math.pi)
-        w = max(-cfg.max_turn_rate, min(2.5 * err, cfg.max_turn_rate))
-        v = 0.0
-        if abs(err) <= 0.6:   # else turn towards the path first
-            v = min(self.nav.speed, cfg.max_speed) * math.cos(err)
-            v *= min(1.0, 0.3 + math.dist((x, y), plan.path[-1]) / 0.5)
+        v, w, err = self._steer(pose, plan.path, self.nav.lookahead)
         if self._safe(now, v, w):
             self._blocked_since = None
             return v, w
@@ -743,15 +737,34 @@ class Agent:
                     self._blocked_since = None
                     self._backing_until, self._backing = now + 1.0, move
                     return move
-        # Turning swings the body's corners out: where a door jamb stands beside a corner,
-        # straight ahead may still be free and still brings the path nearer (it lies ahead).
+        # Pure pursuit cuts the path's bends, and so brings the body near the corner a bend
+        # goes round (a door jamb): the path followed closely may be clear. Turning swings
+        # the body's corners out: where a jamb stands beside a corner, straight ahead may
+        # still be free and still brings the path nearer (it lies ahead).
+        v_close, w_close, _ = self._steer(pose, plan.path, self.nav.lookahead_tight)
         ahead = max(v / 2, 0.05) if abs(err) < math.pi / 2 else 0.0
-        for v_try, w_try in ((v / 2, w), (0.0, w), (ahead, 0.0)):
-            if (v_try or w_try) and self._safe(now, v_try, w_try):
+        for v_try, w_try in ((v / 2, w), (v_close, w_close), (v_close / 2, w_close),
+                             (0.0, w_close), (0.0, w), (ahead, 0.0)):
+            # Turning on the spot by a hair is standing still.
+            if (v_try > 0 or abs(w_try) >= 0.05) and self._safe(now, v_try, w_try):
                 if v_try > 0:   # getting on, if slowly: no call to back off and give way
                     self._blocked_since = None
                 return v_try, w_try
         return 0.0, 0.0
+
+    def _steer(self, pose, path: np.ndarray, lookahead: float) -> tuple[float, float, float]:
+        """Pure pursuit: (v, w) towards the path's point `lookahead` on, and the heading
+        error; turning on the spot first when that is more than 0.6 rad off."""
+        cfg = self.sim.robot
+        x, y, yaw = pose
+        target = _lookahead(path, np.array([x, y]), lookahead)
+        err = math.remainder(math.atan2(target[1] - y, target[0] - x) - yaw, 2 * math.pi)
+        w = max(-cfg.max_turn_rate, min(2.5 * err, cfg.max_turn_rate))
+        v = 0.0
+        if abs(err) <= 0.6:
+            v = min(self.nav.speed, cfg.max_speed) * math.cos(err)
+            v *= min(1.0, 0.3 + math.dist((x, y), path[-1]) / 0.5)
+        return v, w, err
 
     def _take_scan(self, points: np.ndarray, stamp: float) -> None:
         """The newest 2D scan, (N, 2) in the base frame at `stamp`, for the driving guard."""

@@ -224,3 +224,23 @@ def test_a_robot_with_nothing_to_do_makes_way_for_a_teammate_near_it():
     assert math.dist(plan.path[0], (0.5, 1.5)) < 0.05 and math.dist(plan.path[-1], plan.goal) < 0.05
     (_, state, _), = agent.outbox(3.0, (0.5, 1.5, 0.0))[:1]
     assert state["goal"] is None
+
+
+def test_held_back_by_a_jamb_the_path_bends_round_it_follows_the_path_closely():
+    """In a doorway, heading for where the path goes after its bend round the jamb: pure
+    pursuit points straight at it and the body's front corner is 4.5 cm from it. The path
+    itself first goes on to the right: followed closely, that is a turn on the spot to the
+    right, away from the jamb. (A robot stood so for 20 s, trying ahead and backing off, and
+    gave up four goals.)"""
+    from sim.agent import Plan
+
+    first = np.linspace(0, 0.2, 5)[:, None] * [math.cos(-0.75), math.sin(-0.75)]
+    bend = first[-1] + np.linspace(0.05, 1.0, 20)[:, None] * [0.832, 0.555]
+    agent = _agent([(0.201, 0.127), (0.183, 0.143), (0.166, 0.162), (0.152, 0.168)])
+    agent.plan = Plan("frontier", tuple(bend[-1]), np.concatenate([first, bend]))
+    # Pure pursuit's point 0.35 m on is dead ahead, and straight on is into the jamb.
+    ahead = next(p for p in agent.plan.path if math.hypot(*p) >= agent.nav.lookahead)
+    assert abs(math.atan2(ahead[1], ahead[0])) < 0.1 and not agent._safe(1.0, 0.15, 0.0)
+    v, w = agent.command(1.0, (0.0, 0.0, 0.0))
+    assert v == 0 and w < -1.0 and agent._safe(1.0, v, w)
+
