@@ -51,10 +51,6 @@ class NavConfig(BaseModel):
                                    "the corner they go round")
     speed: float = Field(0.3, gt=0, description="cruise speed, m/s")
     goal_tolerance: float = Field(0.3, gt=0)
-    view_tolerance: float = Field(0.1, gt=0, description="a frontier goal is reached this close "
-                                  "to its path's end, the viewpoint planned: once reached, it "
-                                  "is not picked again, and 0.3 m short a corner may still "
-                                  "hide what it was to see")
     frontier_min_cells: int = Field(8, ge=1)
     frontier_min_gain: float = Field(0.1, ge=0, description="a frontier must reveal at least "
                                      "this much unknown area, m^2 (its value V): slivers of "
@@ -481,10 +477,7 @@ class Agent:
 
     def _arrived(self, xy, now) -> bool:
         plan = self.plan
-        if plan.kind == "frontier" and len(plan.path):
-            if np.linalg.norm(xy - plan.path[-1]) > self.nav.view_tolerance:
-                return False
-        elif np.linalg.norm(xy - plan.goal) > self.nav.goal_tolerance and len(plan.path) and \
+        if np.linalg.norm(xy - plan.goal) > self.nav.goal_tolerance and len(plan.path) and \
                 np.linalg.norm(xy - plan.path[-1]) > self.nav.goal_tolerance:
             if plan.kind != "victim" or not self._victim_close(xy, plan.victim):
                 return False

@@ -244,16 +244,3 @@ def test_held_back_by_a_jamb_the_path_bends_round_it_follows_the_path_closely():
     v, w = agent.command(1.0, (0.0, 0.0, 0.0))
     assert v == 0 and w < -1.0 and agent._safe(1.0, v, w)
 
-
-def test_a_frontier_goal_is_reached_at_the_viewpoint_planned_not_short_of_it():
-    """Once reached, a frontier goal is not picked again; reached 0.3 m short of its path's
-    end, a robot behind a bed's corner never saw the 0.7 m^2 beyond it."""
-    from sim.agent import Plan
-
-    agent = _agent([])
-    path = np.stack([np.linspace(0, 1, 21), np.zeros(21)], axis=1)
-    agent.plan = Plan("frontier", (1.3, 0.0), path)
-    assert not agent._arrived(np.array([0.8, 0.0]), 1.0)
-    assert agent.visited == []
-    assert agent._arrived(np.array([0.95, 0.0]), 1.0)
-    assert agent.visited == [(1.3, 0.0)]
