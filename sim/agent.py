@@ -170,6 +170,7 @@ class Agent:
         self._scan_base = np.empty((0, 2))   # the last 2D scan, base frame, for the driving guard
         self._scan_stamp = 0.0
         self._scan_moving = np.zeros(0, bool)   # its points that are a teammate on the move
+        self._scan_robot = np.zeros(0, bool)    # those that may be a robot, moving or not
         self._scans: list[tuple[float, np.ndarray]] = []   # the scans before it (stamp, points)
         self._near_cache: tuple = (None, None)
         self._guard_t = np.linspace(0, nav.guard_s, 5)   # the instants a move is checked at
@@ -177,6 +178,8 @@ class Agent:
         # Scan points farther than this cannot come within the gap while a move is checked; a
         # teammate coming on at full speed (`_safe`), from twice as far beyond.
         self._guard_reach = cfg.radius + nav.safety_gap + cfg.max_speed * nav.guard_s + 0.1
+        self._lidar_xy = tuple(sim.lidar_2d.mount[:2])
+        self._blind_radius = sim.lidar_2d.min_range + 0.01
         self._moving_reach = self._guard_reach + 2 * cfg.max_speed * nav.guard_s
         self.victims: list[VictimTrack] = []
         # Where this robot's camera has looked (free cells): one look is enough.
@@ -771,7 +774,22 @@ class Agent:
         self._scan_base, self._scan_stamp = points, stamp
         self._scans = [(t, q) for t, q in self._scans if stamp - t <= 2 * self.nav.moving_s]
         self._scan_moving = self._mates_moving()
+        self._scan_robot = self._scan_moving | self._near_mates(points, stamp)
         self._scans.append((stamp, points))
+
+    def _near_mates(self, points: np.ndarray, stamp: float) -> np.ndarray:
+        """(N,) bool: which scan points, within the guard's reach, lie near where a teammate
+        last said it was (may be its body)."""
+        near = np.zeros(len(points), bool)
+        if not self.collab or not self.teammates or not len(points):
+            return near
+        close = np.flatnonzero(np.einsum("ij,ij->i", points, points) < self._guard_reach ** 2)
+        x, y, yaw = self.pose(stamp)
+        c, s = math.cos(yaw), math.sin(yaw)
+        px, py = points[close, 0], points[close, 1]
+        near[close] = self._near_teammates(x + c * px - s * py, y + s * px + c * py,
+                                           self.sim.robot.radius + self.nav.mate_reach)
+        return near
 
     def _mates_moving(self) -> np.ndarray:
         """(N,) bool: the newest scan's points, near the body, that may be a teammate on the
@@ -803,19 +821,20 @@ class Agent:
         moving[near] = gap2 > self.nav.moving_gap ** 2
         return moving
 
-    def _scan_near(self, now: float) -> tuple[np.ndarray, np.ndarray]:
+    def _scan_near(self, now: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The last 2D scan's points that any command could bring the body near within
-        `guard_s`, in the body's frame at `now` (dead-reckoned on since the scan), and which of
-        them may be a teammate on the move (`_mates_moving`)."""
+        `guard_s`, in the body's frame at `now` (dead-reckoned on since the scan), which of
+        them may be a teammate on the move (`_mates_moving`), and which may be a robot at all
+        (that, or near where a teammate said it was)."""
         key = (now, self._scan_stamp, len(self._scan_base))
         if self._near_cache[0] != key:
-            p, moving = self._scan_base, self._scan_moving
+            p, moving, robot = self._scan_base, self._scan_moving, self._scan_robot
             r2 = np.einsum("ij,ij->i", p, p)
             near = (r2 < self._guard_reach ** 2) | (moving & (r2 < self._moving_reach ** 2))
-            p, moving = p[near], moving[near]
+            p, moving, robot = p[near], moving[near], robot[near]
             if len(p):
                 p = self._moved_on(p, self._scan_stamp, now)
-            self._near_cache = (key, (p, moving))
+            self._near_cache = (key, (p, moving, robot))
         return self._near_cache[1]
 
     def _moved_on(self, points: np.ndarray, since: float, now: float) -> np.ndarray:
@@ -832,7 +851,7 @@ class Agent:
         robot can always back away."""
         if v == 0 and w == 0:
             return True
-        p, moving = self._scan_near(now)
+        p, moving, robot = self._scan_near(now)
         if len(p) == 0:
             return True
         cfg, gap = self.sim.robot, self.nav.safety_gap
@@ -854,6 +873,12 @@ class Agent:
         ex, ey = np.abs(qx) - cfg.length / 2, np.abs(qy) - cfg.width / 2
         d = np.where((ex > 0) & (ey > 0), np.hypot(ex, ey), np.maximum(ex, ey))
         closer = (d[1:] < gap) & (d[1:] < d[0] - 1e-3)
+        if not closer.any() and robot.any():
+            # Nearer the LiDAR than its minimum range, a point is no longer seen. A wall's
+            # face is still seen where a corner would swing into it, a robot's corner not:
+            # a robot crept past a teammate 4 cm from its side, and turned into it.
+            r = np.hypot(qx[:, robot] - self._lidar_xy[0], qy[:, robot] - self._lidar_xy[1])
+            closer = (r[1:] < self._blind_radius) & (r[1:] < r[0] - 1e-3)
         return not closer.any()
 
 

@@ -244,3 +244,19 @@ def test_held_back_by_a_jamb_the_path_bends_round_it_follows_the_path_closely():
     v, w = agent.command(1.0, (0.0, 0.0, 0.0))
     assert v == 0 and w < -1.0 and agent._safe(1.0, v, w)
 
+
+
+def test_a_teammate_seen_is_not_let_inside_the_lidars_minimum_range():
+    """A teammate's side 5 cm from the body's side is clear of the 2.5 cm gap, but driving on
+    would bring it within 0.15 m of the LiDAR, which then no longer sees it, and a turn on
+    the spot would swing the body into its corner. (A robot crept past a teammate so, and
+    turned into it.) Moving away from it and turning away stay allowed; a wall there (no
+    teammate near) is still seen where a turning corner would meet it, and is let closer."""
+    side = [(x, 0.155) for x in np.linspace(0.0, 0.2, 9)]
+    agent = _agent(side, collab=True)
+    agent.teammates[1] = Teammate(1, 0.0, (0.05, 0.26), 1.0, 1.0, {"camera": True}, None)
+    agent._take_scan(np.asarray(side), 0.0)
+    assert not agent._safe(1.0, 0.1, 0.0)
+    assert agent._safe(1.0, -0.1, 0.0) and agent._safe(1.0, 0.0, -1.5)
+    wall = _agent(side, collab=True)
+    assert wall._safe(1.0, 0.1, 0.0)
