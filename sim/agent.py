@@ -773,17 +773,18 @@ class Agent:
         """The newest 2D scan, (N, 2) in the base frame at `stamp`, for the driving guard."""
         self._scan_base, self._scan_stamp = points, stamp
         self._scans = [(t, q) for t, q in self._scans if stamp - t <= 2 * self.nav.moving_s]
-        self._scan_moving = self._mates_moving()
-        self._scan_robot = self._scan_moving | self._near_mates(points, stamp)
+        near_mate = self._near_mates(points, stamp)
+        self._scan_moving = self._mates_moving(near_mate)
+        self._scan_robot = self._scan_moving | near_mate
         self._scans.append((stamp, points))
 
     def _near_mates(self, points: np.ndarray, stamp: float) -> np.ndarray:
-        """(N,) bool: which scan points, within the guard's reach, lie near where a teammate
-        last said it was (may be its body)."""
+        """(N,) bool: which scan points, within the reach of the guard's moving test, lie near
+        where a teammate last said it was (may be its body)."""
         near = np.zeros(len(points), bool)
         if not self.collab or not self.teammates or not len(points):
             return near
-        close = np.flatnonzero(np.einsum("ij,ij->i", points, points) < self._guard_reach ** 2)
+        close = np.flatnonzero(np.einsum("ij,ij->i", points, points) < self._moving_reach ** 2)
         x, y, yaw = self.pose(stamp)
         c, s = math.cos(yaw), math.sin(yaw)
         px, py = points[close, 0], points[close, 1]
@@ -791,24 +792,21 @@ class Agent:
                                            self.sim.robot.radius + self.nav.mate_reach)
         return near
 
-    def _mates_moving(self) -> np.ndarray:
+    def _mates_moving(self, near_mate: np.ndarray) -> np.ndarray:
         """(N,) bool: the newest scan's points, near the body, that may be a teammate on the
-        move: near where a teammate last said it was (anywhere, for a robot alone: it does not
-        know where the others are), with no point of the scan `moving_s` before within
-        `moving_gap` (both in the body's frame at the newest scan). A wall, or a teammate
-        standing still, was there before."""
+        move: near where a teammate last said it was (`near_mate`; anywhere, for a robot
+        alone: it does not know where the others are), with no point of the scan `moving_s`
+        before within `moving_gap` (both in the body's frame at the newest scan). A wall, or a
+        teammate standing still, was there before."""
         p, stamp = self._scan_base, self._scan_stamp
         moving = np.zeros(len(p), bool)
         older = [(t, q) for t, q in self._scans if stamp - t >= self.nav.moving_s]
         if (self.collab and not self.teammates) or not older:
             return moving
-        near = np.flatnonzero(np.einsum("ij,ij->i", p, p) < self._moving_reach ** 2)
         if self.collab:
-            x, y, yaw = self.pose(stamp)
-            c, s = math.cos(yaw), math.sin(yaw)
-            wx, wy = x + c * p[near, 0] - s * p[near, 1], y + s * p[near, 0] + c * p[near, 1]
-            near = near[self._near_teammates(wx, wy,
-                                             self.sim.robot.radius + self.nav.mate_reach)]
+            near = np.flatnonzero(near_mate)   # all within the moving test's reach
+        else:
+            near = np.flatnonzero(np.einsum("ij,ij->i", p, p) < self._moving_reach ** 2)
         if not len(near):
             return moving
         t, q = older[-1]
