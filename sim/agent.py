@@ -418,9 +418,10 @@ class Agent:
         self._next_replan = now + self.nav.replan_s
         self.last_grid = grid
         cells = self._planning_cells(grid)
-        if self.plan is not None and self._still_valid(grid, cells):
+        news, self._victim_news = self._victim_news, False
+        keep = self.plan if self.plan is not None and self._still_valid(grid, cells) else None
+        if keep is not None and not (news and keep.kind == "frontier"):
             return
-        self._victim_news = False
         self.status.replans += 1
         trees = []
         for inflate in (self.nav.inflate, self.nav.inflate_tight):
@@ -428,7 +429,8 @@ class Agent:
                               inflate=inflate)
             tree = graph.tree(tuple(xy))
             trees.append(tree)
-            plan = self._victim_plan(xy, tree, now) or self._frontier_plan(grid, xy, tree, now)
+            plan = self._victim_plan(xy, tree, now) or keep or \
+                self._frontier_plan(grid, xy, tree, now)
             if plan is not None:
                 break
         else:
@@ -540,8 +542,6 @@ class Agent:
         teammate reaches it; a search goal, never."""
         plan = self.plan
         if plan.kind == "frontier":
-            if self._victim_news:
-                return False
             (r, c), = grid.cell_of(np.array([plan.goal]))
             h, w = grid.shape
             patch = grid.data[max(r - 2, 0):r + 3, max(c - 2, 0):c + 3]

@@ -260,3 +260,27 @@ def test_a_teammate_seen_is_not_let_inside_the_lidars_minimum_range():
     assert agent._safe(1.0, -0.1, 0.0) and agent._safe(1.0, 0.0, -1.5)
     wall = _agent(side, collab=True)
     assert wall._safe(1.0, 0.1, 0.0)
+
+
+def test_news_of_a_victim_a_teammate_will_reach_leaves_a_robots_frontier_goal_as_it_is():
+    """A teammate reports a victim it is the closer to: this robot keeps its frontier goal.
+    (Every report made every robot choose its goal afresh, and the allocation, from where it
+    stood by then, sent some robots back across the house.) A victim this robot is the
+    closest to does replace its goal."""
+    grid = _room_with((slice(0, 0), slice(0, 0)))
+    grid.data[4:14, 46:56] = -1                               # unknown near (2.55, 0.45)
+    grid.data[46:56, 4:14] = -1                               # and near (0.45, 2.55)
+    agent = _agent([], collab=True)
+    agent.team_grid = lambda: grid
+    agent.teammates[1] = Teammate(1, 0.0, (2.6, 2.6), 1.0, 1.0, {"camera": True}, None)
+    agent.decide(1.0, (2.0, 1.0, 0.0))
+    first = agent.plan
+    assert first.kind == "frontier" and first.goal[0] > 2.0   # the nearer one, down right
+    report = [((2.7, 2.4), 50.0, 1.0, 1, False, None)]       # by the teammate, beside it
+    agent.on_message(1, "victims", report, 2.0)
+    agent.decide(3.0, (1.0, 2.0, 0.0))        # by now the other frontier is the nearer
+    assert agent.plan is first
+    report = [((1.0, 1.6), 50.0, 3.5, 1, False, None)]       # beside this robot
+    agent.on_message(1, "victims", report, 4.0)
+    agent.decide(5.0, (1.0, 2.0, 0.0))
+    assert agent.plan.kind == "victim"
