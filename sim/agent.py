@@ -418,6 +418,9 @@ class Agent:
         self._next_replan = now + self.nav.replan_s
         self.last_grid = grid
         cells = self._planning_cells(grid)
+        # News of a victim: a frontier goal still valid is kept unless the victim is this
+        # robot's to reach (a fresh allocation from where it stands now would send it
+        # elsewhere, and a robot heading for the far end of the house back).
         news, self._victim_news = self._victim_news, False
         keep = self.plan if self.plan is not None and self._still_valid(grid, cells) else None
         if keep is not None and not (news and keep.kind == "frontier"):
@@ -538,8 +541,8 @@ class Agent:
 
     def _still_valid(self, grid: OccupancyGrid, cells: np.ndarray) -> bool:
         """Keep the plan while its path is clear on the newer grid and, for a frontier, while
-        the goal is still next to the unknown and no victim waits; for a victim, until a
-        teammate reaches it; a search goal, never."""
+        the goal is still next to the unknown (news of a victim is `decide`'s to weigh); for
+        a victim, until a teammate reaches it; a search goal, never."""
         plan = self.plan
         if plan.kind == "frontier":
             (r, c), = grid.cell_of(np.array([plan.goal]))
