@@ -245,7 +245,6 @@ def test_held_back_by_a_jamb_the_path_bends_round_it_follows_the_path_closely():
     assert v == 0 and w < -1.0 and agent._safe(1.0, v, w)
 
 
-
 def test_a_teammate_seen_is_not_let_inside_the_lidars_minimum_range():
     """A teammate's side 5 cm from the body's side is clear of the 2.5 cm gap, but driving on
     would bring it within 0.15 m of the LiDAR, which then no longer sees it, and a turn on

@@ -168,7 +168,7 @@ def test_a_robot_that_dies_has_its_work_taken_over(house, tmp_path):
 def test_with_two_cameras_failed_the_third_searches_until_it_has_seen_every_victim(house,
                                                                                    tmp_path):
     # On seed 9 the one camera left starts looking where the frontiers did not take it at
-    # 58.5 s, and reaches the victims at 73 and 132 s: when the robots stopped with the
+    # 58.1 s, and reaches the victims at 73 and 118 s: when the robots stopped with the
     # frontiers, a victim was never seen.
     blind = [Failure(robot=k, at_s=3.0, what="camera") for k in (0, 1)]
     mission = MissionConfig(robots=3, fidelity="fast", seed=9, failures=blind)
