@@ -74,6 +74,9 @@ class NavConfig(BaseModel):
     moving_gap: float = Field(0.04, gt=0, description="m")
     mate_reach: float = Field(0.3, gt=0, description="scan points this far beyond a teammate's "
                               "body from where it last said it was may be that teammate, m")
+    blind_memory_s: float = Field(3.0, ge=0, description="scan points the body has since come "
+                                  "so near that they are inside the 2D LiDAR's minimum range "
+                                  "(no longer seen) are still guarded this long, s")
     victim_approach: float = Field(0.6, gt=0, description="stop this far from a victim, m")
     victim_merge: float = Field(1.2, gt=0, description="sightings closer than this are one victim")
     teammate_radius: float = Field(0.12, gt=0, description="a teammate's body, planned around "
@@ -169,6 +172,7 @@ class Agent:
         self._pose_cache: tuple = (None, None)
         self._scan_base = np.empty((0, 2))   # the last 2D scan, base frame, for the driving guard
         self._scan_stamp = 0.0
+        self._scan_seen = np.zeros(0)   # when each of its points was first seen
         self._scan_moving = np.zeros(0, bool)   # its points that are a teammate on the move
         self._scan_robot = np.zeros(0, bool)    # those that may be a robot, moving or not
         self._scans: list[tuple[float, np.ndarray]] = []   # the scans before it (stamp, points)
@@ -773,12 +777,28 @@ class Agent:
         return v, w, err
 
     def _take_scan(self, points: np.ndarray, stamp: float) -> None:
-        """The newest 2D scan, (N, 2) in the base frame at `stamp`, for the driving guard."""
+        """The newest 2D scan, (N, 2) in the base frame at `stamp`, for the driving guard.
+
+        A point the body has come so near since it was seen that it lies inside the LiDAR's
+        minimum range is not in the scan any more: the last scan's such points (moved on by
+        dead reckoning) are kept in it, for up to `blind_memory_s` since first seen, and may be
+        a robot. A robot alone sees no teammate standing still otherwise: its points did not
+        move between scans."""
+        blind = np.zeros(0, int)
+        if len(self._scan_base) and stamp > self._scan_stamp:
+            last = self._moved_on(self._scan_base, self._scan_stamp, stamp)
+            r2 = (last[:, 0] - self._lidar_xy[0]) ** 2 + (last[:, 1] - self._lidar_xy[1]) ** 2
+            blind = np.flatnonzero((r2 < self.sim.lidar_2d.min_range ** 2)
+                                   & (stamp - self._scan_seen <= self.nav.blind_memory_s))
+            points = np.concatenate([last[blind], points])
+        self._scan_seen = np.concatenate([self._scan_seen[blind],
+                                          np.full(len(points) - len(blind), stamp)])
         self._scan_base, self._scan_stamp = points, stamp
         self._scans = [(t, q) for t, q in self._scans if stamp - t <= 2 * self.nav.moving_s]
         near_mate = self._near_mates(points, stamp)
         self._scan_moving = self._mates_moving(near_mate)
         self._scan_robot = self._scan_moving | near_mate
+        self._scan_robot[:len(blind)] = True
         self._scans.append((stamp, points))
 
     def _near_mates(self, points: np.ndarray, stamp: float) -> np.ndarray:

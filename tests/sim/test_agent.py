@@ -283,3 +283,22 @@ def test_news_of_a_victim_a_teammate_will_reach_leaves_a_robots_frontier_goal_as
     agent.on_message(1, "victims", report, 4.0)
     agent.decide(5.0, (1.0, 2.0, 0.0))
     assert agent.plan.kind == "victim"
+
+
+def test_a_robot_alone_still_guards_a_teammate_it_has_come_too_near_to_see():
+    """A teammate's corner seen 0.2 m ahead and 0.13 m to the left, standing still; 0.15 m
+    on, it is beside the body's side inside the LiDAR's minimum range, and the new scan does
+    not have it. A robot alone knows no teammate: without the points it saw before, it would
+    turn left on the spot into it (robots alone turned so into a teammate standing still).
+    Turning away and backing off stay allowed, and the memory lasts `blind_memory_s`."""
+    corner = [(0.2, 0.13)]
+    agent = _agent(corner, moved=0.15)
+    far = _wall(1.5)
+    agent._take_scan(np.asarray(far), 1.0)
+    assert not agent._safe(1.0, 0.0, 1.5)
+    assert agent._safe(1.0, 0.0, -1.5) and agent._safe(1.0, -0.1, 0.0)
+    for t, guarded in ((2.9, True), (3.1, False)):     # seen at 0 s
+        agent.motion.append(t, (0.15, 0.0, 0.0))
+        agent._take_scan(np.asarray(far), t)
+        assert agent._safe(t, 0.0, 1.5) is not guarded
+
