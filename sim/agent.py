@@ -751,10 +751,13 @@ class Agent:
         # goes round (a door jamb): the path followed closely may be clear. Turning swings
         # the body's corners out: where a jamb stands beside a corner, straight ahead may
         # still be free and still brings the path nearer (it lies ahead).
+        # Where the path lies behind and a jamb by a front corner holds every turn on the
+        # spot, backing a little while turning makes the room to turn.
         v_close, w_close, _ = self._steer(pose, plan.path, self.nav.lookahead_tight)
-        ahead = max(v / 2, 0.05) if abs(err) < math.pi / 2 else 0.0
+        behind = abs(err) >= math.pi / 2
+        ahead, back = (0.0, -0.1) if behind else (max(v / 2, 0.05), 0.0)
         for v_try, w_try in ((v / 2, w), (v_close, w_close), (v_close / 2, w_close),
-                             (0.0, w_close), (0.0, w), (ahead, 0.0)):
+                             (0.0, w_close), (0.0, w), (ahead, 0.0), (back, w), (back, w / 2)):
             # Turning on the spot by a hair is standing still.
             if (v_try > 0 or abs(w_try) >= 0.05) and self._safe(now, v_try, w_try):
                 if v_try > 0:   # getting on, if slowly: no call to back off and give way

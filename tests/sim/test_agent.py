@@ -302,3 +302,28 @@ def test_a_robot_alone_still_guards_a_teammate_it_has_come_too_near_to_see():
         agent._take_scan(np.asarray(far), t)
         assert agent._safe(t, 0.0, 1.5) is not guarded
 
+
+def test_a_robot_wedged_by_a_jamb_with_its_path_behind_it_backs_round():
+    """In the default house's kitchen door, facing 45 degrees off the way it must go, the
+    jamb by the front-left corner: every turn on the spot swings a corner into it, straight
+    on is not the way (the path lies behind), and backing straight off makes no room.
+    Backing while turning towards the path does. (A robot stood so for 17 s, and its team
+    took 49 s to reach both victims; 35 s backing round.)"""
+    from sim.agent import Plan
+
+    # The end of the wall x 5.45-5.55, y >= 1.95 (it runs 5 cm past its end point), seen
+    # from (5.65, 1.86) facing 45 degrees, in the body's frame.
+    c, s = math.cos(-math.pi / 4), math.sin(-math.pi / 4)
+
+    def body(points):
+        return np.array([(c * (x - 5.65) - s * (y - 1.86), s * (x - 5.65) + c * (y - 1.86))
+                         for x, y in points])
+
+    agent = _agent(body([(x, 1.95) for x in np.linspace(5.45, 5.55, 6)]
+                        + [(5.55, y) for y in np.linspace(1.95, 2.6, 27)]))
+    agent.plan = Plan("frontier", (4.5, 1.6),
+                      body([(5.65, 1.86), (5.63, 1.62), (5.3, 1.5), (4.5, 1.6)]))
+    assert not agent._safe(1.0, 0.0, -1.5) and not agent._safe(1.0, 0.0, 1.5)
+    v, w = agent.command(1.0, (0.0, 0.0, 0.0))
+    assert v < 0 and w < 0            # backing, and turning right, towards the path
+    assert agent._safe(1.0, v, w)
