@@ -7,9 +7,11 @@ and 1 robot, each until every victim is reached, and 3 collaborating robots of w
 their cameras at 3 s (the third must search for both victims); then 3 collaborating (greedy)
 and 1 robot again with --explore-all (at most 10 simulated minutes) for coverage and T_90. A
 mission that did not reach every victim counts as the slowest in its case's median. Medians, and
-per-situation ratios, over the same situations. Against each, the bound from ground truth: how
-soon a team (and one robot) that knew where the victims lie could reach them all at full
-speed (`sim.mission.fastest_possible`), so the speedup over one robot that any team could show.
+per-situation ratios, over the same situations, each speedup with a 95 % bootstrap interval
+(situations resampled: how far another set of situations could move it). Against each, the
+bound from ground truth: how soon a team (and one robot) that knew where the victims lie could
+reach them all at full speed (`sim.mission.fastest_possible`), so the speedup over one robot
+that any team could show.
 
 Speed: full fidelity with 3 robots on the default house (until every victim is reached, and
 3 minutes of exploring), and fast fidelity with 3 and 1, as simulated seconds per wall second
@@ -97,6 +99,28 @@ def median_or_slower(values):
     return statistics.median(values) if values else float("nan")
 
 
+def speedup_ci(other: list[float], lead: list[float]) -> tuple[tuple, tuple]:
+    """95 % percentile-bootstrap intervals, over situations (paired: `other[i]` and `lead[i]`
+    are one situation's times), of the median of per-situation ratios and of the ratio of
+    medians. Seeded: the same runs give the same intervals."""
+    import numpy as np
+    from scipy import stats
+
+    other, lead = np.asarray(other, float), np.asarray(lead, float)
+    if len(lead) < 2:
+        return (math.nan, math.nan), (math.nan, math.nan)
+
+    def ratio_of_medians(o, t, axis=-1):
+        return np.median(o, axis=axis) / np.median(t, axis=axis)
+
+    opts = dict(method="percentile", n_resamples=4000)
+    per = stats.bootstrap((other / lead,), np.median, random_state=np.random.default_rng(0),
+                          **opts).confidence_interval
+    of = stats.bootstrap((other, lead), ratio_of_medians, paired=True,
+                         random_state=np.random.default_rng(0), **opts).confidence_interval
+    return (float(per.low), float(per.high)), (float(of.low), float(of.high))
+
+
 def speed() -> None:
     from sim.mission import PHASES
 
@@ -172,9 +196,13 @@ def quality(seeds: int, workers: int) -> None:
         # Speedups on identical situations: per situation, then the median.
         for lead, other in (("3 collab", "1 robot"), ("3 collab", "3 alone"),
                             ("3 collab utility", "1 robot"), ("3 collab utility", "3 alone")):
+            both = [k for k in search[lead]
+                    if search[lead][k]["all_reached"] and search[other][k]["all_reached"]]
             per = [search[other][k]["max_duration_s"] / search[lead][k]["max_duration_s"]
-                   for k in search[lead]
-                   if search[lead][k]["all_reached"] and search[other][k]["all_reached"]]
+                   for k in both]
+            (p_lo, p_hi), (m_lo, m_hi) = speedup_ci(
+                [search[other][k]["max_duration_s"] for k in both],
+                [search[lead][k]["max_duration_s"] for k in both])
             t90 = [explore[other][k]["t90_s"] / explore[lead][k]["t90_s"]
                    for k in explore[lead]
                    if explore[lead][k]["t90_s"] and k in explore[other] and
@@ -183,8 +211,8 @@ def quality(seeds: int, workers: int) -> None:
                 median(r["max_duration_s"] for r in search[lead].values())
             t90_text = f"; T90 {median(t90):.2f}x (n={len(t90)})" if t90 else ""
             print(f"speedup of {lead} over {other}: median of per-situation ratios "
-                  f"{median(per):.2f}x (ratio of medians {ratio_of_medians:.2f}x, "
-                  f"n={len(per)}){t90_text}")
+                  f"{median(per):.2f}x [{p_lo:.2f}-{p_hi:.2f}] (ratio of medians "
+                  f"{ratio_of_medians:.2f}x [{m_lo:.2f}-{m_hi:.2f}], n={len(per)}){t90_text}")
         # The bound: no team can beat ground truth's straight drive to the victims.
         bound = {k: b for k, b in best.items() if kind == "both" or k[0] == kind}
         alone = search["1 robot"]
