@@ -422,12 +422,15 @@ class Agent:
         self._next_replan = now + self.nav.replan_s
         self.last_grid = grid
         cells = self._planning_cells(grid)
-        # News of a victim: a frontier goal still valid is kept unless the victim is this
-        # robot's to reach (a fresh allocation from where it stands now would send it
-        # elsewhere, and a robot heading for the far end of the house back).
+        # News of a victim, or a victim known and not yet reached: a frontier goal still
+        # valid is kept unless the victim is this robot's to reach, the team's closest by
+        # path (a fresh allocation from where it stands now would send it elsewhere, and a
+        # robot heading for the far end of the house back). A victim out of reach is weighed
+        # again at every check: the map may have opened the way.
         news, self._victim_news = self._victim_news, False
         keep = self.plan if self.plan is not None and self._still_valid(grid, cells) else None
-        if keep is not None and not (news and keep.kind == "frontier"):
+        waiting = self.resources["camera"] and any(not v.reached for v in self.victims)
+        if keep is not None and not ((news or waiting) and keep.kind == "frontier"):
             return
         self.status.replans += 1
         trees = []
@@ -568,27 +571,44 @@ class Agent:
         return not (cells[on_path[inside, 0], on_path[inside, 1]] == OCCUPIED).any()
 
     def _victim_plan(self, xy, tree, now) -> Plan | None:
-        """The nearest victim not yet reached that this robot is the team's closest to."""
+        """The nearest victim not yet reached that this robot is the team's closest to, by path."""
         if not self.resources["camera"]:
             return None
         open_victims = [v for v in self.victims if not v.reached]
         for v in sorted(open_victims, key=lambda v: np.linalg.norm(v.position - xy)):
-            if self.collab and self._teammate_closer(v, xy):
-                continue
             cell = tree.nearest(v.position, within=self.nav.victim_approach + 0.1,
                                 beyond=0.3)
             if cell is None:
                 continue
-            path, _ = tree.path(cell)
+            path, length = tree.path(cell)
+            if self.collab and self._teammate_closer(path[-1], length, tree):
+                continue
             return Plan("victim", tuple(path[-1]), path, victim=v.id, since=now)
         return None
 
-    def _teammate_closer(self, v: VictimTrack, xy) -> bool:
-        mine = np.linalg.norm(v.position - xy)
-        for m in self.teammates.values():
-            if not m.resources.get("camera", False):
+    def _teammate_closer(self, at, mine: float, tree) -> bool:
+        """Is a teammate with a camera nearer by path than `mine` to `at` (where this robot
+        would stop by a victim)? Paths on this robot's planning graph, from `at`; a
+        teammate's body is an obstacle there, so the way to it ends in a straight line from
+        the cells around it."""
+        mates = [m for m in self.teammates.values() if m.resources.get("camera", False)]
+        if not mates:
+            return False
+        g = tree.graph
+        dist = g.distances([at])[0]
+        reach = int(math.ceil((self.nav.teammate_radius + self.nav.inflate) / g.resolution)) + 2
+        h, w = dist.shape
+        for m in mates:
+            col = int(math.floor((m.position[0] - g.origin[0]) / g.resolution))
+            row = int(math.floor((m.position[1] - g.origin[1]) / g.resolution))
+            r0, c0 = max(row - reach, 0), max(col - reach, 0)
+            patch = dist[r0:min(row + reach + 1, h), c0:min(col + reach + 1, w)]
+            if not patch.size:
                 continue
-            d = np.linalg.norm(v.position - m.position)
+            rows, cols = np.mgrid[r0:r0 + patch.shape[0], c0:c0 + patch.shape[1]]
+            gap = np.hypot(g.origin[0] + (cols + 0.5) * g.resolution - m.position[0],
+                           g.origin[1] + (rows + 0.5) * g.resolution - m.position[1])
+            d = float((patch + gap).min())
             if d < mine or (d == mine and m.id < self.id):
                 return True
         return False

@@ -327,3 +327,54 @@ def test_a_robot_wedged_by_a_jamb_with_its_path_behind_it_backs_round():
     v, w = agent.command(1.0, (0.0, 0.0, 0.0))
     assert v < 0 and w < 0            # backing, and turning right, towards the path
     assert agent._safe(1.0, v, w)
+
+
+def test_a_victim_is_left_to_the_teammate_nearer_to_it_by_path_not_through_a_wall():
+    """A wall between this robot and a victim 1.1 m away: its way there goes round the wall's
+    end, 3 m; a teammate 1.6 m away has a straight way. The teammate goes. (A robot nearer in
+    a straight line kept its frontier goal, and the teammates left the victim to it: a victim
+    seen at 2 s was reached at 27 s.) Without the teammate, the robot goes itself."""
+    from allocation.planning import GridGraph
+    from sim.agent import VictimTrack
+
+    grid = _room_with((slice(0, 0), slice(0, 0)))
+    grid.data[2:45, 29:31] = 100                         # x = 1.45-1.55, y up to 2.25
+    xy = np.array([1.2, 1.0])
+    tree = GridGraph(grid.data, resolution=0.05, origin=grid.origin, inflate=0.22).tree(xy)
+    agent = _agent([], collab=True)
+    agent.victims.append(VictimTrack(0, np.array([2.3, 1.0]), 50.0, 1.0, 1))
+    agent.teammates[1] = Teammate(1, 0.0, (2.4, 2.6), 1.0, 1.0, {"camera": True}, None)
+    assert agent._victim_plan(xy, tree, 1.0) is None
+    agent.teammates[1] = Teammate(1, 0.0, (2.4, 2.6), 1.0, 1.0, {"camera": False}, None)
+    plan = agent._victim_plan(xy, tree, 1.0)
+    assert plan.kind == "victim" and plan.path[:, 1].max() > 2.25   # round the wall's end
+
+
+def _room_beside(door: bool):
+    """The 3 m x 3 m room, unknown in its north-west corner, with a closed room in its
+    south-east (x > 1.6, y < 1.5): unknown inside; or, with `door`, free, a door in its west
+    wall at y 0.3-1.2."""
+    grid = _room_with((slice(46, 56), slice(4, 14)))
+    grid.data[2:30, 32:58] = 0 if door else -1
+    grid.data[2:32, 30:32] = 100
+    grid.data[30:32, 30:58] = 100
+    if door:
+        grid.data[6:24, 30:32] = 0
+    return grid
+
+
+def test_a_victim_known_but_out_of_reach_is_gone_for_once_the_map_opens_the_way():
+    """A victim reported inside a room the map does not know the way into: no way there, so
+    the robot keeps its frontier goal. Once the map shows the room's door, at the next check
+    (no new report) it goes to the victim. (It kept the frontier goal to its end.)"""
+    agent = _agent([], collab=True)
+    agent.team_grid = lambda: _room_beside(door=False)
+    agent.decide(1.0, (0.8, 1.0, 0.0))
+    first = agent.plan
+    assert first.kind == "frontier" and first.goal[1] > 2.0
+    agent.on_message(1, "victims", [((2.5, 0.6), 50.0, 1.0, 1, False, None)], 2.0)
+    agent.decide(3.0, (0.8, 1.0, 0.0))
+    assert agent.plan is first                           # no way to the victim yet
+    agent.team_grid = lambda: _room_beside(door=True)
+    agent.decide(5.0, (0.8, 1.0, 0.0))
+    assert agent.plan.kind == "victim"
