@@ -590,8 +590,10 @@ class Agent:
         """Is a teammate with a camera nearer by path than `mine` to `at` (where this robot
         would stop by a victim)? Paths on this robot's planning graph, from `at`; a
         teammate's body is an obstacle there, so the way to it ends in a straight line from
-        the cells around it."""
-        mates = [m for m in self.teammates.values() if m.resources.get("camera", False)]
+        the cells around it. A path is never shorter than the straight line, so a teammate
+        farther than `mine` in a straight line is not searched for."""
+        mates = [m for m in self.teammates.values()
+                 if m.resources.get("camera", False) and math.dist(at, m.position) <= mine]
         if not mates:
             return False
         g = tree.graph
