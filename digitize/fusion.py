@@ -46,19 +46,34 @@ class VoxelMap:
         # 21 bits per axis: +-1 M voxels, i.e. +-30 km at 3 cm.
         keys = ((cells[:, 0] + (1 << 20)) << 42) | ((cells[:, 1] + (1 << 20)) << 21) | \
             (cells[:, 2] + (1 << 20))
-        all_keys = np.concatenate([self._keys, keys])
-        uniq, inverse = np.unique(all_keys, return_inverse=True)
+        # Only the batch is sorted: the voxels so far are kept sorted, so the new ones are
+        # merged in (a stable sort of two sorted runs is one linear merge).
+        batch, inverse = np.unique(keys, return_inverse=True)
+        old = self._keys
+        at = np.searchsorted(old, batch)
+        seen = at < len(old)
+        seen[seen] = old[at[seen]] == batch[seen]
+        fresh = batch[~seen]
+        merged = np.concatenate([old, fresh])
+        order = np.argsort(merged, kind="stable")
+        rank = np.empty(len(merged), dtype=np.int64)
+        rank[order] = np.arange(len(merged))
+        slot = np.empty(len(batch), dtype=np.int64)   # each batch voxel's place in `uniq`
+        slot[seen] = rank[at[seen]]
+        slot[~seen] = rank[len(old):]
+        inverse = slot[inverse.reshape(-1)]
+        uniq = merged[order]
         sums = np.zeros((len(uniq), 4))
         counts = np.zeros(len(uniq), dtype=np.int64)
         first = np.full(len(uniq), np.inf)
-        old = len(self._keys)
-        sums[inverse[:old]] = self._sums      # old keys are unique: plain assignment
-        counts[inverse[:old]] = self._counts
-        first[inverse[:old]] = self._first
+        kept = rank[:len(old)]
+        sums[kept] = self._sums
+        counts[kept] = self._counts
+        first[kept] = self._first
         for j in range(4):
-            sums[:, j] += np.bincount(inverse[old:], weights=new[:, j], minlength=len(uniq))
-        counts += np.bincount(inverse[old:], minlength=len(uniq))
-        np.minimum.at(first, inverse[old:], new[:, 4])
+            sums[:, j] += np.bincount(inverse, weights=new[:, j], minlength=len(uniq))
+        counts += np.bincount(inverse, minlength=len(uniq))
+        np.minimum.at(first, inverse, new[:, 4])
         self._keys, self._sums, self._counts, self._first = uniq, sums, counts, first
 
     def __len__(self) -> int:
