@@ -116,10 +116,12 @@ class EmbreeCaster:
         material[hit] = self._face_material[out["primitive_ids"].numpy()[hit]]
         normals = out["primitive_normals"].numpy()
         cos = np.where(hit, np.abs(np.einsum("ij,ij->i", normals, directions)), 0)
+        rays = None
         for other in self.world.robots:
             if other.index == robot:
                 continue
-            d_box, c_box = _ray_box(self.world, other, origins, directions)
+            rays = rays or _Rays.of(origins, directions)
+            d_box, c_box = _ray_box(self.world, other, rays)
             closer = d_box < np.minimum(distance, max_range)
             distance[closer] = d_box[closer]
             material[closer] = ROBOT_MATERIAL
@@ -127,27 +129,44 @@ class EmbreeCaster:
         return RayHits(distance, material, cos.astype(np.float32))
 
 
-def _ray_box(world: World, robot, origins, directions) -> tuple[np.ndarray, np.ndarray]:
+@dataclass
+class _Rays:
+    """Rays in float64 with the terms of the bounding-sphere test that do not depend on the
+    box: for a box at p, o - p along d is `od - d @ p`, and |o - p|^2 is `oo - 2 o @ p + p @ p`
+    (two matrix-vector products per box, not a pass over every ray's (o - p))."""
+
+    origins: np.ndarray
+    directions: np.ndarray
+    od: np.ndarray
+    oo: np.ndarray
+
+    @classmethod
+    def of(cls, origins, directions) -> _Rays:
+        o = np.asarray(origins, dtype=np.float64)
+        d = np.asarray(directions, dtype=np.float64)
+        return cls(o, d, np.einsum("ij,ij->i", o, d), np.einsum("ij,ij->i", o, o))
+
+
+def _ray_box(world: World, robot, rays: _Rays) -> tuple[np.ndarray, np.ndarray]:
     """Slab test of rays against a robot's oriented box: (distance or inf, |cos incidence|).
 
     Only rays whose line passes within the box's bounding sphere are tested: a robot fills a
     few degrees of a sweep, and the slab test of every ray was most of a 3D sweep's cost."""
     position, quat = world.client.getBasePositionAndOrientation(robot.body)
-    n = len(origins)
+    position = np.asarray(position)
+    n = len(rays.od)
     distance, cos = np.full(n, np.inf), np.zeros(n)
     half = np.array([robot.config.length, robot.config.width, robot.config.height]) / 2
-    o = np.asarray(origins, dtype=np.float64) - position
-    d = np.asarray(directions, dtype=np.float64)
-    along = np.einsum("ij,ij->i", o, d)             # directions are unit
+    along = rays.od - rays.directions @ position    # directions are unit
     radius2 = half @ half                           # the bounding sphere's, squared
-    near_line = np.einsum("ij,ij->i", o, o) - along ** 2 <= radius2
-    rays = np.nonzero(near_line & (along < math.sqrt(radius2)))[0]   # not wholly behind
-    if len(rays) == 0:
+    off2 = rays.oo - 2 * (rays.origins @ position) + position @ position - along ** 2
+    rays_in = np.nonzero((off2 <= radius2) & (along < math.sqrt(radius2)))[0]  # not behind
+    if len(rays_in) == 0:
         return distance, cos
     yaw = 2 * math.atan2(quat[2], quat[3])
     c, s = math.cos(yaw), math.sin(yaw)
     R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-    o, d = o[rays] @ R, d[rays] @ R
+    o, d = (rays.origins[rays_in] - position) @ R, rays.directions[rays_in] @ R
     with np.errstate(divide="ignore", invalid="ignore"):
         t1, t2 = (-half - o) / d, (half - o) / d
     t_lo, t_hi = np.minimum(t1, t2), np.maximum(t1, t2)
@@ -156,6 +175,6 @@ def _ray_box(world: World, robot, origins, directions) -> tuple[np.ndarray, np.n
     near, far = t_lo.max(axis=1), t_hi.min(axis=1)
     hit = (near <= far) & (near > 0)
     axis = t_lo.argmax(axis=1)
-    distance[rays[hit]] = near[hit]
-    cos[rays[hit]] = np.abs(d[np.arange(len(d)), axis])[hit]
+    distance[rays_in[hit]] = near[hit]
+    cos[rays_in[hit]] = np.abs(d[np.arange(len(d)), axis])[hit]
     return distance, cos
