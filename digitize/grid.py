@@ -142,24 +142,30 @@ class LogOddsGrid:
         if len(ends) == 0:
             return
         hits = np.ones(len(ends), bool) if hits is None else np.asarray(hits, bool)
-        self._fit(np.concatenate([origins, ends]))
+        self._fit(origins, ends)
         # 1. Sample every ray at steps of 3/4 cell, all rays at once (one axis at a time, each
-        # ray's values repeated over its samples: repeating is cheaper than indexing).
+        # ray's values repeated over its samples: repeating is cheaper than indexing), in place
+        # where the arithmetic allows. Rays from one origin (a 2D scan) add it as a scalar.
         step = self.resolution * 0.75
         span = (ends - origins).astype(np.float32)
         n = np.maximum(np.ceil(np.hypot(span[:, 0], span[:, 1]) / step).astype(np.int64), 1)
-        k = np.arange(n.sum(), dtype=np.float32) - np.repeat((np.cumsum(n) - n).astype(
-            np.float32), n)
-        frac = k / np.repeat(n.astype(np.float32), n)
-        col, row = (((np.repeat(origins[:, a].astype(np.float32), n) +
-                      frac * np.repeat(span[:, a], n)) - self.origin[a]) / self.resolution
-                    for a in (0, 1))
+        frac = np.arange(n.sum(), dtype=np.float32)
+        frac -= np.repeat((np.cumsum(n) - n).astype(np.float32), n)
+        frac /= np.repeat(n.astype(np.float32), n)
+        one_origin = (origins == origins[0]).all()
+        col, row = (self._sample(origins[:, a].astype(np.float32), span[:, a], n, frac,
+                                 one_origin, a) for a in (0, 1))
         # 2. The cells the rays pass through are free, the end cells of hits are occupied;
         # a mask over the cells updates each cell once, whatever number of rays touched it.
         # Only touched cells change, so only they are clamped (all cells stay within it).
         flat = self.log_odds.reshape(-1)
         free = np.zeros(flat.size, dtype=bool)
-        free[row.astype(np.int64) * self.log_odds.shape[1] + col.astype(np.int64)] = True
+        # 32-bit indices scatter twice as fast, and hold any grid under 2^31 cells.
+        index = np.int32 if flat.size < 2 ** 31 else np.int64
+        cell = row.astype(index)
+        cell *= self.log_odds.shape[1]
+        cell += col.astype(index)
+        free[cell] = True
         occupied = self._flat(ends[hits])
         free[occupied] = False
         free = np.flatnonzero(free)
@@ -168,6 +174,20 @@ class LogOddsGrid:
         flat[occupied] = np.minimum(flat[occupied] + np.float32(self.hit), high)
         self._settle(free)
         self._settle(occupied)
+
+    def _sample(self, start: np.ndarray, span: np.ndarray, n: np.ndarray, frac: np.ndarray,
+                one_origin: bool, axis: int) -> np.ndarray:
+        """Cell coordinates (float64) along `axis` of rays from `start` (float32) on by
+        `span`, at `frac` of the way (each ray's `n` samples in turn)."""
+        x = np.repeat(span, n)
+        x *= frac
+        if one_origin:
+            x += start[0]
+        else:
+            x += np.repeat(start, n)
+        x = np.subtract(x, self.origin[axis], dtype=np.float64)
+        x /= self.resolution
+        return x
 
     def _settle(self, cells: np.ndarray) -> None:
         """The values of changed cells (flat indices): occupied or free once past a threshold,
@@ -180,9 +200,11 @@ class LogOddsGrid:
         cells = ((xy - self.origin) / self.resolution).astype(np.int64)  # >= 0 inside the grid
         return cells[:, 1] * self.log_odds.shape[1] + cells[:, 0]
 
-    def _fit(self, xy: np.ndarray) -> None:
-        """Grow the grid (by whole chunks) until it holds every point of `xy`."""
-        lo, hi = xy.min(axis=0), xy.max(axis=0)
+    def _fit(self, *xys: np.ndarray) -> None:
+        """Grow the grid (by whole chunks) until it holds every point of each (N, 2) of `xys`."""
+        # Per column: a reduction along axis 0 of an (N, 2) array is strided and slower.
+        lo = np.array([min(xy[:, a].min() for xy in xys) for a in (0, 1)])
+        hi = np.array([max(xy[:, a].max() for xy in xys) for a in (0, 1)])
         h, w = self.log_odds.shape
         if h == 0:
             self.origin = np.floor(lo / self.resolution) * self.resolution - \

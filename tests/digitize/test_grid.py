@@ -146,3 +146,25 @@ def test_a_grid_reads_its_value_at_world_points_and_unknown_off_it():
     grid = OccupancyGrid(data, 0.5, (1.0, 2.0))
     xy = [(1.2, 2.2), (1.7, 2.2), (1.2, 2.7), (1.7, 2.9), (0.9, 2.2), (2.1, 2.2), (1.2, 3.1)]
     assert grid.at(xy).tolist() == [FREE, OCCUPIED, UNKNOWN, FREE, UNKNOWN, UNKNOWN, UNKNOWN]
+
+
+def test_rays_from_one_origin_trace_as_rays_from_many_do():
+    # A scan from one origin takes a shortcut (the origin added once); two scans far apart,
+    # each from its own origin, traced in one update and in two, must mark the same cells.
+    rng = np.random.default_rng(4)
+    a = rng.uniform(0, 2 * np.pi, 300)
+    ends = np.stack([np.cos(a), np.sin(a)], axis=1) * rng.uniform(0.5, 2.0, (300, 1))
+    hits = rng.random(300) < 0.7
+    left, right = np.array([-5.0, 0.3]), np.array([5.0, -0.2])
+    together, apart = LogOddsGrid(resolution=0.05), LogOddsGrid(resolution=0.05)
+    for _ in range(2):   # twice: a cell is free once missed twice
+        together.update(np.concatenate([np.tile(left, (150, 1)), np.tile(right, (150, 1))]),
+                        np.concatenate([left + ends[:150], right + ends[150:]]), hits=hits)
+        apart.update(np.tile(left, (150, 1)), left + ends[:150], hits=hits[:150])
+        apart.update(np.tile(right, (150, 1)), right + ends[150:], hits=hits[150:])
+    a, b = together.to_grid(), apart.to_grid()   # they grew differently: compare by place
+    xs, ys = a.centers()
+    xy = np.stack(np.meshgrid(xs, ys), axis=-1).reshape(-1, 2)
+    assert np.array_equal(a.at(xy), b.at(xy))
+    assert (a.data == FREE).sum() > 1000 and (a.data == OCCUPIED).sum() > 100
+    assert (b.data != UNKNOWN).sum() == (a.data != UNKNOWN).sum()
