@@ -20,10 +20,14 @@ class VoxelMap:
             raise ValueError("voxel must be positive")
         self.voxel = voxel
         self.robot = robot
-        self._keys = np.empty(0, dtype=np.int64)
+        # Each voxel has a fixed row in the sums, in the order voxels were first folded in; the
+        # keys are kept sorted beside the rows they name, so a fold only looks the batch up.
+        self._keys = np.empty(0, dtype=np.int64)   # sorted
+        self._rows = np.empty(0, dtype=np.int64)   # the row of each key
         self._sums = np.empty((0, 4))    # x, y, z, intensity
         self._counts = np.empty(0, dtype=np.int64)
         self._first = np.empty(0)        # time each voxel was first seen
+        self._n = 0                      # rows in use (the arrays grow by doubling)
         self._pending: list[np.ndarray] = []
         self._pending_n = 0
 
@@ -46,48 +50,55 @@ class VoxelMap:
         # 21 bits per axis: +-1 M voxels, i.e. +-30 km at 3 cm.
         keys = ((cells[:, 0] + (1 << 20)) << 42) | ((cells[:, 1] + (1 << 20)) << 21) | \
             (cells[:, 2] + (1 << 20))
-        # Only the batch is sorted: the voxels so far are kept sorted, so the new ones are
-        # merged in (a stable sort of two sorted runs is one linear merge).
         batch, inverse = np.unique(keys, return_inverse=True)
-        old = self._keys
-        at = np.searchsorted(old, batch)
-        seen = at < len(old)
-        seen[seen] = old[at[seen]] == batch[seen]
+        inverse = inverse.reshape(-1)
+        # The batch's voxels already known, and the new ones (given the next rows).
+        at = np.searchsorted(self._keys, batch)
+        seen = at < len(self._keys)
+        seen[seen] = self._keys[at[seen]] == batch[seen]
         fresh = batch[~seen]
-        merged = np.concatenate([old, fresh])
+        rows = np.empty(len(batch), dtype=np.int64)
+        rows[seen] = self._rows[at[seen]]
+        rows[~seen] = np.arange(self._n, self._n + len(fresh))
+        self._grow(self._n + len(fresh))
+        self._n += len(fresh)
+        # The new keys merged into the sorted ones: a stable sort of two sorted runs is one
+        # linear merge.
+        merged = np.concatenate([self._keys, fresh])
         order = np.argsort(merged, kind="stable")
-        rank = np.empty(len(merged), dtype=np.int64)
-        rank[order] = np.arange(len(merged))
-        slot = np.empty(len(batch), dtype=np.int64)   # each batch voxel's place in `uniq`
-        slot[seen] = rank[at[seen]]
-        slot[~seen] = rank[len(old):]
-        inverse = slot[inverse.reshape(-1)]
-        uniq = merged[order]
-        sums = np.zeros((len(uniq), 4))
-        counts = np.zeros(len(uniq), dtype=np.int64)
-        first = np.full(len(uniq), np.inf)
-        kept = rank[:len(old)]
-        sums[kept] = self._sums
-        counts[kept] = self._counts
-        first[kept] = self._first
+        self._keys = merged[order]
+        self._rows = np.concatenate([self._rows, rows[~seen]])[order]
+        # Each voxel's points summed in point order, then added to what it held.
         for j in range(4):
-            sums[:, j] += np.bincount(inverse, weights=new[:, j], minlength=len(uniq))
-        counts += np.bincount(inverse, minlength=len(uniq))
+            self._sums[rows, j] += np.bincount(inverse, weights=new[:, j], minlength=len(batch))
+        self._counts[rows] += np.bincount(inverse, minlength=len(batch))
+        first = np.full(len(batch), np.inf)
         np.minimum.at(first, inverse, new[:, 4])
-        self._keys, self._sums, self._counts, self._first = uniq, sums, counts, first
+        self._first[rows] = np.minimum(self._first[rows], first)
+
+    def _grow(self, n: int) -> None:
+        """Room for `n` rows: zero sums and counts, first seen never."""
+        if n <= len(self._counts):
+            return
+        size = max(n, 2 * len(self._counts), 1024)
+        grow = size - len(self._counts)
+        self._sums = np.concatenate([self._sums, np.zeros((grow, 4))])
+        self._counts = np.concatenate([self._counts, np.zeros(grow, dtype=np.int64)])
+        self._first = np.concatenate([self._first, np.full(grow, np.inf)])
 
     def __len__(self) -> int:
         self._fold()
         return len(self._keys)
 
     def cloud(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        """(M, 3) float32 voxel means and the fields {'intensity', 'robot', 'first_seen'} for
-        PCD export."""
+        """(M, 3) float32 voxel means, in the order of their keys (x, then y, then z cell),
+        and the fields {'intensity', 'robot', 'first_seen'} for PCD export."""
         self._fold()
-        means = self._sums / np.maximum(self._counts, 1)[:, None]
+        rows = self._rows
+        means = self._sums[rows] / np.maximum(self._counts[rows], 1)[:, None]
         fields = {"intensity": means[:, 3].astype(np.float32),
                   "robot": np.full(len(means), self.robot, dtype=np.uint16),
-                  "first_seen": self._first.astype(np.float32)}
+                  "first_seen": self._first[rows].astype(np.float32)}
         return means[:, :3].astype(np.float32), fields
 
     def to_open3d(self):
