@@ -56,9 +56,10 @@ def clean(sweep: Sweep) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
                     sweep.sensor, sweep.stamp, len(points), len(times), len(intensity))
         return np.empty((0, 3)), np.empty(0), np.empty(0, np.float32)
     good = np.isfinite(points).all(axis=1) & np.isfinite(times)
-    if not good.all():
-        log.warning("%s sweep at %.3f s: dropped %d points that are NaN/inf or have no valid "
-                    "time", sweep.sensor, sweep.stamp, int((~good).sum()))
+    if good.all():   # the usual case, without copying
+        return points, times, intensity
+    log.warning("%s sweep at %.3f s: dropped %d points that are NaN/inf or have no valid "
+                "time", sweep.sensor, sweep.stamp, int((~good).sum()))
     return points[good], times[good], intensity[good]
 
 
