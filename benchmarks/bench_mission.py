@@ -121,9 +121,43 @@ def speedup_ci(other: list[float], lead: list[float]) -> tuple[tuple, tuple]:
     return (float(per.low), float(per.high)), (float(of.low), float(of.high))
 
 
+def machine_reference() -> tuple[float, float]:
+    """Seconds this machine takes for a fixed pure-Python loop and a fixed numpy workload (the
+    best of 3 each): what the mission's speed scales with, so runs on different days (or a
+    loaded machine) can be told apart from changes to the code."""
+    import numpy as np
+
+    def python_loop():
+        total = 0.0
+        for i in range(2_000_000):
+            total += (i % 7) * 0.5
+        return total
+
+    def numpy_work():   # what the mission's numpy does most: sort, arithmetic, gather
+        rng = np.random.default_rng(0)
+        a, index = rng.random(1_000_000), rng.integers(0, 1_000_000, 1_000_000)
+        for _ in range(5):
+            np.sort(a)
+            (a * 1.5 + 0.25)[index]
+        return a
+
+    best = []
+    for work in (python_loop, numpy_work):
+        times = []
+        for _ in range(3):
+            start = time.perf_counter()
+            work()
+            times.append(time.perf_counter() - start)
+        best.append(min(times))
+    return best[0], best[1]
+
+
 def speed() -> None:
     from sim.mission import PHASES
 
+    py, npy = machine_reference()
+    print(f"Machine reference (lower is faster; the mission's speed scales with it): a fixed "
+          f"Python loop {py:.3f} s, a fixed numpy workload {npy:.3f} s\n")
     print("Speed on the default house (simulated s per wall s, against real time): the whole "
           "run, and without writing the outputs (merge_maps, PCD, pictures)")
     print(f"{'fidelity':<9} {'robots':>6} {'run':>14} {'sim s':>7} {'wall s':>7} "
