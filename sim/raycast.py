@@ -120,7 +120,8 @@ class EmbreeCaster:
         for other in self.world.robots:
             if other.index == robot:
                 continue
-            rays = rays or _Rays.of(origins, directions)
+            if rays is None:   # once per cast, and only with another robot about
+                rays = _Rays.of(origins, directions)
             d_box, c_box = _ray_box(self.world, other, rays)
             closer = d_box < np.minimum(distance, max_range)
             distance[closer] = d_box[closer]
