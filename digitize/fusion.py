@@ -26,8 +26,7 @@ class VoxelMap:
         self._rows = np.empty(0, dtype=np.int64)   # the row of each key
         self._sums = np.empty((0, 4))    # x, y, z, intensity
         self._counts = np.empty(0, dtype=np.int64)
-        self._first = np.empty(0)        # time each voxel was first seen
-        self._n = 0                      # rows in use (the arrays grow by doubling)
+        self._first = np.empty(0)        # time each voxel was first seen (rows grow by doubling)
         self._pending: list[np.ndarray] = []
         self._pending_n = 0
 
@@ -57,17 +56,18 @@ class VoxelMap:
         seen = at < len(self._keys)
         seen[seen] = self._keys[at[seen]] == batch[seen]
         fresh = batch[~seen]
+        known = len(self._keys)
+        fresh_rows = np.arange(known, known + len(fresh))
         rows = np.empty(len(batch), dtype=np.int64)
         rows[seen] = self._rows[at[seen]]
-        rows[~seen] = np.arange(self._n, self._n + len(fresh))
-        self._grow(self._n + len(fresh))
-        self._n += len(fresh)
+        rows[~seen] = fresh_rows
+        self._grow(known + len(fresh))
         # The new keys merged into the sorted ones: a stable sort of two sorted runs is one
         # linear merge.
         merged = np.concatenate([self._keys, fresh])
         order = np.argsort(merged, kind="stable")
         self._keys = merged[order]
-        self._rows = np.concatenate([self._rows, rows[~seen]])[order]
+        self._rows = np.concatenate([self._rows, fresh_rows])[order]
         # Each voxel's points summed in point order, then added to what it held.
         for j in range(4):
             self._sums[rows, j] += np.bincount(inverse, weights=new[:, j], minlength=len(batch))
