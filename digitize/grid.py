@@ -152,9 +152,9 @@ class LogOddsGrid:
         frac = np.arange(n.sum(), dtype=np.float32)
         frac -= np.repeat((np.cumsum(n) - n).astype(np.float32), n)
         frac /= np.repeat(n.astype(np.float32), n)
-        one_origin = (origins == origins[0]).all()
-        col, row = (self._sample(origins[:, a].astype(np.float32), span[:, a], n, frac,
-                                 one_origin, a) for a in (0, 1))
+        starts = origins[:1] if (origins == origins[0]).all() else origins
+        col, row = (self._sample(starts[:, a].astype(np.float32), span[:, a], n, frac, a)
+                    for a in (0, 1))
         # 2. The cells the rays pass through are free, the end cells of hits are occupied;
         # a mask over the cells updates each cell once, whatever number of rays touched it.
         # Only touched cells change, so only they are clamped (all cells stay within it).
@@ -176,15 +176,13 @@ class LogOddsGrid:
         self._settle(occupied)
 
     def _sample(self, start: np.ndarray, span: np.ndarray, n: np.ndarray, frac: np.ndarray,
-                one_origin: bool, axis: int) -> np.ndarray:
-        """Cell coordinates (float64) along `axis` of rays from `start` (float32) on by
-        `span`, at `frac` of the way (each ray's `n` samples in turn)."""
+                axis: int) -> np.ndarray:
+        """Cell coordinates (float64) along `axis` of rays from `start` (float32; one value
+        for all rays, or one per ray) on by `span`, at `frac` of the way (each ray's `n`
+        samples in turn)."""
         x = np.repeat(span, n)
         x *= frac
-        if one_origin:
-            x += start[0]
-        else:
-            x += np.repeat(start, n)
+        x += start if len(start) == 1 else np.repeat(start, n)
         x = np.subtract(x, self.origin[axis], dtype=np.float64)
         x /= self.resolution
         return x
