@@ -152,8 +152,8 @@ def test_rays_from_one_origin_trace_as_rays_from_many_do():
     # A scan from one origin takes a shortcut (the origin added once); two scans far apart,
     # each from its own origin, traced in one update and in two, must mark the same cells.
     rng = np.random.default_rng(4)
-    a = rng.uniform(0, 2 * np.pi, 300)
-    ends = np.stack([np.cos(a), np.sin(a)], axis=1) * rng.uniform(0.5, 2.0, (300, 1))
+    angle = rng.uniform(0, 2 * np.pi, 300)
+    ends = np.stack([np.cos(angle), np.sin(angle)], axis=1) * rng.uniform(0.5, 2.0, (300, 1))
     hits = rng.random(300) < 0.7
     left, right = np.array([-5.0, 0.3]), np.array([5.0, -0.2])
     together, apart = LogOddsGrid(resolution=0.05), LogOddsGrid(resolution=0.05)
