@@ -166,7 +166,7 @@ class LidarOdometry:
     def _wheel_delta(self, stamp: float, wheel: PoseHistory) -> np.ndarray:
         if self._key_stamp is None:
             return np.eye(4)
-        dx, dy, dyaw = wheel.relative(self._key_stamp, np.array([stamp]))[0]
+        dx, dy, dyaw = wheel.relative_one(self._key_stamp, stamp)
         return planar_matrix(dx, dy, dyaw)
 
 

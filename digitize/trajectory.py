@@ -117,7 +117,7 @@ class PoseHistory:
         times = np.asarray(times, dtype=np.float64)
         d = self._data[:self._n]
         if self._n and times.size == 1:
-            return self._at_one(float(times.reshape(-1)[0]))[None, :]
+            return np.array([self._at_one(float(times.reshape(-1)[0]))])
         if self._n and times.size:
             # Interpolate on the span the queries need: lookups near the end stay O(log N).
             lo = max(int(np.searchsorted(d[:, 0], times.min(), side="right")) - 1, 0)
@@ -125,28 +125,34 @@ class PoseHistory:
             d = d[lo:hi]
         return np.stack([np.interp(times, d[:, 0], d[:, k]) for k in (1, 2, 3)], axis=1)
 
-    def _at_one(self, t: float) -> np.ndarray:
-        """`at` for one time, without numpy's per-call overhead (the mission asks every step)."""
+    def _at_one(self, t: float) -> list[float]:
+        """`at` for one time in Python floats, without numpy's per-call overhead (the mission
+        asks every step, mostly for the newest pose)."""
         d, n = self._data, self._n
-        k = int(np.searchsorted(d[:n, 0], t, side="right"))
-        if k == 0:
-            return d[0, 1:].copy()
-        if k == n:
-            return d[n - 1, 1:].copy()
-        a, b = d[k - 1], d[k]
-        f = (t - a[0]) / (b[0] - a[0]) if b[0] > a[0] else 0.0
-        return a[1:] + f * (b[1:] - a[1:])
+        k = n if t >= d[n - 1, 0] else int(np.searchsorted(d[:n, 0], t, side="right"))
+        if k == 0 or k == n:
+            return d[min(k, n - 1), 1:].tolist()
+        (ta, xa, ya, yawa), (tb, xb, yb, yawb) = d[k - 1].tolist(), d[k].tolist()
+        f = (t - ta) / (tb - ta) if tb > ta else 0.0
+        return [xa + f * (xb - xa), ya + f * (yb - ya), yawa + f * (yawb - yawa)]
+
+    def relative_one(self, t_ref: float, t: float) -> tuple[float, float, float]:
+        """`relative` for one time, in Python floats."""
+        if not self._n:
+            raise ValueError("no poses yet")
+        (rx, ry, ryaw), (x, y, yaw) = self._at_one(float(t_ref)), self._at_one(float(t))
+        c, s = math.cos(ryaw), math.sin(ryaw)
+        dx, dy = x - rx, y - ry
+        return c * dx + s * dy, -s * dx + c * dy, yaw - ryaw
 
     def relative(self, t_ref: float, times: np.ndarray) -> np.ndarray:
         """(N, 3) planar motion from the pose at `t_ref` to the poses at `times`, in the frame
         of the pose at `t_ref` (how the body moved since then)."""
+        times = np.asarray(times, dtype=np.float64)
+        if self._n and times.size == 1:
+            return np.array([self.relative_one(t_ref, float(times.flat[0]))])
         ref = self._at_one(float(t_ref)) if self._n else self.at(np.array([t_ref]))[0]
         c, s = math.cos(ref[2]), math.sin(ref[2])
-        times = np.asarray(times, dtype=np.float64)
-        if self._n and times.size == 1:   # the mission asks this every step: no numpy arrays
-            (rx, ry, ryaw), (x, y, yaw) = ref.tolist(), self._at_one(float(times.flat[0])).tolist()
-            dx, dy = x - rx, y - ry
-            return np.array([[c * dx + s * dy, -s * dx + c * dy, yaw - ryaw]])
         now = self.at(times)
         dx, dy = now[:, 0] - ref[0], now[:, 1] - ref[1]
         return np.stack([c * dx + s * dy, -s * dx + c * dy, now[:, 2] - ref[2]], axis=1)

@@ -36,8 +36,11 @@ class DiffDriveRobot:
         # The true wheels differ a little from the nominal ones the odometry assumes.
         self._true_radius = wheels.radius * (1 + rng.normal(0, wheels.radius_error, 2))
         self._true_base = wheels.base * (1 + rng.normal(0, wheels.base_error))
-        self._wheel_angle = np.zeros(2)   # left, right; radians turned
-        self._tick_noise = np.zeros(2)
+        # Python floats, left and right: the mission steps every robot every few milliseconds
+        # of simulated time, and numpy's per-call cost on two numbers exceeds the arithmetic.
+        self._true_radius = self._true_radius.tolist()
+        self._wheel_angle = [0.0, 0.0]   # radians turned
+        self._tick_noise = [0.0, 0.0]
 
     @property
     def index(self) -> int:
@@ -46,15 +49,16 @@ class DiffDriveRobot:
     def step(self, v: float, w: float, dt: float) -> StepResult:
         """Drive at speed v (m/s) and turn rate w (rad/s), clipped to the robot's limits."""
         cfg, wh = self.config, self.wheels
-        # (Python's min and max on these scalars: numpy's clip costs more than the step.)
         v = min(max(float(v), -cfg.max_speed), cfg.max_speed)
         w = min(max(float(w), -cfg.max_turn_rate), cfg.max_turn_rate)
         # The motor controller turns the wheels for the nominal geometry.
-        turn = np.array([v - w * wh.base / 2, v + w * wh.base / 2]) / wh.radius * dt
-        self._wheel_angle += turn
-        self._tick_noise = self.rng.normal(0, wh.tick_noise, 2)  # jitter of this reading
-        slip = np.minimum(np.abs(self.rng.normal(0, wh.slip, 2)), 0.5)
-        left, right = (turn * self._true_radius * (1 - slip)).tolist()
+        turn_l = (v - w * wh.base / 2) / wh.radius * dt
+        turn_r = (v + w * wh.base / 2) / wh.radius * dt
+        self._wheel_angle = [self._wheel_angle[0] + turn_l, self._wheel_angle[1] + turn_r]
+        self._tick_noise = self.rng.normal(0, wh.tick_noise, 2).tolist()  # this reading's jitter
+        slip_l, slip_r = (min(abs(s), 0.5) for s in self.rng.normal(0, wh.slip, 2).tolist())
+        left = turn_l * self._true_radius[0] * (1 - slip_l)
+        right = turn_r * self._true_radius[1] * (1 - slip_r)
         ds, dyaw = (left + right) / 2, (right - left) / self._true_base
         x, y, yaw = self.pose
         mid = yaw + dyaw / 2
@@ -69,8 +73,10 @@ class DiffDriveRobot:
 
     def encoder_ticks(self) -> np.ndarray:
         """(2,) int64 left and right encoder counts since the start."""
-        exact = self._wheel_angle / (2 * math.pi) * self.wheels.ticks_per_rev + self._tick_noise
-        return np.floor(exact).astype(np.int64)
+        per_rev, (a_l, a_r), (n_l, n_r) = self.wheels.ticks_per_rev, self._wheel_angle, \
+            self._tick_noise
+        return np.array([math.floor(a_l / (2 * math.pi) * per_rev + n_l),
+                         math.floor(a_r / (2 * math.pi) * per_rev + n_r)], dtype=np.int64)
 
 
 class WheelOdometry:
@@ -79,18 +85,19 @@ class WheelOdometry:
     def __init__(self, wheels: WheelConfig, pose: tuple[float, float, float] = (0.0, 0.0, 0.0)):
         self.wheels = wheels
         self.pose = tuple(float(v) for v in pose)
-        self._last: np.ndarray | None = None
+        self._last: list[int] | None = None
 
     def update(self, ticks: np.ndarray) -> np.ndarray:
         """Integrate new counts; returns the body-frame increment (dx, dy, dyaw) since last call."""
-        ticks = np.asarray(ticks, dtype=np.int64)
+        ticks = np.asarray(ticks, dtype=np.int64).tolist()
         if self._last is None:
             self._last = ticks
             return np.zeros(3)
-        travel = (ticks - self._last) * (2 * math.pi / self.wheels.ticks_per_rev) * \
-            self.wheels.radius
+        per_tick, radius = 2 * math.pi / self.wheels.ticks_per_rev, self.wheels.radius
+        left = (ticks[0] - self._last[0]) * per_tick * radius
+        right = (ticks[1] - self._last[1]) * per_tick * radius
         self._last = ticks
-        ds, dyaw = travel.mean(), (travel[1] - travel[0]) / self.wheels.base
+        ds, dyaw = (left + right) / 2, (right - left) / self.wheels.base
         dx, dy = ds * math.cos(dyaw / 2), ds * math.sin(dyaw / 2)
         x, y, yaw = self.pose
         c, s = math.cos(yaw), math.sin(yaw)

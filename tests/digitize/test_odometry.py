@@ -147,3 +147,23 @@ def test_standstill_does_not_drift():
     poses = [odometry.register(f, run.wheel).pose for f in frames]
     # Only the encoders' one-tick jitter moves it (a tick is 0.2 mm of wheel travel).
     assert np.abs(np.array(poses)[:, :2, 3]).max() < 1e-3
+
+
+def test_a_pose_history_answers_one_time_as_it_answers_many():
+    # The one-time path (Python floats, asked every step) and the many-time one (numpy's interp)
+    # agree: before the first pose, on and between poses, after the last, across the yaw wrap.
+    rng = np.random.default_rng(3)
+    history = PoseHistory()
+    t = np.cumsum(rng.uniform(0.01, 0.1, 40))
+    for k, stamp in enumerate(t):
+        history.append(float(stamp), (math.sin(k), 0.1 * k, math.remainder(0.4 * k, 2 * math.pi)))
+    asked = np.concatenate([[t[0] - 1, t[-1] + 1], t[::7], rng.uniform(t[0], t[-1], 20)])
+    for t_ref in (t[0] - 0.5, t[3], (t[10] + t[11]) / 2, t[-1] + 0.5):
+        many = history.relative(t_ref, asked)
+        one = np.array([history.relative_one(t_ref, a) for a in asked])
+        np.testing.assert_allclose(one, many, atol=1e-12)
+        np.testing.assert_array_equal(history.relative(t_ref, asked[:1])[0], one[0])
+    np.testing.assert_allclose(np.array([history.at(np.array([a]))[0] for a in asked]),
+                               history.at(asked), atol=1e-12)
+    with pytest.raises(ValueError):
+        PoseHistory().relative_one(0.0, 1.0)
