@@ -34,8 +34,10 @@ class GridGraph:
         self.free = free
         h, w = free.shape
         n = int(free.sum())
-        index = np.full((h + 2, w + 2), -1, dtype=np.int64)   # a border of -1 around the grid
-        index[1:-1, 1:-1][free] = np.arange(n)
+        # 32-bit node numbers, as scipy's graph searches keep them: built in 64 bits, the
+        # graph would be converted (twice the cost of building it).
+        index = np.full((h + 2, w + 2), -1, dtype=np.int32)   # a border of -1 around the grid
+        index[1:-1, 1:-1][free] = np.arange(n, dtype=np.int32)
         self.index = index[1:-1, 1:-1]
         self.cells = np.argwhere(free)  # (row, col) of each node, in node order
         # The graph straight in CSR form: each node's neighbours in _STEPS order, which is
@@ -46,7 +48,8 @@ class GridGraph:
         neighbour = index.reshape(-1)[at[:, None] + offsets]
         edge = neighbour >= 0
         weight = np.array([math.hypot(dr, dc) * resolution for dr, dc in _STEPS])
-        indptr = np.concatenate([[0], np.cumsum(np.count_nonzero(edge, axis=1))])
+        indptr = np.zeros(n + 1, dtype=np.int32)
+        np.cumsum(edge.view(np.uint8) @ np.ones(len(_STEPS), np.uint8), out=indptr[1:])
         self.graph = csr_matrix((np.broadcast_to(weight, edge.shape)[edge], neighbour[edge],
                                  indptr), shape=(n, n))
 

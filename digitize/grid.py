@@ -201,9 +201,13 @@ class LogOddsGrid:
     def _fit(self, *xys: np.ndarray) -> None:
         """Grow the grid (by whole chunks) until it holds every point of each (N, 2) of `xys`."""
         # Per column: a reduction along axis 0 of an (N, 2) array is strided and slower.
-        lo = np.array([min(xy[:, a].min() for xy in xys) for a in (0, 1)])
-        hi = np.array([max(xy[:, a].max() for xy in xys) for a in (0, 1)])
+        lo = [min(xy[:, a].min() for xy in xys) for a in (0, 1)]
+        hi = [max(xy[:, a].max() for xy in xys) for a in (0, 1)]
         h, w = self.log_odds.shape
+        (x0, y0), r = self.origin.tolist(), self.resolution
+        if h and lo[0] >= x0 and lo[1] >= y0 and (hi[0] - x0) / r < w and (hi[1] - y0) / r < h:
+            return   # it fits already (the test below, in Python floats)
+        lo, hi = np.array(lo), np.array(hi)
         if h == 0:
             self.origin = np.floor(lo / self.resolution) * self.resolution - \
                 self._chunk * self.resolution
