@@ -28,7 +28,7 @@ from digitize.grid import LogOddsGrid, OccupancyGrid
 from digitize.mapping import RobotMapper
 from digitize.merge import merge_grids
 from digitize.odometry import LidarOdometry, deskew
-from digitize.trajectory import PoseHistory, planar_matrix, to_planar
+from digitize.trajectory import PoseHistory, planar_matrix
 from sim.camera import Detection, Sight
 from sim.config import SimConfig
 
@@ -129,6 +129,19 @@ class Plan:
     path: np.ndarray
     victim: int | None = None
     since: float = 0.0
+    _rest: dict[int, float] = field(default_factory=dict, repr=False, compare=False)
+
+    def remaining(self, xy) -> float:
+        """Path length left from the waypoint nearest to `xy` to the end (the length on from
+        each waypoint is worked out once: the mission asks every step)."""
+        path = self.path
+        if len(path) == 0:
+            return 0.0
+        k = int(np.argmin(np.hypot(*(path - xy).T)))
+        rest = self._rest.get(k)
+        if rest is None:
+            rest = self._rest[k] = np.hypot(*np.diff(path[k:], axis=0).T).sum()
+        return float(np.linalg.norm(path[k] - xy) + rest)
 
 
 @dataclass
@@ -175,6 +188,8 @@ class Agent:
         self._scan_seen = np.zeros(0)   # when each of its points was first seen
         self._scan_moving = np.zeros(0, bool)   # its points that are a teammate on the move
         self._scan_robot = np.zeros(0, bool)    # those that may be a robot, moving or not
+        # Its points any command could bring the body near, with their two flags (`_scan_near`).
+        self._scan_close: tuple = (np.empty((0, 2)), np.zeros(0, bool), np.zeros(0, bool))
         self._scans: list[tuple[float, np.ndarray]] = []   # the scans before it (stamp, points)
         self._near_cache: tuple = (None, None)
         self._guard_t = np.linspace(0, nav.guard_s, 5)   # the instants a move is checked at
@@ -262,7 +277,7 @@ class Agent:
         """World (x, y, yaw) at `now`: the last mapped pose moved on by dead reckoning."""
         key = (now, self._pose_stamp, len(self.motion))
         if self._pose_cache[0] != key:
-            dx, dy, dyaw = self.motion.relative(self._pose_stamp, np.array([now]))[0]
+            dx, dy, dyaw = self.motion.relative_one(self._pose_stamp, now)
             T = self.T_world_odom @ self._pose_odom @ planar_matrix(dx, dy, dyaw)
             self._pose_cache = (key, to_planar_xyyaw(T))
         return self._pose_cache[1]
@@ -471,7 +486,7 @@ class Agent:
             math.dist(self.plan.goal, plan.goal) < self.nav.blacklist_radius
         self.plan = plan
         if not same:   # the same goal again keeps its clock: no progress is no progress
-            self._progress = (now, _remaining(plan.path, xy))
+            self._progress = (now, plan.remaining(xy))
 
     def _planning_cells(self, grid: OccupancyGrid) -> np.ndarray:
         """The grid to plan on: with collaboration, teammates' bodies (where they last said
@@ -521,7 +536,7 @@ class Agent:
 
     def _stuck(self, xy, now) -> bool:
         t0, remaining0 = self._progress
-        remaining = _remaining(self.plan.path, xy)
+        remaining = self.plan.remaining(xy)
         if remaining < remaining0 - 0.1:
             self._progress = (now, remaining)
             self._wedged = False
@@ -734,7 +749,7 @@ class Agent:
         """Can the battery still pay for the task and the way back to the start?"""
         if plan.kind == "home":
             return False
-        there = _remaining(plan.path, xy)
+        there = plan.remaining(xy)
         back = math.dist(plan.goal, self.start[:2]) * 1.5
         return self.battery - self.energy_per_m * (there + back) < self.sim.battery.reserve
 
@@ -825,6 +840,9 @@ class Agent:
         self._scan_robot = self._scan_moving | near_mate
         self._scan_robot[:len(blind)] = True
         self._scans.append((stamp, points))
+        r2 = np.einsum("ij,ij->i", points, points)
+        near = (r2 < self._guard_reach ** 2) | (self._scan_moving & (r2 < self._moving_reach ** 2))
+        self._scan_close = (points[near], self._scan_moving[near], self._scan_robot[near])
 
     def _near_mates(self, points: np.ndarray, stamp: float) -> np.ndarray:
         """(N,) bool: which scan points, within the reach of the guard's moving test, lie near
@@ -874,10 +892,7 @@ class Agent:
         (that, or near where a teammate said it was)."""
         key = (now, self._scan_stamp, len(self._scan_base))
         if self._near_cache[0] != key:
-            p, moving, robot = self._scan_base, self._scan_moving, self._scan_robot
-            r2 = np.einsum("ij,ij->i", p, p)
-            near = (r2 < self._guard_reach ** 2) | (moving & (r2 < self._moving_reach ** 2))
-            p, moving, robot = p[near], moving[near], robot[near]
+            p, moving, robot = self._scan_close
             if len(p):
                 p = self._moved_on(p, self._scan_stamp, now)
             self._near_cache = (key, (p, moving, robot))
@@ -886,9 +901,23 @@ class Agent:
     def _moved_on(self, points: np.ndarray, since: float, now: float) -> np.ndarray:
         """Points (N, 2) in the body's frame at `since`, in its frame at `now` (dead
         reckoning)."""
-        dx, dy, dyaw = self.motion.relative(since, np.array([now]))[0]
+        dx, dy, dyaw = self.motion.relative_one(since, now)
         c, s = math.cos(dyaw), math.sin(dyaw)
         return (points - (dx, dy)) @ np.array([[c, -s], [s, c]])
+
+    def _surely_clear(self, now: float, v: float, p: np.ndarray, moving: np.ndarray,
+                      robot: np.ndarray) -> bool:
+        """`_safe`'s quick test: no point of `p` lies nearer than what the body can reach
+        within `guard_s` at speed v (its circumscribed circle, carried at most |v| t on), plus
+        the widest gap, nor the LiDAR within its blind radius of a robot's point. Then no
+        corner of the body can come too close at any instant, and most checks end here."""
+        cfg, t = self.sim.robot, self._guard_t
+        any_moving = moving.any()
+        widest = self.nav.safety_gap + \
+            (cfg.max_speed * (now - self._scan_stamp + t[-1]) if any_moving else 0.0)
+        clear = math.sqrt(np.einsum("ij,ij->i", p, p).min()) - abs(v) * t[-1] - 1e-9
+        return clear - cfg.radius >= widest and (
+            not robot.any() or clear - math.hypot(*self._lidar_xy) >= self._blind_radius)
 
     def _safe(self, now: float, v: float, w: float) -> bool:
         """Does the body, driven at (v, w) for the next `guard_s`, keep `safety_gap` from every
@@ -900,12 +929,14 @@ class Agent:
         p, moving, robot = self._scan_near(now)
         if len(p) == 0:
             return True
+        if self._surely_clear(now, v, p, moving, robot):
+            return True
         cfg, gap = self.sim.robot, self.nav.safety_gap
         t = self._guard_t
+        age = now - self._scan_stamp
         if moving.any():
             # A teammate on the move may come on at full speed, since the scan and while this
             # move lasts: the gap to it grows by that much.
-            age = now - self._scan_stamp
             gap = gap + np.where(moving[None, :], cfg.max_speed * (age + t[1:, None]), 0.0)
         th = w * t
         if abs(w) > 1e-6:
@@ -930,8 +961,9 @@ class Agent:
 
 
 def to_planar_xyyaw(T: np.ndarray) -> tuple[float, float, float]:
-    T = to_planar(T)
-    return float(T[0, 3]), float(T[1, 3]), math.atan2(T[1, 0], T[0, 0])
+    """(x, y, yaw) of `to_planar(T)`, in Python floats (its yaw from its own cos and sin)."""
+    yaw = math.atan2(T[1, 0], T[0, 0])
+    return float(T[0, 3]), float(T[1, 3]), math.atan2(math.sin(yaw), math.cos(yaw))
 
 
 def _frame_2d(sweep) -> BaseFrame:
@@ -976,15 +1008,6 @@ def _crop_known(grid: OccupancyGrid, *, margin: int = 0) -> OccupancyGrid:
     return OccupancyGrid(grid.data[r0:r1, c0:c1].copy(), grid.resolution,
                          (grid.origin[0] + c0 * grid.resolution,
                           grid.origin[1] + r0 * grid.resolution))
-
-
-def _remaining(path: np.ndarray, xy) -> float:
-    """Path length left from the waypoint nearest to `xy` to the end."""
-    if len(path) == 0:
-        return 0.0
-    k = int(np.argmin(np.hypot(*(path - xy).T)))
-    rest = path[k:]
-    return float(np.linalg.norm(rest[0] - xy) + np.hypot(*np.diff(rest, axis=0).T).sum())
 
 
 def _lookahead(path: np.ndarray, xy: np.ndarray, distance: float) -> np.ndarray:

@@ -378,3 +378,28 @@ def test_a_victim_known_but_out_of_reach_is_gone_for_once_the_map_opens_the_way(
     agent.team_grid = lambda: _room_beside(door=True)
     agent.decide(5.0, (0.8, 1.0, 0.0))
     assert agent.plan.kind == "victim"
+
+
+def test_the_guards_quick_test_passes_only_moves_its_full_check_passes():
+    # Random points about the body (some a teammate on the move, some a robot), random moves:
+    # wherever the quick test says clear, the full check of the body's corners agrees.
+    rng = np.random.default_rng(0)
+    agent = _agent([(1.0, 0.0)])
+    quick = stopped = 0
+    for _ in range(3000):
+        n = int(rng.integers(1, 6))
+        r, a = rng.uniform(0.1, 0.45, n), rng.uniform(-math.pi, math.pi, n)
+        moving = rng.random(n) < 0.2
+        agent._scan_close = (np.stack([r * np.cos(a), r * np.sin(a)], axis=1), moving,
+                             moving | (rng.random(n) < 0.2))
+        agent._near_cache = (None, None)
+        now, v = rng.uniform(0.0, 0.3), rng.uniform(-0.3, 0.3)
+        w = 0.0 if rng.random() < 0.2 else rng.uniform(-1.5, 1.5)
+        clear = agent._surely_clear(now, v, *agent._scan_near(now))
+        agent._surely_clear = lambda *_: False
+        safe = agent._safe(now, v, w)
+        del agent._surely_clear
+        assert safe or not clear
+        quick += clear
+        stopped += not safe
+    assert quick > 300 and stopped > 300   # both sides of the guard were put to the test
