@@ -116,17 +116,15 @@ class EmbreeCaster:
         material[hit] = self._face_material[out["primitive_ids"].numpy()[hit]]
         normals = out["primitive_normals"].numpy()
         cos = np.where(hit, np.abs(np.einsum("ij,ij->i", normals, directions)), 0)
-        rays = None
-        for other in self.world.robots:
-            if other.index == robot:
-                continue
-            if rays is None:   # once per cast, and only with another robot about
-                rays = _Rays.of(origins, directions)
-            d_box, c_box = _ray_box(self.world, other, rays)
-            closer = d_box < np.minimum(distance, max_range)
-            distance[closer] = d_box[closer]
-            material[closer] = ROBOT_MATERIAL
-            cos[closer] = c_box[closer]
+        others = [other for other in self.world.robots if other.index != robot]
+        if others:
+            for index, d_box, c_box in _ray_boxes(self.world, others,
+                                                  _Rays.of(origins, directions)):
+                closer = d_box < np.minimum(distance[index], max_range)
+                index = index[closer]
+                distance[index] = d_box[closer]
+                material[index] = ROBOT_MATERIAL
+                cos[index] = c_box[closer]
         return RayHits(distance, material, cos.astype(np.float32))
 
 
@@ -148,34 +146,38 @@ class _Rays:
         return cls(o, d, np.einsum("ij,ij->i", o, d), np.einsum("ij,ij->i", o, o))
 
 
-def _ray_box(world: World, robot, rays: _Rays) -> tuple[np.ndarray, np.ndarray]:
-    """Slab test of rays against a robot's oriented box: (distance or inf, |cos incidence|).
+def _ray_boxes(world: World, robots: list, rays: _Rays
+               ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Slab test of rays against each robot's oriented box: for each robot, the rays that hit
+    it (indices), their distances and |cos incidence|.
 
-    Only rays whose line passes within the box's bounding sphere are tested: a robot fills a
-    few degrees of a sweep, and the slab test of every ray was most of a 3D sweep's cost."""
-    position, quat = world.client.getBasePositionAndOrientation(robot.body)
-    position = np.asarray(position)
-    n = len(rays.od)
-    distance, cos = np.full(n, np.inf), np.zeros(n)
-    half = np.array([robot.config.length, robot.config.width, robot.config.height]) / 2
-    along = rays.od - rays.directions @ position    # directions are unit
-    radius2 = half @ half                           # the bounding sphere's, squared
-    off2 = rays.oo - 2 * (rays.origins @ position) + position @ position - along ** 2
-    rays_in = np.nonzero((off2 <= radius2) & (along < math.sqrt(radius2)))[0]  # not behind
-    if len(rays_in) == 0:
-        return distance, cos
-    yaw = 2 * math.atan2(quat[2], quat[3])
-    c, s = math.cos(yaw), math.sin(yaw)
-    R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-    o, d = (rays.origins[rays_in] - position) @ R, rays.directions[rays_in] @ R
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t1, t2 = (-half - o) / d, (half - o) / d
-    t_lo, t_hi = np.minimum(t1, t2), np.maximum(t1, t2)
-    t_lo = np.where(np.isnan(t_lo), -np.inf, t_lo)
-    t_hi = np.where(np.isnan(t_hi), np.inf, t_hi)
-    near, far = t_lo.max(axis=1), t_hi.min(axis=1)
-    hit = (near <= far) & (near > 0)
-    axis = t_lo.argmax(axis=1)
-    distance[rays_in[hit]] = near[hit]
-    cos[rays_in[hit]] = np.abs(d[np.arange(len(d)), axis])[hit]
-    return distance, cos
+    Only rays whose line passes within a box's bounding sphere are tested (the spheres of all
+    boxes in one pass over the rays): a robot fills a few degrees of a sweep, and the slab
+    test of every ray was most of a 3D sweep's cost."""
+    poses = [world.client.getBasePositionAndOrientation(r.body) for r in robots]
+    centres = np.array([position for position, _ in poses])       # (K, 3)
+    along = rays.od[:, None] - rays.directions @ centres.T         # directions are unit
+    off2 = rays.oo[:, None] - 2 * (rays.origins @ centres.T) + \
+        np.einsum("ij,ij->i", centres, centres) - along ** 2
+    out = []
+    for k, robot in enumerate(robots):
+        half = np.array([robot.config.length, robot.config.width, robot.config.height]) / 2
+        radius2 = half @ half                                      # the bounding sphere's
+        rays_in = np.nonzero((off2[:, k] <= radius2) & (along[:, k] < math.sqrt(radius2)))[0]
+        if len(rays_in) == 0:
+            out.append((rays_in, np.zeros(0), np.zeros(0)))
+            continue
+        yaw = 2 * math.atan2(poses[k][1][2], poses[k][1][3])
+        c, s = math.cos(yaw), math.sin(yaw)
+        R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+        o, d = (rays.origins[rays_in] - centres[k]) @ R, rays.directions[rays_in] @ R
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t1, t2 = (-half - o) / d, (half - o) / d
+        t_lo, t_hi = np.minimum(t1, t2), np.maximum(t1, t2)
+        t_lo = np.where(np.isnan(t_lo), -np.inf, t_lo)
+        t_hi = np.where(np.isnan(t_hi), np.inf, t_hi)
+        near, far = t_lo.max(axis=1), t_hi.min(axis=1)
+        hit = (near <= far) & (near > 0)
+        axis = t_lo.argmax(axis=1)
+        out.append((rays_in[hit], near[hit], np.abs(d[np.arange(len(d)), axis])[hit]))
+    return out

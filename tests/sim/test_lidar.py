@@ -165,7 +165,7 @@ def test_same_seed_same_frames(client):
 
 def test_robot_box_test_culls_rays_without_changing_a_hit(client):
     """The culled slab test against every ray's plain slab test, from near and far."""
-    from sim.raycast import _ray_box, _Rays
+    from sim.raycast import _ray_boxes, _Rays
 
     world = _world(client, (2.0, 1.5, 0.4))
     other = world.robots[0]
@@ -174,7 +174,7 @@ def test_robot_box_test_culls_rays_without_changing_a_hit(client):
     origins[:2000] = (2.0, 1.5, 0.1) + rng.normal(0, 0.15, (2000, 3))   # some at the box
     directions = rng.normal(size=(20_000, 3))
     directions /= np.linalg.norm(directions, axis=1, keepdims=True)
-    got, got_cos = _ray_box(world, other, _Rays.of(origins, directions))
+    [(index, got, got_cos)] = _ray_boxes(world, [other], _Rays.of(origins, directions))
 
     position, quat = world.client.getBasePositionAndOrientation(other.body)
     yaw = 2 * math.atan2(quat[2], quat[3])
@@ -188,6 +188,6 @@ def test_robot_box_test_culls_rays_without_changing_a_hit(client):
     far = np.nan_to_num(np.maximum(t1, t2), nan=np.inf).min(axis=1)
     hit = (near <= far) & (near > 0)
     assert 200 < hit.sum() < len(hit)
-    assert np.array_equal(np.isfinite(got), hit)
-    assert np.allclose(got[hit], near[hit])
-    assert (got_cos[hit] > 0).all() and (got_cos[~hit] == 0).all()
+    assert np.array_equal(index, np.flatnonzero(hit))
+    assert np.allclose(got, near[hit])
+    assert (got_cos > 0).all()
