@@ -933,10 +933,10 @@ class Agent:
             return True
         cfg, gap = self.sim.robot, self.nav.safety_gap
         t = self._guard_t
-        age = now - self._scan_stamp
         if moving.any():
             # A teammate on the move may come on at full speed, since the scan and while this
             # move lasts: the gap to it grows by that much.
+            age = now - self._scan_stamp
             gap = gap + np.where(moving[None, :], cfg.max_speed * (age + t[1:, None]), 0.0)
         th = w * t
         if abs(w) > 1e-6:
