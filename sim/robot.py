@@ -34,11 +34,10 @@ class DiffDriveRobot:
         self.body: RobotBody = world.add_robot(pose, config)
         self.pose = tuple(float(v) for v in pose)
         # The true wheels differ a little from the nominal ones the odometry assumes.
-        self._true_radius = wheels.radius * (1 + rng.normal(0, wheels.radius_error, 2))
-        self._true_base = wheels.base * (1 + rng.normal(0, wheels.base_error))
         # Python floats, left and right: the mission steps every robot every few milliseconds
         # of simulated time, and numpy's per-call cost on two numbers exceeds the arithmetic.
-        self._true_radius = self._true_radius.tolist()
+        self._true_radius = (wheels.radius * (1 + rng.normal(0, wheels.radius_error, 2))).tolist()
+        self._true_base = wheels.base * (1 + rng.normal(0, wheels.base_error))
         self._wheel_angle = [0.0, 0.0]   # radians turned
         self._tick_noise = [0.0, 0.0]
 
@@ -73,10 +72,10 @@ class DiffDriveRobot:
 
     def encoder_ticks(self) -> np.ndarray:
         """(2,) int64 left and right encoder counts since the start."""
-        per_rev, (a_l, a_r), (n_l, n_r) = self.wheels.ticks_per_rev, self._wheel_angle, \
-            self._tick_noise
-        return np.array([math.floor(a_l / (2 * math.pi) * per_rev + n_l),
-                         math.floor(a_r / (2 * math.pi) * per_rev + n_r)], dtype=np.int64)
+        per_rev = self.wheels.ticks_per_rev
+        return np.array([math.floor(angle / (2 * math.pi) * per_rev + noise) for angle, noise
+                         in zip(self._wheel_angle, self._tick_noise, strict=True)],
+                        dtype=np.int64)
 
 
 class WheelOdometry:
