@@ -19,7 +19,7 @@ _EIGHT = np.ones((3, 3), dtype=bool)
 _RAYS = 48  # rays cast from a goal to count the unknown cells it would reveal
 
 
-@dataclass
+@dataclass(repr=False, eq=False)
 class Frontier:
     """id: index in the list; cells: (K, 2) int (row, col); centroid and goal: world (x, y);
     goal lies on a frontier cell (free, so reachable from the known free space next to it);
@@ -34,6 +34,12 @@ class Frontier:
     @property
     def size(self) -> int:
         return len(self.cells)
+
+    def __repr__(self) -> str:
+        # The cells are summed up by their number: a frontier can hold thousands.
+        point = "({:.3f}, {:.3f})".format
+        return (f"Frontier(id={self.id}, size={self.size}, centroid={point(*self.centroid)}, "
+                f"goal={point(*self.goal)}, value={self.value:.3f})")
 
 
 def dilate(mask: np.ndarray, structure: np.ndarray) -> np.ndarray:

@@ -40,6 +40,15 @@ def test_frontiers_in_a_hand_made_grid():
     assert fronts[0].value >= fronts[-1].value
 
 
+def test_a_frontier_prints_short_and_compares_by_identity():
+    fronts = find_frontiers(corridor_world(), resolution=RES, origin=(0, 0), min_size=3)
+    text = repr(fronts[0])
+    assert text.startswith(f"Frontier(id=0, size={fronts[0].size}, ") and len(text) < 120
+    # Two frontiers holding (K, 2) cells compare without numpy's "truth value is ambiguous".
+    assert fronts[0] != fronts[1] and fronts[0] == fronts[0]
+    assert fronts[1] in fronts and len(set(fronts)) == len(fronts)
+
+
 def test_no_frontier_when_everything_is_known():
     g = np.full((20, 20), OCCUPIED, np.int8)
     g[1:-1, 1:-1] = FREE
