@@ -142,12 +142,14 @@ class _Robot:
     contacts: int = 0
 
 
-def run_mission(*, scene: Scene, mission: MissionConfig, sim: SimConfig, out: str | Path,
+def run_mission(*, scene: Scene, out: str | Path, mission: MissionConfig | None = None,
+                sim: SimConfig | None = None,
                 progress: Callable[[dict], None] | None = None, mcap: bool = False,
                 watch: Callable[[float, MissionSnapshot], None] | None = None,
                 sources: dict[str, str] | None = None) -> MissionResult:
     """Run one mission and write its outputs into `out` (see DESIGN.md, "Outputs of a run");
-    with `mcap`, also out/run.mcap, the run as ROS 2 messages (`_Recording`).
+    with `mcap`, also out/run.mcap, the run as ROS 2 messages (`_Recording`). mission and sim
+    default to `MissionConfig()` (3 collaborating robots, full fidelity) and `SimConfig()`.
 
     watch(t, snapshot) is called after every step (a live viewer), and once more at the end
     with snapshot.done set; it reads what it wants from the snapshot, at its own pace.
@@ -155,6 +157,8 @@ def run_mission(*, scene: Scene, mission: MissionConfig, sim: SimConfig, out: st
     progress(state) is called about once per simulated second with sim_time_s, max_time_s,
     coverage, victims_reached and victims.
     """
+    mission = mission or MissionConfig()
+    sim = sim or SimConfig()
     _check(scene, mission)
     out = ensure_output_dir(out)
     wall_start = time.perf_counter()

@@ -34,8 +34,9 @@ def house():
 @pytest.fixture(scope="module")
 def team_run(house, tmp_path_factory):
     out = tmp_path_factory.mktemp("team")
+    # sim left out: run_mission's default, SimConfig(), as the README's example relies on.
     return run_mission(scene=house, mission=MissionConfig(robots=2, fidelity="fast", seed=3),
-                       sim=SimConfig(), out=out, mcap=True)
+                       out=out, mcap=True)
 
 
 def test_two_collaborating_robots_reach_every_victim(team_run, house):
