@@ -47,6 +47,7 @@ from sim.scene import (
     VICTIM_WIDTH,
     Scene,
     clearance,
+    load_scene,
     reachability,
     truth_grid,
 )
@@ -142,14 +143,16 @@ class _Robot:
     contacts: int = 0
 
 
-def run_mission(*, scene: Scene, out: str | Path, mission: MissionConfig | None = None,
+def run_mission(*, scene: Scene | str | Path, out: str | Path,
+                mission: MissionConfig | None = None,
                 sim: SimConfig | None = None,
                 progress: Callable[[dict], None] | None = None, mcap: bool = False,
                 watch: Callable[[float, MissionSnapshot], None] | None = None,
                 sources: dict[str, str] | None = None) -> MissionResult:
     """Run one mission and write its outputs into `out` (see DESIGN.md, "Outputs of a run");
     with `mcap`, also out/run.mcap, the run as ROS 2 messages (`_Recording`). mission and sim
-    default to `MissionConfig()` (3 collaborating robots, full fidelity) and `SimConfig()`.
+    default to `MissionConfig()` (3 collaborating robots, full fidelity) and `SimConfig()`;
+    scene is a Scene or the path of its YAML file.
 
     watch(t, snapshot) is called after every step (a live viewer), and once more at the end
     with snapshot.done set; it reads what it wants from the snapshot, at its own pace.
@@ -157,6 +160,9 @@ def run_mission(*, scene: Scene, out: str | Path, mission: MissionConfig | None 
     progress(state) is called about once per simulated second with sim_time_s, max_time_s,
     coverage, victims_reached and victims.
     """
+    if isinstance(scene, (str, Path)):
+        sources = sources or {"scene": str(scene)}
+        scene = load_scene(scene)
     mission = mission or MissionConfig()
     sim = sim or SimConfig()
     _check(scene, mission)

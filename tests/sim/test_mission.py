@@ -105,12 +105,14 @@ def test_the_recording_holds_every_robot_the_team_map_and_the_victims(team_run, 
     assert set(edges) >= {("map", "robot_1/odom"), ("robot_1/odom", "robot_1/base_link")}
 
 
-def test_the_same_seed_gives_the_same_mission(team_run, house, tmp_path):
-    again = run_mission(scene=house, mission=MissionConfig(robots=2, fidelity="fast", seed=3),
+def test_the_same_seed_gives_the_same_mission(team_run, tmp_path):
+    # This time the scene is given by its path, and recorded as the mission's source.
+    again = run_mission(scene=HOUSE, mission=MissionConfig(robots=2, fidelity="fast", seed=3),
                         sim=SimConfig(), out=tmp_path)
+    assert again.summary["sources"] == {"scene": str(HOUSE)}
     def keep(s):
-        return {k: v for k, v in s.items()
-                if k not in ("wall_time_s", "real_time_factor", "wall_time_by_phase_s")}
+        return {k: v for k, v in s.items() if k not in
+                ("wall_time_s", "real_time_factor", "wall_time_by_phase_s", "sources")}
     assert keep(again.summary) == keep(team_run.summary)
 
 
