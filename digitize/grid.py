@@ -57,6 +57,20 @@ class OccupancyGrid:
         out[inside] = self.data[rows, cols]
         return out
 
+    def cropped(self, *, margin: int = 0) -> OccupancyGrid:
+        """The grid cut down to its known cells' bounding box plus `margin` cells, within its
+        own bounds (itself when nothing is known)."""
+        known = self.data != UNKNOWN
+        if not known.any():
+            return self
+        rows, cols = np.nonzero(known.any(axis=1))[0], np.nonzero(known.any(axis=0))[0]
+        h, w = self.data.shape
+        r0, r1 = max(rows[0] - margin, 0), min(rows[-1] + 1 + margin, h)
+        c0, c1 = max(cols[0] - margin, 0), min(cols[-1] + 1 + margin, w)
+        return OccupancyGrid(self.data[r0:r1, c0:c1].copy(), self.resolution,
+                             (self.origin[0] + c0 * self.resolution,
+                              self.origin[1] + r0 * self.resolution))
+
     def centers(self) -> tuple[np.ndarray, np.ndarray]:
         """World x (W,) and y (H,) of the cell centres."""
         h, w = self.data.shape

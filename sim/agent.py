@@ -358,11 +358,11 @@ class Agent:
                         32 * len(self.victims) + 16))
         if now - self._last_map >= self.nav.map_period_s and len(self.mapper.grid.log_odds):
             self._last_map = now
-            grid = _crop_known(self.mapper.grid.to_grid())
+            grid = self.mapper.grid.to_grid().cropped()
             out.append(("map", grid, grid.data.size + 32))
             if self._viewed_dirty:
                 self._viewed_dirty = False
-                viewed = _crop_known(self.viewed.to_grid())
+                viewed = self.viewed.to_grid().cropped()
                 out.append(("viewed", viewed, viewed.data.size // 8 + 32))   # one bit a cell
         return out
 
@@ -406,7 +406,7 @@ class Agent:
     def team_grid(self) -> OccupancyGrid | None:
         if not len(self.mapper.grid.log_odds):
             return None
-        own = _crop_known(self.mapper.grid.to_grid(), margin=3)
+        own = self.mapper.grid.to_grid().cropped(margin=3)
         grids = [own] + [m.grid for m in self.teammates.values() if m.grid is not None]
         if len(grids) == 1:
             return _fill_specks(own, self.nav.speck_cells)
@@ -420,7 +420,7 @@ class Agent:
         view = team.data[r0:r0 + h, c0:c0 + w]
         known = own.data != -1
         view[known] = own.data[known]
-        return _fill_specks(_crop_known(team, margin=3), self.nav.speck_cells)
+        return _fill_specks(team.cropped(margin=3), self.nav.speck_cells)
 
     def decide(self, now: float, pose: tuple[float, float, float]) -> None:
         """Keep, or replace, the current plan. Cheap unless a new plan is needed."""
@@ -994,20 +994,6 @@ def _fill_specks(grid: OccupancyGrid, max_cells: int) -> OccupancyGrid:
     data = grid.data.copy()
     data[speck] = FREE
     return OccupancyGrid(data, grid.resolution, grid.origin)
-
-
-def _crop_known(grid: OccupancyGrid, *, margin: int = 0) -> OccupancyGrid:
-    """The grid cut down to its known cells' bounding box, plus `margin` cells of unknown."""
-    known = grid.data != -1
-    if not known.any():
-        return grid
-    rows, cols = np.nonzero(known.any(axis=1))[0], np.nonzero(known.any(axis=0))[0]
-    h, w = grid.shape
-    r0, r1 = max(rows[0] - margin, 0), min(rows[-1] + 1 + margin, h)
-    c0, c1 = max(cols[0] - margin, 0), min(cols[-1] + 1 + margin, w)
-    return OccupancyGrid(grid.data[r0:r1, c0:c1].copy(), grid.resolution,
-                         (grid.origin[0] + c0 * grid.resolution,
-                          grid.origin[1] + r0 * grid.resolution))
 
 
 def _lookahead(path: np.ndarray, xy: np.ndarray, distance: float) -> np.ndarray:

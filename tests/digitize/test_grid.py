@@ -148,6 +148,26 @@ def test_a_grid_reads_its_value_at_world_points_and_unknown_off_it():
     assert grid.at(xy).tolist() == [FREE, OCCUPIED, UNKNOWN, FREE, UNKNOWN, UNKNOWN, UNKNOWN]
 
 
+def test_a_grid_crops_to_its_known_cells_with_a_margin_kept_within_its_bounds():
+    from digitize.grid import OccupancyGrid
+
+    data = np.full((10, 12), UNKNOWN, np.int8)
+    data[2:4, 5:9] = FREE
+    data[3, 8] = OCCUPIED
+    grid = OccupancyGrid(data, 0.1, (1.0, 2.0))
+    tight = grid.cropped()
+    assert tight.shape == (2, 4) and tight.origin == pytest.approx((1.5, 2.2))
+    assert (tight.data == data[2:4, 5:9]).all()
+    wide = grid.cropped(margin=3)       # 3 cells each way, but only 2 rows lie below the box
+    assert wide.shape == (7, 10) and wide.origin == pytest.approx((1.2, 2.0))
+    # The same world point reads the same value in all three.
+    xy = [(1.85, 2.35), (1.55, 2.25), (1.45, 2.25)]
+    assert grid.at(xy).tolist() == tight.at(xy).tolist() == wide.at(xy).tolist() == \
+        [OCCUPIED, FREE, UNKNOWN]
+    nothing = OccupancyGrid(np.full((3, 3), UNKNOWN, np.int8), 0.1, (0.0, 0.0))
+    assert nothing.cropped(margin=2) is nothing
+
+
 def test_rays_from_one_origin_trace_as_rays_from_many_do():
     # A scan from one origin takes a shortcut (the origin added once); two scans far apart,
     # each from its own origin, traced in one update and in two, must mark the same cells.
