@@ -16,6 +16,8 @@ from digitize.grid import FREE, OCCUPIED, OccupancyGrid
 COLOURS = [(180, 119, 31), (14, 127, 255), (44, 160, 44), (40, 39, 214), (189, 103, 148),
            (75, 86, 140), (194, 119, 227), (34, 189, 188), (207, 190, 23)]
 _SCALE = 4  # pixels per cell
+_MARGIN_M = 1.0  # of unknown around the known part of the grid, in the picture
+_FRONTIER, _VICTIM = (0, 200, 255), (0, 0, 255)   # BGR: yellow, red
 
 
 def partition_image(grid: OccupancyGrid, positions: dict[int, tuple[float, float]]
@@ -39,12 +41,14 @@ def partition_image(grid: OccupancyGrid, positions: dict[int, tuple[float, float
         tint = np.array(COLOURS[k % len(COLOURS)], float)
         image[area] = (0.55 * image[area] + 0.45 * tint).astype(np.uint8)
     for f in alloc.frontiers:
-        image[f.cells[:, 0], f.cells[:, 1]] = (0, 200, 255)
+        image[f.cells[:, 0], f.cells[:, 1]] = _FRONTIER
     return image
 
 
 def draw_partition(path: str | Path, grid: OccupancyGrid, robots, *, scene) -> None:
-    """robots: the mission's robots (agent, truth history, plan). Written atomically."""
+    """robots: the mission's robots (agent, truth history, plan). The picture shows the grid's
+    known part and a margin of `_MARGIN_M`, under a key. Written atomically."""
+    grid = grid.cropped(margin=int(round(_MARGIN_M / grid.resolution)))
     h, w = grid.shape
     image = partition_image(grid, {r.index: tuple(r.agent.pose(r.truth.times[-1])[:2])
                                    for r in robots})
@@ -66,13 +70,33 @@ def draw_partition(path: str | Path, grid: OccupancyGrid, robots, *, scene) -> N
         cv2.circle(image, (int(p[0]), int(p[1])), 6, colour, -1)
         for v in r.agent.victims:
             q = px(v.position)
-            cv2.drawMarker(image, (int(q[0]), int(q[1])), (0, 0, 255), cv2.MARKER_DIAMOND,
-                           16, 2)
+            cv2.drawMarker(image, (int(q[0]), int(q[1])), _VICTIM, cv2.MARKER_DIAMOND, 16, 2)
     image = np.ascontiguousarray(np.flipud(image))  # image rows run down, y runs up
-    for r in robots:
-        cv2.putText(image, f"robot_{r.index}", (8, 18 + 18 * r.index),
-                    cv2.FONT_HERSHEY_SIMPLEX, 0.5, COLOURS[r.index % len(COLOURS)], 2)
+    image = _legend(image, [r.index for r in robots])
     ok, data = cv2.imencode(".png", image)
     with atomic_open(path, "wb") as f:
         f.write(data.tobytes())
 
+
+def _legend(image: np.ndarray, robots: list[int]) -> np.ndarray:
+    """The image with a key above it, on white: each robot's colour, then the marks."""
+    font, scale, line = cv2.FONT_HERSHEY_SIMPLEX, 0.55, 24
+    rows = [(f"robot_{k}: area, path, position, goal", COLOURS[k % len(COLOURS)], "robot")
+            for k in robots]
+    rows += [("frontier", _FRONTIER, "frontier"),
+             ("victim, where each robot that knows of it placed it", _VICTIM, "victim")]
+    width = 50 + max(cv2.getTextSize(text, font, scale, 1)[0][0] for text, _, _ in rows)
+    key = np.full((12 + line * len(rows), max(width, image.shape[1]), 3), 255, np.uint8)
+    for i, (text, colour, mark) in enumerate(rows):
+        y = 22 + line * i
+        if mark == "robot":
+            cv2.circle(key, (20, y - 5), 7, colour, -1)
+        elif mark == "frontier":
+            cv2.rectangle(key, (10, y - 8), (30, y - 3), colour, -1)
+        else:
+            cv2.drawMarker(key, (20, y - 5), colour, cv2.MARKER_DIAMOND, 14, 2)
+        cv2.putText(key, text, (40, y), font, scale, (20, 20, 20), 1, cv2.LINE_AA)
+    if key.shape[1] > image.shape[1]:   # a grid narrower than the key: pad it with unknown
+        pad = np.full((image.shape[0], key.shape[1] - image.shape[1], 3), 160, np.uint8)
+        image = np.concatenate([image, pad], axis=1)
+    return np.concatenate([key, image], axis=0)

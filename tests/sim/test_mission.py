@@ -4,9 +4,11 @@ short full-fidelity run."""
 import json
 import math
 
+import cv2
 import numpy as np
 import pytest
 
+from digitize.grid import OccupancyGrid
 from digitize.pcd import read_pcd
 from sim.config import BatteryConfig, SimConfig
 from sim.errors import ConfigError, SceneError
@@ -18,6 +20,7 @@ from sim.mission import (
     run_mission,
     start_poses,
 )
+from sim.picture import COLOURS
 from sim.scene import Victim, generate_house, load_scene, truth_grid
 from tests.helpers import HOUSE, box_room
 
@@ -67,6 +70,20 @@ def test_a_mission_writes_every_output(team_run):
     header, first = json.loads(lines[0]), json.loads(lines[1])
     assert header["robots"] == 2 and [r["id"] for r in first["robots"]] == [0, 1]
     assert not list(team_run.out.glob("*.tmp*")) and not list(team_run.out.glob(".*"))
+
+
+def test_the_partition_picture_shows_the_known_map_under_a_key(team_run):
+    image = cv2.imread(str(team_run.out / "partition.png"))
+    grid = OccupancyGrid.load(team_run.out / "map.yaml")
+    shown = grid.cropped(margin=20)                    # 1 m of unknown round the known part
+    assert shown.shape[0] < grid.shape[0] or shown.shape[1] < grid.shape[1]
+    assert image.shape[1] == 4 * shown.shape[1]       # 4 pixels a cell, wider than the key
+    key = image.shape[0] - 4 * shown.shape[0]
+    assert 24 * 4 <= key <= 24 * 6                    # a line for each robot and two marks
+    assert (image[:key, -1] == 255).all() and (image[key:key + 4, -1] == 160).all()
+    # Each robot's colour (its area, tinted; its path and position) is in the map part.
+    colours = {tuple(c) for c in np.unique(image[key:].reshape(-1, 3), axis=0)}
+    assert {COLOURS[0], COLOURS[1]} <= colours
 
 
 def test_the_recording_holds_every_robot_the_team_map_and_the_victims(team_run, house):
