@@ -114,6 +114,37 @@ def test_a_recorded_run_loads_in_the_browser_with_a_node_per_robot(run, server, 
     assert len(replay.scene._clouds[0].points) < end
 
 
+def test_the_grid_is_drawn_the_way_round_the_world_is(server, browser, tmp_path):
+    # A grid unknown but for one wall block in its north-east corner (high x, high y), in the
+    # viewer's own framing (from above and the south): the block shows in the top right of
+    # the grid's plane. The grid used to be drawn mirrored north to south, under clouds that
+    # were not.
+    import cv2
+
+    from digitize.grid import OccupancyGrid
+    from viewer import MissionScene
+
+    srv, url = server
+    data = np.full((60, 90), -1, np.int8)          # 4.5 m x 3 m at 5 cm
+    data[38:56, 60:86] = 100
+    MissionScene(srv, 0).update_grid(OccupancyGrid(data, 0.05, (0.0, 0.0)), {})
+    browser.get(url)
+    assert "/grid" in scene_nodes(browser, {"/grid"})
+    time.sleep(1.5)                                # let the canvas draw it
+    shot = tmp_path / "grid.png"
+    browser.save_screenshot(str(shot))
+    image = cv2.imread(str(shot)).astype(int)
+    h, w = image.shape[:2]
+    middle = image[h // 5:, w // 4:3 * w // 4]     # clear of the panel, the toast, the axes
+    grey = (np.abs(middle - 160) < 15).all(axis=2)
+    dark = (middle < 60).all(axis=2)
+    assert grey.sum() > 1000 and dark.sum() > 100
+    gy, gx = np.nonzero(grey)
+    dy, dx = np.nonzero(dark)
+    assert dx.mean() > (gx.min() + gx.max()) / 2   # east: right
+    assert dy.mean() < (gy.min() + gy.max()) / 2   # north: up the screen
+
+
 def test_the_viewer_binds_to_this_machine_and_says_where_it_is(server):
     from viewer import start_server
 

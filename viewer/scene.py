@@ -158,7 +158,10 @@ class MissionScene:
             camera.look_at = (cx, cy, 0.0)
             camera.position = (cx, cy - 0.6 * span, 0.9 * span)
             camera.up = (0.0, 0.0, 1.0)
-        rgb = np.ascontiguousarray(np.flipud(bgr[..., ::-1]))  # image rows run down, y up
+        # Grid order as it is (row 0 the grid's lowest y): viser's image plane puts an array's
+        # first row at its own -y edge, so the rows of an image made to be looked at (flipped,
+        # as partition.png is) would lay the map mirrored north to south under the clouds.
+        rgb = np.ascontiguousarray(bgr[..., ::-1])
         h, w = grid.shape
         res = grid.resolution
         self.server.scene.add_image(
