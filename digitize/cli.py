@@ -233,18 +233,18 @@ def mission(
 
 @app.command()
 def view(
-    run: Path = typer.Argument(..., help="a mission's output folder"),
+    run: Path = typer.Argument(..., help="a mission's or a scan's output folder"),
     host: str = typer.Option("127.0.0.1", "--host", help="address to bind (0.0.0.0: all)"),
     port: int = typer.Option(8080, "--port", min=0, max=65535,
                              help="port (or the next free one)"),
 ):
-    """Replay a recorded mission in the browser, with play/pause and a time slider."""
+    """Replay a recorded mission or scan in the browser, with play/pause and a time slider."""
     with _bad_input_is_one_line():
-        from viewer import Replay, load_run
+        from viewer import load_run, play
 
         recording = load_run(run)
         server = _start_viewer(host, port)
-        Replay(server, recording)
+        play(server, recording)
     _serve_until_interrupted(server)
 
 

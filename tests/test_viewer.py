@@ -29,6 +29,18 @@ def run(tmp_path_factory):
     return out
 
 
+@pytest.fixture(scope="module")
+def scan_run(tmp_path_factory):
+    """A short recorded scan: 2.7 m through a small room."""
+    from sim.route import Route
+    from sim.scan import run_scan
+
+    out = tmp_path_factory.mktemp("scan")
+    run_scan(scene=box_room(robots=[(1.0, 1.5, 0.0)]), config=SimConfig(), out=out,
+             route=Route(speed=0.25, waypoints=[(1.0, 1.5), (3.0, 1.5), (3.0, 2.2)]))
+    return out
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
@@ -145,6 +157,35 @@ def test_the_grid_is_drawn_the_way_round_the_world_is(server, browser, tmp_path)
     assert dy.mean() < (gy.min() + gy.max()) / 2   # north: up the screen
 
 
+def test_a_recorded_scan_replays_its_cloud_trajectories_map_and_metrics(scan_run, server):
+    from viewer import RunError, ScanRecording, ScanReplay, load_run, play
+
+    srv, _ = server
+    recording = load_run(scan_run)
+    assert isinstance(recording, ScanRecording) and recording.grid is not None
+    replay = play(srv, recording)
+    assert isinstance(replay, ScanReplay)
+    end = len(replay.scene._clouds[0].points)
+    assert end == len(recording.cloud.points)
+    status = replay.scene._status.content
+    assert "**ATE**" in status and "**map accuracy**" in status
+    assert f"{recording.duration:.1f} s of {recording.duration:.1f} s" in status
+    assert "/robot_0/truth" in replay.scene._nodes and "/robot_0/trajectory" in replay.scene._nodes
+    # Halfway: fewer points, the robot where its estimate had it then.
+    half = recording.duration / 2
+    replay.show(half)
+    assert 0 < len(replay.scene._clouds[0].points) < end
+    i = int(np.searchsorted(recording.estimate.stamps, half, side="right")) - 1
+    assert np.allclose(replay.scene._bodies[0].position[:2], recording.estimate.poses[i, :2, 3])
+    # A scan folder without its trajectory is refused, naming what is missing.
+    (scan_run / "trajectory_est.tum").rename(scan_run / "moved.tum")
+    try:
+        with pytest.raises(RunError, match="scan.pcd without trajectory_est.tum"):
+            load_run(scan_run)
+    finally:
+        (scan_run / "moved.tum").rename(scan_run / "trajectory_est.tum")
+
+
 def test_the_viewer_binds_to_this_machine_and_says_where_it_is(server):
     from viewer import start_server
 
@@ -224,21 +265,23 @@ def test_a_live_mission_feeds_the_viewer_as_it_runs(server):
     assert len(live.scene._victim_nodes) == 1
 
 
-def test_the_view_command_prints_where_the_viewer_is_and_refuses_a_bad_folder(run, tmp_path):
+def test_the_view_command_prints_where_the_viewer_is_and_refuses_a_bad_folder(run, scan_run,
+                                                                             tmp_path):
     import subprocess
     import sys
 
-    port = free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "digitize.cli", "view", str(run), "--port",
-                             str(port)], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True)
-    try:
-        line = proc.stdout.readline().strip()
-        assert line == f"Viewer at http://127.0.0.1:{port}"
-    finally:
-        proc.terminate()
-        proc.wait(timeout=30)
+    for folder in (run, scan_run):          # a mission's, then a scan's
+        port = free_port()
+        proc = subprocess.Popen([sys.executable, "-m", "digitize.cli", "view", str(folder),
+                                 "--port", str(port)], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        try:
+            line = proc.stdout.readline().strip()
+            assert line == f"Viewer at http://127.0.0.1:{port}"
+        finally:
+            proc.terminate()
+            proc.wait(timeout=30)
     bad = subprocess.run([sys.executable, "-m", "digitize.cli", "view", str(tmp_path)],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and bad.stderr.strip().endswith(
-        "no replay.jsonl (is it a mission's output folder?)")
+        "no replay.jsonl or scan.pcd (is it the output folder of a mission or a scan?)")

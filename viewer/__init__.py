@@ -1,4 +1,5 @@
-"""The web viewer (viser): recorded runs (`Replay`) and missions while they run (`LiveView`).
+"""The web viewer (viser): recorded missions and scans (`load_run`, then `play`: a `Replay` or a
+`ScanReplay`) and missions while they run (`LiveView`).
 
 Only the CLI imports this package; viser is imported here and nowhere else.
 """
@@ -7,11 +8,19 @@ from __future__ import annotations
 
 from digitize.errors import MustaksheefError
 from viewer.live import LiveView
-from viewer.replay import Recording, Replay, RunError, load_run
+from viewer.replay import (
+    Recording,
+    Replay,
+    RunError,
+    ScanRecording,
+    ScanReplay,
+    load_run,
+    play,
+)
 from viewer.scene import Cloud, MissionScene
 
-__all__ = ["Cloud", "LiveView", "MissionScene", "Recording", "Replay", "RunError", "ViewerError",
-           "load_run", "start_server"]
+__all__ = ["Cloud", "LiveView", "MissionScene", "Recording", "Replay", "RunError",
+           "ScanRecording", "ScanReplay", "ViewerError", "load_run", "play", "start_server"]
 
 
 class ViewerError(MustaksheefError):

@@ -1,6 +1,7 @@
-"""Replaying a recorded mission: its replay.jsonl (poses, goals, paths, the team's map and the
-victims reported, over time) and robot_<k>.pcd (each point with the time it was first seen),
-with play/pause and a time slider."""
+"""Replaying a recorded run with play/pause and a time slider: a mission's replay.jsonl (poses,
+goals, paths, the team's map and the victims reported, over time) and robot_<k>.pcd, or a
+scan's scan.pcd, trajectories, map and metrics. Each point cloud holds the time each point was
+first seen, so the clouds grow as the replay plays."""
 
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ import numpy as np
 
 from digitize.errors import MustaksheefError
 from digitize.grid import OccupancyGrid
+from digitize.trajectory import Trajectory, read_tum
 from viewer.scene import Cloud, MissionScene, RobotState, Status
 
 
@@ -37,14 +39,67 @@ class Recording:
         return self.entries[-1]["t"] if self.entries else 0.0
 
 
-def load_run(folder: str | os.PathLike) -> Recording:
-    """Read a mission's output folder; RunError naming the file and what is wrong."""
+@dataclass
+class ScanRecording:
+    """A scan run's folder: its cloud, the estimated trajectory it was mapped with, the true
+    one, the final grid and the metrics (metrics.json; empty when it is missing)."""
+
+    folder: Path
+    cloud: Cloud
+    estimate: Trajectory
+    truth: Trajectory | None
+    grid: OccupancyGrid | None
+    metrics: dict
+
+    @property
+    def duration(self) -> float:
+        return float(self.estimate.stamps[-1]) if len(self.estimate) else 0.0
+
+
+def load_run(folder: str | os.PathLike) -> Recording | ScanRecording:
+    """Read the output folder of a mission (replay.jsonl) or of a scan (scan.pcd); RunError,
+    or the file reader's own typed error, naming the file and what is wrong."""
+    folder = Path(folder)
+    if (folder / "replay.jsonl").is_file():
+        return _load_mission(folder)
+    if (folder / "scan.pcd").is_file():
+        return _load_scan(folder)
+    raise RunError(f"{folder}: no replay.jsonl or scan.pcd (is it the output folder of a "
+                   "mission or a scan?)")
+
+
+def _load_scan(folder: Path) -> ScanRecording:
     from digitize.pcd import read_pcd
 
-    folder = Path(folder)
-    path = folder / "replay.jsonl"
+    c = read_pcd(folder / "scan.pcd")
+    cloud = Cloud(c.points, np.asarray(c.fields.get("intensity", np.zeros(len(c))),
+                                       np.float32).reshape(-1),
+                  np.asarray(c.fields["first_seen"]).reshape(-1)
+                  if "first_seen" in c.fields else None)
+    path = folder / "trajectory_est.tum"
     if not path.is_file():
-        raise RunError(f"{folder}: no replay.jsonl (is it a mission's output folder?)")
+        raise RunError(f"{folder}: scan.pcd without trajectory_est.tum")
+    estimate = read_tum(path)
+    if not len(estimate):
+        raise RunError(f"{path}: no poses")
+    truth = read_tum(folder / "trajectory_gt.tum") if (folder / "trajectory_gt.tum").is_file() \
+        else None
+    grid = OccupancyGrid.load(folder / "map.yaml") if (folder / "map.yaml").is_file() else None
+    metrics = {}
+    if (folder / "metrics.json").is_file():
+        try:
+            metrics = json.loads((folder / "metrics.json").read_text())
+        except json.JSONDecodeError:
+            raise RunError(f"{folder / 'metrics.json'}: not JSON") from None
+        if not isinstance(metrics, dict):
+            raise RunError(f"{folder / 'metrics.json'}: not a JSON object")
+    return ScanRecording(folder, cloud, estimate, truth, grid, metrics)
+
+
+def _load_mission(folder: Path) -> Recording:
+    from digitize.pcd import read_pcd
+
+    path = folder / "replay.jsonl"
     header, entries, grids, victims = None, [], [], []
     for n, line in enumerate(path.read_text().splitlines(), start=1):
         try:
@@ -90,11 +145,57 @@ def _grid(item: dict, path: Path, line: int) -> OccupancyGrid:
         raise RunError(f"{path}: line {line}: a grid snapshot that cannot be decoded") from None
 
 
-class Replay:
-    """A recording on a viser server: the scene at the slider's time; Play advances it."""
+def play(server, recording: Recording | ScanRecording) -> _Player:
+    """The recording on `server`, as a mission's or a scan's replay."""
+    return (ScanReplay if isinstance(recording, ScanRecording) else Replay)(server, recording)
+
+
+class _Player:
+    """The replay panel (a time slider, play/pause and speed) and the thread that plays it;
+    `show(t)` draws the run as it was at `t`."""
+
+    def __init__(self, server, duration: float):
+        self.server, self.duration = server, duration
+        gui = server.gui
+        with gui.add_folder("Replay"):
+            self.slider = gui.add_slider("time (s)", min=0.0, max=max(duration, 0.5),
+                                         step=0.5, initial_value=duration)
+            self.play = gui.add_button("Play / pause")
+            self.speed = gui.add_dropdown("speed", ("1x", "4x", "16x"), initial_value="4x")
+        self._playing = threading.Event()
+        self.slider.on_update(lambda _: self.show(float(self.slider.value)))
+        self.play.on_click(lambda _: self._toggle())
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def show(self, t: float) -> None:
+        raise NotImplementedError
+
+    def _toggle(self) -> None:
+        if self._playing.is_set():
+            self._playing.clear()
+        else:
+            if self.slider.value >= self.duration:
+                self.slider.value = 0.0
+            self._playing.set()
+
+    def _run(self) -> None:
+        while True:
+            self._playing.wait()
+            speed = float(self.speed.value.rstrip("x"))
+            t = min(float(self.slider.value) + 0.5, self.duration)
+            self.slider.value = t          # on_update draws it
+            if t >= self.duration:
+                self._playing.clear()
+            time.sleep(0.5 / speed)
+
+
+class Replay(_Player):
+    """A recorded mission on a viser server: the scene at the slider's time; Play advances
+    it."""
 
     def __init__(self, server, recording: Recording):
-        self.server, self.rec = server, recording
+        self.rec = recording
         n = recording.header["robots"]
         self.scene = MissionScene(server, n, title=f"{recording.header.get('scene', 'run')}: "
                                                    f"{n} robot(s), replay")
@@ -103,18 +204,8 @@ class Replay:
         self._tracks = {k: np.array([[e["robots"][k]["estimate"][0],
                                       e["robots"][k]["estimate"][1]]
                                      for e in recording.entries]) for k in range(n)}
-        gui = server.gui
-        with gui.add_folder("Replay"):
-            self.slider = gui.add_slider("time (s)", min=0.0, max=max(recording.duration, 0.5),
-                                         step=0.5, initial_value=recording.duration)
-            self.play = gui.add_button("Play / pause")
-            self.speed = gui.add_dropdown("speed", ("1x", "4x", "16x"), initial_value="4x")
-        self._playing = threading.Event()
         self._shown_cloud_t = None
-        self.slider.on_update(lambda _: self.show(float(self.slider.value)))
-        self.play.on_click(lambda _: self._toggle())
-        self._thread = threading.Thread(target=self._run, daemon=True)
-        self._thread.start()
+        super().__init__(server, recording.duration)
         self.show(recording.duration)
 
     def show(self, t: float) -> None:
@@ -146,23 +237,58 @@ class Replay:
             self.scene.update_clouds(self.rec.clouds, until=t)
             self._shown_cloud_t = t
 
-    def _toggle(self) -> None:
-        if self._playing.is_set():
-            self._playing.clear()
-        else:
-            if self.slider.value >= self.rec.duration:
-                self.slider.value = 0.0
-            self._playing.set()
 
-    def _run(self) -> None:
-        while True:
-            self._playing.wait()
-            speed = float(self.speed.value.rstrip("x"))
-            t = min(float(self.slider.value) + 0.5, self.rec.duration)
-            self.slider.value = t          # on_update draws it
-            if t >= self.rec.duration:
-                self._playing.clear()
-            time.sleep(0.5 / speed)
+class ScanReplay(_Player):
+    """A recorded scan: the robot on its estimated trajectory, the true one beside it (grey,
+    `/robot_0/truth`), the cloud as seen by the slider's time, the final grid under it, and
+    the run's metrics against ground truth."""
+
+    def __init__(self, server, recording: ScanRecording):
+        self.rec = recording
+        self.scene = MissionScene(server, 1, title=f"{recording.folder.name}: scan, replay")
+        est = recording.estimate
+        self._times = est.stamps
+        self._planar = np.column_stack([est.poses[:, 0, 3], est.poses[:, 1, 3],
+                                        np.arctan2(est.poses[:, 1, 0], est.poses[:, 0, 0])])
+        self._truth = None if recording.truth is None else \
+            recording.truth.poses[:, :2, 3]
+        self._truth_times = None if recording.truth is None else recording.truth.stamps
+        if recording.grid is not None:
+            self.scene.update_grid(recording.grid, {})   # the map alone: no areas to share
+        self._shown_cloud_t = None
+        super().__init__(server, recording.duration)
+        self.show(recording.duration)
+
+    def show(self, t: float) -> None:
+        """The scan as it was at `t` (simulated seconds)."""
+        i = max(int(np.searchsorted(self._times, t, side="right")) - 1, 0)
+        x, y, yaw = self._planar[i]
+        self.scene.update_robots([RobotState(0, (float(x), float(y), float(yaw)),
+                                             trajectory=self._planar[:i + 1, :2])])
+        if self._truth is not None:
+            j = int(np.searchsorted(self._truth_times, t, side="right"))
+            self.scene.update_line("/robot_0/truth", self._truth[:j], (120, 120, 120))
+        self.scene.update_text(self._status(t, i))
+        if self._shown_cloud_t is None or abs(t - self._shown_cloud_t) >= 0.5:
+            self.scene.update_clouds({0: self.rec.cloud}, until=t)
+            self._shown_cloud_t = t
+
+    def _status(self, t: float, i: int) -> str:
+        steps = np.linalg.norm(np.diff(self._planar[:i + 1, :2], axis=0), axis=1)
+        lines = [f"**sim time** {t:.1f} s of {self.duration:.1f} s",
+                 f"**driven** {steps.sum():.1f} m (its own estimate)"]
+        m = self.rec.metrics
+        for key, label, scale, unit in _SCAN_METRICS:
+            if isinstance(m.get(key), (int, float)):
+                lines.append(f"**{label}** {m[key] * scale:.2f} {unit}")
+        return "  \n".join(lines)
+
+
+# metrics.json's figures (the whole run's, against ground truth) that the scan's panel shows:
+# key, label, scale, unit.
+_SCAN_METRICS = [("ate_rmse_m", "ATE", 100, "cm"), ("rpe_percent", "RPE", 1, "%"),
+                 ("map_accuracy_m", "map accuracy", 100, "cm"),
+                 ("map_completeness_5cm", "completeness at 5 cm", 100, "%")]
 
 
 def _last(series: list[tuple[float, object]], t: float):

@@ -104,10 +104,20 @@ class MissionScene:
     # --- updates --------------------------------------------------------------------------
 
     def update_status(self, s: Status) -> None:
-        self._status.content = (
+        self.update_text(
             f"**sim time** {s.t:.1f} s  \n**coverage** {s.coverage:.1%}  \n"
             f"**victims reached** {s.victims_reached}/{s.victims}  \n"
             f"**messages lost** {s.messages_lost} of {s.messages_sent}")
+
+    def update_text(self, markdown: str) -> None:
+        """The status panel's text."""
+        self._status.content = markdown
+
+    def update_line(self, name: str, xy: np.ndarray, rgb, *, z: float = 0.02,
+                    thickness: float = 0.02) -> None:
+        """A polyline on the floor under `name` (e.g. a true trajectory beside the robot's)."""
+        with self._lock:
+            self._polyline(name, xy, rgb, z=z, thickness=thickness)
 
     def update_robots(self, robots: list[RobotState], *, trajectories: bool = True) -> None:
         """Bodies, goals and planned paths; the driven trajectories too with `trajectories`.
