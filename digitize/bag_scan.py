@@ -74,9 +74,10 @@ def scan_bag(*, bag: str | os.PathLike, points_topic: str, out: str | os.PathLik
                 progress(frames)
     if mapper is None:
         raise BagError(f"{bag}: {points_topic} has no messages")
-    points, fields = mapper.cloud.cloud()
-    write_pcd(out / "scan.pcd", points, fields=fields)
     estimate = mapper.trajectory()
+    # first_seen counts from the first pose: the bag's own clock is in trajectory_est.tum.
+    points, fields = mapper.cloud.cloud(since=float(estimate.stamps[0]))
+    write_pcd(out / "scan.pcd", points, fields=fields)
     write_tum(out / "trajectory_est.tum", estimate)
     mapper.grid.to_grid().save(out)
     used = {"bag": str(bag), "points_topic": points_topic, "scan_topic": scan_topic,

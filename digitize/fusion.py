@@ -90,15 +90,17 @@ class VoxelMap:
         self._fold()
         return len(self._keys)
 
-    def cloud(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    def cloud(self, *, since: float = 0.0) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """(M, 3) float32 voxel means, in the order of their keys (x, then y, then z cell),
-        and the fields {'intensity', 'robot', 'first_seen'} for PCD export."""
+        and the fields {'intensity', 'robot', 'first_seen'} for PCD export. first_seen is in
+        seconds after `since`, as float32: a clock that reads 1.7e9 (a bag's stamps) would
+        leave it 128 s coarse."""
         self._fold()
         rows = self._rows
         means = self._sums[rows] / np.maximum(self._counts[rows], 1)[:, None]
         fields = {"intensity": means[:, 3].astype(np.float32),
                   "robot": np.full(len(means), self.robot, dtype=np.uint16),
-                  "first_seen": self._first[rows].astype(np.float32)}
+                  "first_seen": (self._first[rows] - since).astype(np.float32)}
         return means[:, :3].astype(np.float32), fields
 
     def to_open3d(self):

@@ -158,6 +158,7 @@ def test_the_grid_is_drawn_the_way_round_the_world_is(server, browser, tmp_path)
 
 
 def test_a_recorded_scan_replays_its_cloud_trajectories_map_and_metrics(scan_run, server):
+    from digitize.trajectory import Trajectory
     from viewer import RunError, ScanRecording, ScanReplay, load_run, play
 
     srv, _ = server
@@ -177,6 +178,17 @@ def test_a_recorded_scan_replays_its_cloud_trajectories_map_and_metrics(scan_run
     assert 0 < len(replay.scene._clouds[0].points) < end
     i = int(np.searchsorted(recording.estimate.stamps, half, side="right")) - 1
     assert np.allclose(replay.scene._bodies[0].position[:2], recording.estimate.poses[i, :2, 3])
+    # A bag's poses carry its robot's clock (first_seen counts from the first pose): the
+    # replay's time runs from the first pose.
+    late = ScanRecording(recording.folder, recording.cloud,
+                         Trajectory(recording.estimate.stamps + 1.7e9, recording.estimate.poses),
+                         None, None, {})
+    assert late.duration == pytest.approx(recording.duration)
+    at_half = (len(replay.scene._clouds[0].points), replay.scene._bodies[0].position)
+    shifted = ScanReplay(srv, late)
+    shifted.show(half)
+    assert len(shifted.scene._clouds[0].points) == at_half[0]
+    assert np.allclose(shifted.scene._bodies[0].position, at_half[1])
     # A scan folder without its trajectory is refused, naming what is missing.
     (scan_run / "trajectory_est.tum").rename(scan_run / "moved.tum")
     try:

@@ -52,8 +52,13 @@ class ScanRecording:
     metrics: dict
 
     @property
+    def start(self) -> float:
+        """The first pose's stamp: the replay's time 0 (a bag's stamps are the robot's clock)."""
+        return float(self.estimate.stamps[0])
+
+    @property
     def duration(self) -> float:
-        return float(self.estimate.stamps[-1]) if len(self.estimate) else 0.0
+        return float(self.estimate.stamps[-1]) - self.start
 
 
 def load_run(folder: str | os.PathLike) -> Recording | ScanRecording:
@@ -260,22 +265,24 @@ class ScanReplay(_Player):
         self.show(recording.duration)
 
     def show(self, t: float) -> None:
-        """The scan as it was at `t` (simulated seconds)."""
-        i = max(int(np.searchsorted(self._times, t, side="right")) - 1, 0)
+        """The scan as it was `t` seconds after its first pose."""
+        now = self.rec.start + t                      # on the run's own clock
+        i = max(int(np.searchsorted(self._times, now, side="right")) - 1, 0)
         x, y, yaw = self._planar[i]
         self.scene.update_robots([RobotState(0, (float(x), float(y), float(yaw)),
                                              trajectory=self._planar[:i + 1, :2])])
         if self._truth is not None:
-            j = int(np.searchsorted(self._truth_times, t, side="right"))
+            j = int(np.searchsorted(self._truth_times, now, side="right"))
             self.scene.update_line("/robot_0/truth", self._truth[:j], (120, 120, 120))
         self.scene.update_text(self._status(t, i))
         if self._shown_cloud_t is None or abs(t - self._shown_cloud_t) >= 0.5:
+            # first_seen counts from the first pose too (see VoxelMap.cloud).
             self.scene.update_clouds({0: self.rec.cloud}, until=t)
             self._shown_cloud_t = t
 
     def _status(self, t: float, i: int) -> str:
         steps = np.linalg.norm(np.diff(self._planar[:i + 1, :2], axis=0), axis=1)
-        lines = [f"**sim time** {t:.1f} s of {self.duration:.1f} s",
+        lines = [f"**time** {t:.1f} s of {self.duration:.1f} s",
                  f"**driven** {steps.sum():.1f} m (its own estimate)"]
         m = self.rec.metrics
         for key, label, scale, unit in _SCAN_METRICS:

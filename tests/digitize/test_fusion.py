@@ -51,3 +51,16 @@ def test_each_voxel_remembers_when_it_was_first_seen_whatever_the_batching():
         points, fields = cloud.cloud()
         order = np.argsort(points[:, 0])
         assert fields["first_seen"][order].tolist() == [2.0, 5.0, 9.0]
+
+
+def test_first_seen_counts_from_a_given_start_to_the_millisecond_on_any_clock():
+    # A bag's stamps read like 1.7e9 s: as float32 that is 128 s coarse, so the export counts
+    # from the run's start.
+    m = VoxelMap(0.1)
+    start = 1.7e9
+    m.add(np.array([[0.05, 0.05, 0.05]]), np.array([0.5]), start + 0.3)
+    m.add(np.array([[1.05, 0.05, 0.05]]), np.array([0.5]), start + 12.5)
+    _, fields = m.cloud(since=start)
+    assert np.allclose(np.sort(fields["first_seen"]), [0.3, 12.5], atol=1e-3)
+    _, raw = m.cloud()              # on the bag's own clock, 12.2 s apart read the same
+    assert np.ptp(raw["first_seen"].astype(np.float64)) == 0
