@@ -73,14 +73,19 @@ def load_run(folder: str | os.PathLike) -> Recording | ScanRecording:
                    "mission or a scan?)")
 
 
-def _load_scan(folder: Path) -> ScanRecording:
+def _cloud(path: Path) -> Cloud:
+    """A run's PCD as the viewer draws it: points, intensity and first_seen when it has them."""
     from digitize.pcd import read_pcd
 
-    c = read_pcd(folder / "scan.pcd")
-    cloud = Cloud(c.points, np.asarray(c.fields.get("intensity", np.zeros(len(c))),
-                                       np.float32).reshape(-1),
-                  np.asarray(c.fields["first_seen"]).reshape(-1)
-                  if "first_seen" in c.fields else None)
+    c = read_pcd(path)
+    return Cloud(c.points, np.asarray(c.fields.get("intensity", np.zeros(len(c))),
+                                      np.float32).reshape(-1),
+                 np.asarray(c.fields["first_seen"]).reshape(-1)
+                 if "first_seen" in c.fields else None)
+
+
+def _load_scan(folder: Path) -> ScanRecording:
+    cloud = _cloud(folder / "scan.pcd")
     path = folder / "trajectory_est.tum"
     if not path.is_file():
         raise RunError(f"{folder}: scan.pcd without trajectory_est.tum")
@@ -102,8 +107,6 @@ def _load_scan(folder: Path) -> ScanRecording:
 
 
 def _load_mission(folder: Path) -> Recording:
-    from digitize.pcd import read_pcd
-
     path = folder / "replay.jsonl"
     header, entries, grids, victims = None, [], [], []
     for n, line in enumerate(path.read_text().splitlines(), start=1):
@@ -129,11 +132,7 @@ def _load_mission(folder: Path) -> Recording:
     for k in range(header["robots"]):
         pcd = folder / f"robot_{k}.pcd"
         if pcd.is_file():
-            c = read_pcd(pcd)
-            clouds[k] = Cloud(c.points, np.asarray(c.fields.get("intensity", np.zeros(len(c))),
-                                                   np.float32).reshape(-1),
-                              np.asarray(c.fields["first_seen"]).reshape(-1)
-                              if "first_seen" in c.fields else None)
+            clouds[k] = _cloud(pcd)
     return Recording(folder, header, entries, grids, victims, clouds)
 
 
