@@ -42,7 +42,7 @@ def main() -> None:
     rows = run_sweep(jobs, situation, args.out, workers=args.workers)
     pool_s = time.perf_counter() - start
     write_report(rows, args.out, main_strategy="greedy",
-                 command="python benchmarks/bench_cases.py " + " ".join(sys.argv[1:]))
+                 command=" ".join(["python benchmarks/bench_cases.py", *sys.argv[1:]]))
     with tempfile.TemporaryDirectory() as tmp:
         start = time.perf_counter()
         run_sweep(jobs[:args.serial], situation, tmp, workers=1)
