@@ -257,9 +257,8 @@ class ScanReplay(_Player):
         self._truth = None if recording.truth is None else \
             recording.truth.poses[:, :2, 3]
         self._truth_times = None if recording.truth is None else recording.truth.stamps
-        if recording.grid is not None:   # the map alone (no areas to share), 1 m round it
-            grid = recording.grid
-            self.scene.update_grid(grid.cropped(margin=round(1.0 / grid.resolution)), {})
+        if recording.grid is not None:   # the map alone: no areas to share
+            self.scene.update_grid(recording.grid, {})
         self._shown_cloud_t = None
         super().__init__(server, recording.duration)
         self.show(recording.duration)

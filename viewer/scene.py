@@ -155,7 +155,8 @@ class MissionScene:
     def update_grid(self, grid: OccupancyGrid, positions: dict[int, tuple[float, float]]
                     ) -> None:
         """The team's grid as a textured plane just under the floor, each robot's area in its
-        colour and the frontiers (the paper's Fig. 15)."""
+        colour and the frontiers (the paper's Fig. 15): its known part and 1 m round it."""
+        grid = grid.cropped(margin=round(1.0 / grid.resolution))
         bgr = partition_image(grid, positions)
         if not self._framed:     # look at the house from above and south, once
             self._framed = True
