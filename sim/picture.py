@@ -16,8 +16,13 @@ from digitize.grid import FREE, OCCUPIED, OccupancyGrid
 COLOURS = [(180, 119, 31), (14, 127, 255), (44, 160, 44), (40, 39, 214), (189, 103, 148),
            (75, 86, 140), (194, 119, 227), (34, 189, 188), (207, 190, 23)]
 _SCALE = 4  # pixels per cell
-_MARGIN_M = 1.0  # of unknown around the known part of the grid, in the picture
+MARGIN_M = 1.0  # shown round a grid's known part, here and in the viewer
 _FRONTIER, _VICTIM = (0, 200, 255), (0, 0, 255)   # BGR: yellow, red
+
+
+def shown_part(grid: OccupancyGrid) -> OccupancyGrid:
+    """The part of `grid` a picture of it shows: its known cells and `MARGIN_M` round them."""
+    return grid.cropped(margin=round(MARGIN_M / grid.resolution))
 
 
 def partition_image(grid: OccupancyGrid, positions: dict[int, tuple[float, float]]
@@ -47,8 +52,8 @@ def partition_image(grid: OccupancyGrid, positions: dict[int, tuple[float, float
 
 def draw_partition(path: str | Path, grid: OccupancyGrid, robots, *, scene) -> None:
     """robots: the mission's robots (agent, truth history, plan). The picture shows the grid's
-    known part and a margin of `_MARGIN_M`, under a key. Written atomically."""
-    grid = grid.cropped(margin=int(round(_MARGIN_M / grid.resolution)))
+    known part (`shown_part`), under a key. Written atomically."""
+    grid = shown_part(grid)
     h, w = grid.shape
     image = partition_image(grid, {r.index: tuple(r.agent.pose(r.truth.times[-1])[:2])
                                    for r in robots})

@@ -17,7 +17,7 @@ from typing import Literal
 import numpy as np
 
 from digitize.grid import OccupancyGrid
-from sim.picture import COLOURS, partition_image
+from sim.picture import COLOURS, partition_image, shown_part
 
 ColourBy = Literal["robot", "height", "intensity"]
 _BODY = (0.24, 0.18, 0.2)   # the robot's box, m
@@ -155,8 +155,8 @@ class MissionScene:
     def update_grid(self, grid: OccupancyGrid, positions: dict[int, tuple[float, float]]
                     ) -> None:
         """The team's grid as a textured plane just under the floor, each robot's area in its
-        colour and the frontiers (the paper's Fig. 15): its known part and 1 m round it."""
-        grid = grid.cropped(margin=round(1.0 / grid.resolution))
+        colour and the frontiers (the paper's Fig. 15): its known part, as partition.png."""
+        grid = shown_part(grid)
         bgr = partition_image(grid, positions)
         if not self._framed:     # look at the house from above and south, once
             self._framed = True
