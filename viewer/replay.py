@@ -254,9 +254,6 @@ class ScanReplay(_Player):
         self._times = est.stamps
         self._planar = np.column_stack([est.poses[:, 0, 3], est.poses[:, 1, 3],
                                         np.arctan2(est.poses[:, 1, 0], est.poses[:, 0, 0])])
-        self._truth = None if recording.truth is None else \
-            recording.truth.poses[:, :2, 3]
-        self._truth_times = None if recording.truth is None else recording.truth.stamps
         if recording.grid is not None:   # the map alone: no areas to share
             self.scene.update_grid(recording.grid, {})
         self._shown_cloud_t = None
@@ -270,9 +267,10 @@ class ScanReplay(_Player):
         x, y, yaw = self._planar[i]
         self.scene.update_robots([RobotState(0, (float(x), float(y), float(yaw)),
                                              trajectory=self._planar[:i + 1, :2])])
-        if self._truth is not None:
-            j = int(np.searchsorted(self._truth_times, now, side="right"))
-            self.scene.update_line("/robot_0/truth", self._truth[:j], (120, 120, 120))
+        truth = self.rec.truth
+        if truth is not None:
+            j = int(np.searchsorted(truth.stamps, now, side="right"))
+            self.scene.update_line("/robot_0/truth", truth.poses[:j, :2, 3], (120, 120, 120))
         self.scene.update_text(self._status(t, i))
         if self._shown_cloud_t is None or abs(t - self._shown_cloud_t) >= 0.5:
             # first_seen counts from the first pose too (see VoxelMap.cloud).
