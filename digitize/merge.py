@@ -47,6 +47,15 @@ class RobotMap:
     intensity: np.ndarray | None = None
     grid: OccupancyGrid | None = None
 
+    @classmethod
+    def from_grid(cls, grid: OccupancyGrid) -> RobotMap:
+        """A 2D map (e.g. a nav2 map.yaml): its occupied cells' centres as points at z = 0,
+        and the grid itself, whose free space the checks need."""
+        rows, cols = np.nonzero(grid.data == OCCUPIED)
+        xs, ys = grid.centers()
+        points = np.column_stack([xs[cols], ys[rows], np.zeros(len(rows))])
+        return cls(points.astype(np.float32), grid=grid)
+
 
 @dataclass
 class PairEvidence:
@@ -126,6 +135,7 @@ def merge_maps(maps: list[RobotMap], *, initial: list[np.ndarray | None] | None 
 @dataclass
 class _Prepared:
     index: int
+    name: str
     points: np.ndarray        # thinned, without the floor: what is registered
     normals: np.ndarray
     coarse: np.ndarray        # thinned further, for the first ICP of every candidate
@@ -144,34 +154,88 @@ def _prepare(k: int, name: str, m: RobotMap, cfg: MergeConfig) -> _Prepared:
         raise MergeError(f"{name}: points hold NaN or inf values")
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p))
     thin = np.asarray(cloud.voxel_down_sample(cfg.voxel).points)
-    structure = thin[(thin[:, 2] >= cfg.floor_z) & (thin[:, 2] <= cfg.max_height)]
+    # A cloud no thicker than a voxel is a 2D LiDAR's map (a slice at the sensor's height,
+    # wherever that is): all of it is walls, and their normals lie in its plane, where a 3D
+    # estimate would make them all vertical and leave ICP nothing to hold on to.
+    flat = len(thin) > 0 and np.ptp(thin[:, 2]) < cfg.voxel
+    structure = thin if flat else \
+        thin[(thin[:, 2] >= cfg.floor_z) & (thin[:, 2] <= cfg.max_height)]
     if len(structure) < 50:
         raise MergeError(f"{name}: {len(structure)} points above the floor after thinning to "
                          f"{cfg.voxel} m; too few to register")
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(structure))
-    pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=cfg.voxel * 3, max_nn=30))
+    radius = cfg.voxel * 3
+    if flat:
+        pc.normals = o3d.utility.Vector3dVector(_normals_in_plane(structure, radius, 30))
+    else:
+        pc.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=radius, max_nn=30))
     coarse = pc.voxel_down_sample(cfg.coarse_voxel)
     grid = m.grid if m.grid is not None else grid_from_points(thin, cfg.grid_resolution,
-                                                               cfg.floor_z)
-    # The global search always works on a grid made from the points (a given grid may be of
-    # another kind); when that is what `grid` already is, it is reused.
-    same = m.grid is None and cfg.search_resolution == cfg.grid_resolution
-    search = grid if same else grid_from_points(thin, cfg.search_resolution, cfg.floor_z)
-    return _Prepared(k, structure, np.asarray(pc.normals), np.asarray(coarse.points),
+                                                               cfg.floor_z, all_walls=flat)
+    # The global search works on a grid made from the points (a given grid may be of another
+    # kind); when that is what `grid` already is, it is reused. A 2D map's points hold no free
+    # space, so its own grid, where given, is searched instead.
+    if flat and m.grid is not None:
+        search = coarsened(m.grid, cfg.search_resolution)
+    elif m.grid is None and cfg.search_resolution == cfg.grid_resolution:
+        search = grid
+    else:
+        search = grid_from_points(thin, cfg.search_resolution, cfg.floor_z, all_walls=flat)
+    return _Prepared(k, name, structure, np.asarray(pc.normals), np.asarray(coarse.points),
                      np.asarray(coarse.normals), grid, search)
 
 
-def grid_from_points(points: np.ndarray, res: float, floor_z: float) -> OccupancyGrid:
-    """A coarse occupancy grid of a cloud: floor returns free, obstacle-band returns occupied."""
+def grid_from_points(points: np.ndarray, res: float, floor_z: float, *,
+                     all_walls: bool = False) -> OccupancyGrid:
+    """A coarse occupancy grid of a cloud: floor returns free, obstacle-band returns occupied
+    (`all_walls`: every point is an obstacle, whatever its height, as in a 2D map)."""
     lo = points[:, :2].min(axis=0) - res
     cells = np.floor((points[:, :2] - lo) / res).astype(np.int64)
     h, w = cells[:, 1].max() + 1, cells[:, 0].max() + 1
     data = np.full((h, w), UNKNOWN, dtype=np.int8)
-    floor = points[:, 2] < floor_z
-    band = (points[:, 2] >= floor_z) & (points[:, 2] <= 0.5)
+    if all_walls:
+        floor, band = np.zeros(len(points), bool), np.ones(len(points), bool)
+    else:
+        floor = points[:, 2] < floor_z
+        band = (points[:, 2] >= floor_z) & (points[:, 2] <= 0.5)
     data[cells[floor, 1], cells[floor, 0]] = FREE
     data[cells[band, 1], cells[band, 0]] = OCCUPIED
     return OccupancyGrid(data=data, resolution=res, origin=(float(lo[0]), float(lo[1])))
+
+
+def coarsened(grid: OccupancyGrid, resolution: float) -> OccupancyGrid:
+    """`grid` in cells of about `resolution` (a whole number of its own): a cell is occupied
+    if any of its cells is, else free if any is, else unknown. Finer or equal: `grid`."""
+    k = round(resolution / grid.resolution)
+    if k <= 1:
+        return grid
+    h, w = grid.shape
+    data = np.full((-(-h // k) * k, -(-w // k) * k), UNKNOWN, np.int8)
+    data[:h, :w] = grid.data
+    blocks = data.reshape(data.shape[0] // k, k, data.shape[1] // k, k)
+    out = np.full(blocks.shape[::2], UNKNOWN, np.int8)
+    out[(blocks == FREE).any(axis=(1, 3))] = FREE
+    out[(blocks == OCCUPIED).any(axis=(1, 3))] = OCCUPIED
+    return OccupancyGrid(out, grid.resolution * k, grid.origin)
+
+
+def _normals_in_plane(points: np.ndarray, radius: float, max_nn: int) -> np.ndarray:
+    """(N, 3) unit normals of a flat cloud's walls, in its plane: the least-spread direction
+    of each point's neighbours in x and y (up to `max_nn` within `radius`, as Open3D's
+    estimate), signed alike (x, then y, non-negative) so that thinning, which averages
+    neighbouring normals, does not cancel them."""
+    xy = points[:, :2]
+    _, idx = cKDTree(xy).query(xy, k=min(max_nn, len(xy)), distance_upper_bound=radius,
+                               workers=-1)
+    found = idx < len(xy)
+    nb = xy[np.where(found, idx, 0)] * found[..., None]
+    count = found.sum(axis=1)[:, None]
+    mean = nb.sum(axis=1) / count
+    d = (nb - mean[:, None, :]) * found[..., None]
+    cov = np.einsum("nki,nkj->nij", d, d)
+    n = np.linalg.eigh(cov)[1][:, :, 0]   # eigenvalues ascending: the least-spread direction
+    n[(n[:, 0] < 0) | ((n[:, 0] == 0) & (n[:, 1] < 0))] *= -1
+    return np.column_stack([n, np.zeros(len(n))])
 
 
 def _global_guesses(a: _Prepared, b: _Prepared, cfg: MergeConfig) -> list[np.ndarray]:
@@ -241,6 +305,14 @@ def _cell_centres(grid: OccupancyGrid, value: int) -> np.ndarray:
 
 
 def _pair(a: _Prepared, b: _Prepared, guess, cfg: MergeConfig) -> PairEvidence:
+    blind = [m.name for m in (a, b) if not (m.grid.data == FREE).any()]
+    if guess is None and blind:
+        # Walls alone line up in many wrong places (a house's rooms repeat); the clear floor
+        # that one map saw where the other has a wall is what rules them out.
+        return PairEvidence(a.index, b.index, np.eye(4), 0.0, math.inf, 0.0, 0.0, 0.0, 0.0,
+                            False, f"{' and '.join(blind)} know no free space (no floor "
+                            f"returns: a 2D map's points alone?): give its occupancy grid or "
+                            f"a known pose")
     guesses = [guess] if guess is not None else _global_guesses(a, b, cfg)
     if not guesses:
         return PairEvidence(a.index, b.index, np.eye(4), 0.0, math.inf, 0.0, 1.0, 0.0, 0.0,

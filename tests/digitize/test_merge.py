@@ -7,7 +7,7 @@ import trimesh
 from digitize.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 from digitize.merge import MergeError, RobotMap, merge_grids, merge_maps
 from digitize.trajectory import planar_matrix as planar
-from sim.scene import load_scene, scene_mesh
+from sim.scene import load_scene, scene_mesh, truth_grid
 from tests.helpers import HOUSE
 
 
@@ -15,6 +15,22 @@ from tests.helpers import HOUSE
 def house_points():
     mesh = scene_mesh(load_scene(HOUSE))
     points, _ = trimesh.sample.sample_surface(mesh, 400_000, seed=3)
+    inside = (points[:, 0] > -0.1) & (points[:, 0] < 12.1) & (points[:, 1] > -0.1) & \
+        (points[:, 1] < 9.1)
+    return points[inside].astype(np.float32)
+
+
+@pytest.fixture(scope="module")
+def house_slice():
+    """The house cut at a 2D LiDAR's height (15 cm): its walls and furniture as points 1 cm
+    apart, as a robot with a 2D LiDAR alone maps them."""
+    mesh = scene_mesh(load_scene(HOUSE))
+    segments = trimesh.intersections.mesh_plane(mesh, (0, 0, 1), (0, 0, 0.15))
+    points = []
+    for a, b in segments:
+        steps = max(int(np.linalg.norm(b - a) / 0.01), 1)
+        points.append(a + np.linspace(0, 1, steps, endpoint=False)[:, None] * (b - a))
+    points = np.concatenate(points)
     inside = (points[:, 0] > -0.1) & (points[:, 0] < 12.1) & (points[:, 1] > -0.1) & \
         (points[:, 1] < 9.1)
     return points[inside].astype(np.float32)
@@ -54,6 +70,69 @@ def test_maps_without_overlap_are_not_merged(house_points):
     assert result.merged == [True, False]
     assert not result.pairs[0].accepted and result.pairs[0].reason
     assert len(result.points) == len(a.points)  # the merged cloud holds the rest
+
+
+def _grid_part(grid, lo, hi, T_world_robot):
+    """The grid's cells with lo <= x < hi (the rest unknown), resampled in a robot frame."""
+    data = grid.data.copy()
+    xs, _ = grid.centers()
+    data[:, (xs < lo) | (xs >= hi)] = UNKNOWN
+    return merge_grids([(OccupancyGrid(data, grid.resolution, grid.origin),
+                         np.linalg.inv(T_world_robot))])
+
+
+@pytest.mark.parametrize("height", [0.15, 0.0])
+def test_2d_maps_with_known_poses_are_refined(house_slice, height):
+    # A 2D map is one slice of points: a 3D estimate makes every normal vertical, which left
+    # ICP and the check on the walls' directions nothing. At z = 0 (a LaserScan turned into a
+    # cloud in the plane) it is still walls, not floor.
+    points = house_slice + np.float32([0, 0, height - 0.15])
+    T_a, T_b = planar(0.5, 4.7, 0.0), planar(9.0, 1.0, 2.2)
+    a, b = _part(points, -1, 7.5, T_a), _part(points, 4.0, 13, T_b)
+    rough = np.linalg.inv(T_a) @ T_b @ planar(0.08, -0.06, math.radians(2))
+    result = merge_maps([a, b], initial=[np.eye(4), rough])
+    assert result.merged == [True, True], result.pairs[0].reason
+    dt, dyaw = _error(result.transforms[1], np.linalg.inv(T_a) @ T_b)
+    assert dt < 0.03 and dyaw < 0.5
+
+
+def test_2d_points_alone_are_not_placed_blind(house_slice):
+    # Without free space no check can tell a right placement from one where walls alone line
+    # up (the house's two ends look alike in a slice: this pair merged 8.5 m off).
+    a = _part(house_slice, -1, 4.0, planar(0.5, 4.7, 0.0))
+    b = _part(house_slice, 8.5, 13, planar(10.0, 6.0, 1.0))
+    result = merge_maps([a, b])
+    assert result.merged == [True, False]
+    assert "know no free space" in result.pairs[0].reason
+
+
+def test_2d_maps_with_their_grids_merge_and_refuse_blind(house_slice):
+    grid = truth_grid(load_scene(HOUSE))
+    T_a, T_b = planar(0.5, 4.7, 0.0), planar(9.0, 1.0, 2.2)
+    a = RobotMap(_part(house_slice, -1, 7.5, T_a).points, grid=_grid_part(grid, -1, 7.5, T_a))
+    b = RobotMap(_part(house_slice, 4.0, 13, T_b).points, grid=_grid_part(grid, 4.0, 13, T_b))
+    result = merge_maps([a, b])
+    assert result.merged == [True, True], result.pairs[0].reason
+    dt, dyaw = _error(result.transforms[1], np.linalg.inv(T_a) @ T_b)
+    assert dt < 0.05 and dyaw < 1.0
+    # The two ends of the house, which their points alone matched wrongly, with their grids.
+    T_c = planar(10.0, 6.0, 1.0)
+    a = RobotMap(_part(house_slice, -1, 4.0, T_a).points, grid=_grid_part(grid, -1, 4.0, T_a))
+    c = RobotMap(_part(house_slice, 8.5, 13, T_c).points, grid=_grid_part(grid, 8.5, 13, T_c))
+    result = merge_maps([a, c])
+    assert result.merged == [True, False]
+
+
+def test_an_occupancy_grid_alone_is_a_2d_map():
+    grid = truth_grid(load_scene(HOUSE))
+    T_a, T_b = planar(0.5, 4.7, 0.0), planar(9.0, 1.0, 2.2)
+    a = RobotMap.from_grid(_grid_part(grid, -1, 7.5, T_a))
+    b = RobotMap.from_grid(_grid_part(grid, 4.0, 13, T_b))
+    assert a.grid is not None and np.all(a.points[:, 2] == 0)
+    result = merge_maps([a, b])
+    assert result.merged == [True, True], result.pairs[0].reason
+    dt, dyaw = _error(result.transforms[1], np.linalg.inv(T_a) @ T_b)
+    assert dt < 0.05 and dyaw < 1.0
 
 
 def test_known_poses_are_refined(house_points):
