@@ -131,8 +131,10 @@ def _scan_bag(bag: Path, out: Path, points_topic, scan_topic, odom_topic, *, giv
 
 @app.command()
 def merge(
-    inputs: list[Path] = typer.Argument(..., help="two or more robot maps (PCD)"),
-    output: Path = typer.Option(..., "--output", "-o", help="merged cloud (PCD)"),
+    inputs: list[Path] = typer.Argument(..., help="two or more robot maps: PCD clouds or "
+                                        "2D occupancy grids (nav2 map.yaml)"),
+    output: Path = typer.Option(..., "--output", "-o",
+                                help="merged cloud (.pcd) or merged grid (.yaml, with its .pgm)"),
     init: Path = typer.Option(None, "--init", help="YAML of known start poses, one per input"),
     report_path: Path = typer.Option(None, "--report", help="write the merge report (JSON)"),
 ):
@@ -141,32 +143,52 @@ def merge(
 
     with _bad_input_is_one_line():
         from digitize.atomic import write_text
-        from digitize.merge import MergeError, RobotMap, merge_maps, report
-        from digitize.pcd import read_pcd, write_pcd
+        from digitize.grid import UNKNOWN
+        from digitize.merge import MergeError, merge_maps, report
+        from digitize.pcd import write_pcd
 
         if len(inputs) < 2:
-            raise MergeError("merge needs at least two input PCD files")
-        maps = []
-        for path in inputs:
-            cloud = read_pcd(path)
-            if len(cloud) < 2:
-                what = "an empty cloud" if len(cloud) == 0 else "a single point"
-                raise MergeError(f"{path}: {what} cannot be merged")
-            intensity = cloud.fields.get("intensity")
-            maps.append(RobotMap(cloud.points, None if intensity is None else
-                                 np.asarray(intensity, np.float32).reshape(-1)))
+            raise MergeError("merge needs at least two input maps")
+        as_grid = output.suffix.lower() in (".yaml", ".yml")
+        if not as_grid and output.suffix.lower() != ".pcd":
+            raise MergeError(f"{output}: the output is a .pcd cloud or a .yaml grid")
+        maps = [_robot_map(path) for path in inputs]
         initial = _load_poses(init, len(inputs)) if init is not None else None
         names = [str(p) for p in inputs]
         result = merge_maps(maps, initial=initial, names=names)
-        write_pcd(output, result.points, fields=result.fields)
+        if as_grid:
+            result.grid.save(output.parent, stem=output.stem)
+        else:
+            write_pcd(output, result.points, fields=result.fields)
         if report_path is not None:
             write_text(report_path, json.dumps(report(result, names), indent=2) + "\n")
-    unmerged = [n for n, ok in zip(names, result.merged, strict=True) if not ok]
-    print(f"merged {len(inputs) - len(unmerged)} of {len(inputs)} maps into {output} "
-          f"({len(result.points)} points)")
+    unmerged = [k for k, ok in enumerate(result.merged) if not ok]
+    size = f"{int((result.grid.data != UNKNOWN).sum())} known cells" if as_grid else \
+        f"{len(result.points)} points"
+    print(f"merged {len(inputs) - len(unmerged)} of {len(inputs)} maps into {output} ({size})")
+    for k in unmerged:
+        # The pair that came nearest to joining it says why it did not.
+        best = max((p for p in result.pairs if k in (p.i, p.j)), key=lambda p: p.fitness)
+        print(f"not merged: {names[k]} ({best.reason})", file=sys.stderr)
     if unmerged:
-        print("not merged (no evidence of overlap): " + ", ".join(unmerged), file=sys.stderr)
         raise typer.Exit(EXIT_UNMERGED)
+
+
+def _robot_map(path: Path):
+    """An input of `merge`: a PCD cloud, or a nav2 map.yaml as a 2D map."""
+    from digitize.grid import OccupancyGrid
+    from digitize.merge import MergeError, RobotMap
+    from digitize.pcd import read_pcd
+
+    if path.suffix.lower() in (".yaml", ".yml"):
+        return RobotMap.from_grid(OccupancyGrid.load(path))
+    cloud = read_pcd(path)
+    if len(cloud) < 2:
+        what = "an empty cloud" if len(cloud) == 0 else "a single point"
+        raise MergeError(f"{path}: {what} cannot be merged")
+    intensity = cloud.fields.get("intensity")
+    return RobotMap(cloud.points, None if intensity is None else
+                    np.asarray(intensity, np.float32).reshape(-1))
 
 
 @app.command()

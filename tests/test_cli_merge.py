@@ -8,9 +8,11 @@ import pytest
 import trimesh
 import yaml
 
+from digitize.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
+from digitize.merge import merge_grids
 from digitize.pcd import read_pcd, write_pcd
 from digitize.trajectory import planar_matrix as planar
-from sim.scene import load_scene, scene_mesh
+from sim.scene import load_scene, scene_mesh, truth_grid
 from tests.helpers import HOUSE
 from tests.test_cli_scan import _fails_cleanly, mustaksheef
 
@@ -62,6 +64,40 @@ def test_an_unmergeable_input_exits_3_and_the_cloud_holds_the_rest(maps, tmp_pat
     assert len(read_pcd(tmp_path / "m.pcd")) == len(read_pcd(files["a_west"]))
 
 
+def test_occupancy_grids_merge_into_a_grid(tmp_path):
+    # 2D maps as nav2 map.yaml files (what a robot with a 2D LiDAR alone makes), merged into
+    # a map.yaml of the same kind.
+    grid = truth_grid(load_scene(HOUSE))
+    T_a, T_b = planar(0.5, 4.7, 0.0), planar(9.0, 1.0, 2.2)
+    xs, _ = grid.centers()
+    for name, (lo, hi), T in (("a", (-1, 7.5), T_a), ("b", (4.0, 13), T_b)):
+        data = grid.data.copy()
+        data[:, (xs < lo) | (xs >= hi)] = UNKNOWN
+        part = OccupancyGrid(data, grid.resolution, grid.origin)
+        merge_grids([(part, np.linalg.inv(T))]).save(tmp_path, stem=name)
+    run = mustaksheef("merge", tmp_path / "a.yaml", tmp_path / "b.yaml", "-o",
+                      tmp_path / "merged.yaml")
+    assert run.returncode == 0, run.stderr
+    merged = OccupancyGrid.load(tmp_path / "merged.yaml")
+    # The whole house, in a's frame: its walls where the world's are.
+    world = truth_grid(load_scene(HOUSE))
+    rows, cols = np.nonzero(world.data == OCCUPIED)
+    wx, wy = world.centers()
+    walls = np.column_stack([wx[cols], wy[rows]]) - T_a[:2, 3]
+    assert np.mean(merged.at(walls) == OCCUPIED) > 0.8
+    assert (merged.data == FREE).sum() > 0.8 * (world.data == FREE).sum()
+
+
+def test_a_2d_cloud_without_free_space_is_refused_with_its_reason(maps, tmp_path):
+    _, files, _ = maps
+    flat = read_pcd(files["a"]).points.copy()
+    flat[:, 2] = 0.15
+    write_pcd(tmp_path / "flat.pcd", flat)
+    run = mustaksheef("merge", files["b"], tmp_path / "flat.pcd", "-o", tmp_path / "m.pcd")
+    assert run.returncode == 3
+    assert "flat.pcd" in run.stderr and "no free space" in run.stderr
+
+
 def test_known_poses_file(maps, tmp_path):
     _, files, T = maps
     rough = np.linalg.inv(T["a"]) @ T["b"] @ planar(0.05, -0.05, math.radians(1.5))
@@ -92,9 +128,12 @@ def test_bad_input_is_one_line_and_exit_2(maps, tmp_path):
         ((files["a"], tmp_path / "broken.pcd"), "broken.pcd"),
         ((files["a"],), "at least two"),
         ((files["a"], tmp_path / "missing.pcd"), "cannot read"),
+        ((files["a"], tmp_path / "missing.yaml"), "not a readable map"),
     ]
     for args, needle in cases:
         _fails_cleanly(mustaksheef("merge", *args, "-o", out), needle)
     _fails_cleanly(mustaksheef("merge", files["a"], files["b"], "-o", out, "--init",
                                tmp_path / "bad.yaml"), "poses[1]")
+    _fails_cleanly(mustaksheef("merge", files["a"], files["b"], "-o", tmp_path / "m.ply"),
+                   "a .pcd cloud or a .yaml grid")
     assert not out.exists()
