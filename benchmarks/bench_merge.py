@@ -2,13 +2,19 @@
 FPFH + RANSAC baseline without our checks, in the same run.
 
     .venv/bin/python benchmarks/bench_merge.py [--scenes 4] [--robots 5] [--pose truth|lidar]
+        [--flat]
 
 Per scene (the default house, then generated houses), robots start at random free places
 with random headings and drive a planned route of a few metres; each map is the robot's own
 (LiDAR odometry, 3 cm voxels) in its own start frame, so relative yaws and offsets are
 arbitrary. The maps are built at the true poses by default, so that the error measured is the
 merger's (with `--pose lidar` each map also carries its robot's odometry error, about a degree
-of yaw at worst, which no merger can remove). Every pair is merged with unknown poses. The
+of yaw at worst, which no merger can remove). With `--flat` only each map's 2D LiDAR slice is
+merged (the points at the RPLiDAR's height: the map of a robot without a 3D LiDAR), and the
+baseline is our merger on the same drives' 3D maps (FPFH features need 3D structure). A 2D
+map's points hold no free space, so each slice comes with its occupancy grid: the scan's
+(`map.yaml`, moved into the start frame), which the 3D LiDAR's floor returns add to. Every
+pair is merged with unknown poses. The
 overlap of a pair (from ground truth) is the share of the smaller map's 10 cm voxels the other
 map also has; maps of two different houses make pairs with no overlap at all.
 Targets (issue 4): pairs with >= 30 % overlap merge with error <= 5 cm and <= 1 degree in
@@ -30,7 +36,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from allocation.planning import GridGraph  # noqa: E402
-from digitize.merge import RobotMap, merge_maps  # noqa: E402
+from digitize.grid import OccupancyGrid  # noqa: E402
+from digitize.merge import RobotMap, merge_grids, merge_maps  # noqa: E402
 from digitize.pcd import read_pcd  # noqa: E402
 from digitize.trajectory import planar_matrix as planar  # noqa: E402
 from sim.config import SimConfig  # noqa: E402
@@ -40,10 +47,12 @@ from sim.scan import run_scan  # noqa: E402
 from sim.scene import clearance, generate_house, load_scene, truth_grid  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
+HEIGHT_2D = SimConfig().lidar_2d.mount[2]
 
 
 def partial_maps(scene, robots: int, rng, folder: Path, pose: str):
-    """[(points in the robot's start frame, T_world_start)] from short drives."""
+    """[(points in the robot's start frame, T_world_start, the scan's occupancy grid in that
+    frame)] from short drives."""
     config = SimConfig()
     grid = truth_grid(scene)
     graph = GridGraph(grid.data, resolution=grid.resolution, origin=grid.origin,
@@ -70,8 +79,16 @@ def partial_maps(scene, robots: int, rng, folder: Path, pose: str):
         T_world_start = planar(*route.start_pose())
         world = read_pcd(out / "scan.pcd").points.astype(np.float64)
         local = (world - T_world_start[:3, 3]) @ T_world_start[:3, :3]
-        maps.append((local.astype(np.float32), T_world_start))
+        grid_local = merge_grids([(OccupancyGrid.load(out / "map.yaml"),
+                                   np.linalg.inv(T_world_start))])
+        maps.append((local.astype(np.float32), T_world_start, grid_local))
     return maps
+
+
+def flat_slice(points: np.ndarray) -> np.ndarray:
+    """The 2D LiDAR's points of a map: they lie at its height (the 3D LiDAR's voxels there mix
+    in points above and below it)."""
+    return points[np.abs(points[:, 2] - HEIGHT_2D) < 0.005]
 
 
 def overlap(a_world: np.ndarray, b_world: np.ndarray) -> float:
@@ -119,6 +136,9 @@ def main() -> None:
     parser.add_argument("--pose", choices=("truth", "lidar"), default="truth",
                         help="poses the partial maps are built at (lidar: each map carries "
                              "its robot's odometry error too)")
+    parser.add_argument("--flat", action="store_true",
+                        help="merge only each map's 2D LiDAR slice, against our merger on the "
+                             "3D maps")
     args = parser.parse_args()
     rng = np.random.default_rng(7)
     scenes = [load_scene(REPO / "data" / "scenes" / "house.yaml")] + \
@@ -133,40 +153,48 @@ def main() -> None:
                   file=sys.stderr)
             for i in range(len(maps)):
                 for j in range(i + 1, len(maps)):
-                    rows.append(_pair(maps[i], maps[j], seed=i * 31 + j))
+                    rows.append(_pair(maps[i], maps[j], seed=i * 31 + j, flat=args.flat))
         # Maps of two different houses: no overlap at all, whatever the geometry suggests.
         for s in range(len(per_scene) - 1):
             for k in range(args.robots):
-                rows.append(_pair(per_scene[s][k], per_scene[s + 1][k], seed=k, other=True))
-    print(f"partial maps built at {args.pose} poses")
-    report(rows)
+                rows.append(_pair(per_scene[s][k], per_scene[s + 1][k], seed=k, other=True,
+                                  flat=args.flat))
+    print(f"partial maps built at {args.pose} poses" +
+          (", their 2D LiDAR slices merged" if args.flat else ""))
+    report(rows, baseline="ours on the 3D maps" if args.flat else "FPFH+RANSAC")
 
 
-def _pair(map_a, map_b, *, seed: int, other: bool = False) -> dict:
-    (pa, Ta), (pb, Tb) = map_a, map_b
+def _pair(map_a, map_b, *, seed: int, other: bool = False, flat: bool = False) -> dict:
+    (pa, Ta, ga), (pb, Tb, gb) = map_a, map_b
     true = np.linalg.inv(Ta) @ Tb
+    sa, sb = (flat_slice(pa), flat_slice(pb)) if flat else (pa, pb)
     t0 = time.perf_counter()
-    ours = merge_maps([RobotMap(pa), RobotMap(pb)])
+    # A 2D map's points hold no free space: its grid comes with it.
+    ours = merge_maps([RobotMap(sa, grid=ga), RobotMap(sb, grid=gb)]) if flat else \
+        merge_maps([RobotMap(sa), RobotMap(sb)])
     t_ours = time.perf_counter() - t0
     t0 = time.perf_counter()
-    base = fpfh_ransac(pa, pb, seed=seed)
+    base = merge_maps([RobotMap(pa), RobotMap(pb)]).transforms[1] if flat else \
+        fpfh_ransac(pa, pb, seed=seed)
     t_base = time.perf_counter() - t0
     if other:
         shared = 0.0
     else:
         shared = overlap(pa @ Ta[:3, :3].T + Ta[:3, 3], pb @ Tb[:3, :3].T + Tb[:3, 3])
-    e_ours = error(ours.transforms[1], true, pb) if ours.transforms[1] is not None else None
+    e_ours = error(ours.transforms[1], true, sb) if ours.transforms[1] is not None else None
     if e_ours is not None and not (e_ours[0] <= 0.05 and e_ours[1] <= 1.0):
         ev = ours.pairs[0]
         print(f"wrong merge: overlap {shared:.2f}, error {e_ours[0] * 100:.1f} cm "
               f"{e_ours[1]:.2f} deg, fitness {ev.fitness:.2f}, rmse {ev.inlier_rmse:.3f}, "
               f"conflicts {ev.conflicts:.3f}, shared {ev.shared:.2f}", file=sys.stderr)
-    return {"overlap": shared, "ours": e_ours, "base": error(base, true, pb),
+    return {"overlap": shared, "ours": e_ours,
+            "base": error(base, true, pb) if base is not None else None,
             "other_house": other, "t_ours": t_ours, "t_base": t_base,
-            "points": (len(pa) + len(pb)) / 2}
+            "points": (len(sa) + len(sb)) / 2, "refusals": flat}
 
 
-def report(rows) -> None:
+def report(rows, baseline: str = "FPFH+RANSAC") -> None:
+    """The table; the baseline's refusals get a column of their own when it can refuse."""
     def ok(e):
         return e is not None and e[0] <= 0.05 and e[1] <= 1.0
 
@@ -178,7 +206,8 @@ def report(rows) -> None:
     print(f"Merging {len(rows)} pairs of partial robot maps (unknown poses), median map size "
           f"{statistics.median(r['points'] for r in rows) / 1e3:.0f}k points")
     print("pairs | n | ours: merged correctly / merged wrongly / refused | median error "
-          "cm, deg | FPFH+RANSAC: correct / wrong")
+          f"cm, deg | {baseline}: correct / wrong" +
+          (" / refused" if rows and rows[0]["refusals"] else ""))
     for name, group in groups.items():
         if not group:
             print(f"{name} | 0 | - | - | -")
@@ -190,12 +219,14 @@ def report(rows) -> None:
         med = f"{statistics.median(e[0] for e in errs) * 100:.2f}, " \
               f"{statistics.median(e[1] for e in errs):.3f}" if errs else "-"
         b_right = sum(ok(r["base"]) for r in group)
+        b_refused = sum(r["base"] is None for r in group)
         print(f"{name} | {len(group)} | {right} / {wrong} / {refused} | {med} | "
-              f"{b_right} / {len(group) - b_right}")
+              f"{b_right} / {len(group) - b_right - b_refused}" +
+              (f" / {b_refused}" if group[0]["refusals"] else ""))
     t_ours = [r["t_ours"] for r in rows]
     t_base = [r["t_base"] for r in rows]
     print(f"time per pair: ours median {statistics.median(t_ours):.2f} s (max "
-          f"{max(t_ours):.2f}), FPFH+RANSAC median {statistics.median(t_base):.2f} s: ratio "
+          f"{max(t_ours):.2f}), {baseline} median {statistics.median(t_base):.2f} s: ratio "
           f"{statistics.median(t_ours) / statistics.median(t_base):.2f}")
 
 
