@@ -157,7 +157,7 @@ def merge(
         names = [str(p) for p in inputs]
         result = merge_maps(maps, initial=initial, names=names)
         if as_grid:
-            result.grid.save(output.parent, stem=output.stem)
+            result.grid.cropped(margin=2).save(output.parent, stem=output.stem)
         else:
             write_pcd(output, result.points, fields=result.fields)
         if report_path is not None:
