@@ -167,8 +167,10 @@ def merge(
         f"{len(result.points)} points"
     print(f"merged {len(inputs) - len(unmerged)} of {len(inputs)} maps into {output} ({size})")
     for k in unmerged:
-        # The pair that came nearest to joining it says why it did not.
-        best = max((p for p in result.pairs if k in (p.i, p.j)), key=lambda p: p.fitness)
+        # Of its refused pairs (there is one with the first map), the one that came nearest
+        # to joining it says why it did not.
+        best = max((p for p in result.pairs if k in (p.i, p.j) and not p.accepted),
+                   key=lambda p: p.fitness)
         print(f"not merged: {names[k]} ({best.reason})", file=sys.stderr)
     if unmerged:
         raise typer.Exit(EXIT_UNMERGED)

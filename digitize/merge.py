@@ -161,8 +161,8 @@ def _prepare(k: int, name: str, m: RobotMap, cfg: MergeConfig) -> _Prepared:
     structure = thin if flat else \
         thin[(thin[:, 2] >= cfg.floor_z) & (thin[:, 2] <= cfg.max_height)]
     if len(structure) < 50:
-        raise MergeError(f"{name}: {len(structure)} points above the floor after thinning to "
-                         f"{cfg.voxel} m; too few to register")
+        raise MergeError(f"{name}: {len(structure)} points of walls and furniture after "
+                         f"thinning to {cfg.voxel} m; too few to register")
     pc = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(structure))
     radius = cfg.voxel * 3
     if flat:
@@ -310,9 +310,12 @@ def _pair(a: _Prepared, b: _Prepared, guess, cfg: MergeConfig) -> PairEvidence:
         # Walls alone line up in many wrong places (a house's rooms repeat); the clear floor
         # that one map saw where the other has a wall is what rules them out.
         return PairEvidence(a.index, b.index, np.eye(4), 0.0, math.inf, 0.0, 0.0, 0.0, 0.0,
-                            False, f"{' and '.join(blind)} know no free space (no floor "
-                            f"returns: a 2D map's points alone?): give its occupancy grid or "
-                            f"a known pose")
+                            False, f"{' and '.join(blind)} " + (
+                                "know no free space (no floor returns: 2D maps' points "
+                                "alone?): give their occupancy grids or known poses"
+                                if len(blind) > 1 else "knows no free space (no floor "
+                                "returns: a 2D map's points alone?): give its occupancy grid "
+                                "or a known pose"))
     guesses = [guess] if guess is not None else _global_guesses(a, b, cfg)
     if not guesses:
         return PairEvidence(a.index, b.index, np.eye(4), 0.0, math.inf, 0.0, 1.0, 0.0, 0.0,

@@ -103,7 +103,7 @@ def test_2d_points_alone_are_not_placed_blind(house_slice):
     b = _part(house_slice, 8.5, 13, planar(10.0, 6.0, 1.0))
     result = merge_maps([a, b])
     assert result.merged == [True, False]
-    assert "know no free space" in result.pairs[0].reason
+    assert "map 0 and map 1 know no free space" in result.pairs[0].reason
 
 
 def test_2d_maps_with_their_grids_merge_and_refuse_blind(house_slice):
