@@ -305,17 +305,13 @@ def _cell_centres(grid: OccupancyGrid, value: int) -> np.ndarray:
 
 
 def _pair(a: _Prepared, b: _Prepared, guess, cfg: MergeConfig) -> PairEvidence:
-    blind = [m.name for m in (a, b) if not (m.grid.data == FREE).any()]
-    if guess is None and blind:
+    if guess is None and not any((m.grid.data == FREE).any() for m in (a, b)):
         # Walls alone line up in many wrong places (a house's rooms repeat); the clear floor
         # that one map saw where the other has a wall is what rules them out.
         return PairEvidence(a.index, b.index, np.eye(4), 0.0, math.inf, 0.0, 0.0, 0.0, 0.0,
-                            False, f"{' and '.join(blind)} " + (
-                                "know no free space (no floor returns: 2D maps' points "
-                                "alone?): give their occupancy grids or known poses"
-                                if len(blind) > 1 else "knows no free space (no floor "
-                                "returns: a 2D map's points alone?): give its occupancy grid "
-                                "or a known pose"))
+                            False, f"neither {a.name} nor {b.name} knows free space (no floor "
+                            f"returns: 2D maps' points alone?): give one its occupancy grid, "
+                            f"or known poses")
     guesses = [guess] if guess is not None else _global_guesses(a, b, cfg)
     if not guesses:
         return PairEvidence(a.index, b.index, np.eye(4), 0.0, math.inf, 0.0, 1.0, 0.0, 0.0,

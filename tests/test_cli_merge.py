@@ -88,14 +88,17 @@ def test_occupancy_grids_merge_into_a_grid(tmp_path):
     assert (merged.data == FREE).sum() > 0.8 * (world.data == FREE).sum()
 
 
-def test_a_2d_cloud_without_free_space_is_refused_with_its_reason(maps, tmp_path):
+def test_2d_clouds_without_free_space_are_refused_with_the_reason(maps, tmp_path):
     _, files, _ = maps
-    flat = read_pcd(files["a"]).points.copy()
-    flat[:, 2] = 0.15
-    write_pcd(tmp_path / "flat.pcd", flat)
-    run = mustaksheef("merge", files["b"], tmp_path / "flat.pcd", "-o", tmp_path / "m.pcd")
+    for name in ("a", "b"):
+        flat = read_pcd(files[name]).points.copy()
+        flat[:, 2] = 0.15
+        write_pcd(tmp_path / f"flat_{name}.pcd", flat)
+    run = mustaksheef("merge", tmp_path / "flat_a.pcd", tmp_path / "flat_b.pcd", "-o",
+                      tmp_path / "m.pcd")
     assert run.returncode == 3
-    assert "flat.pcd" in run.stderr and "no free space" in run.stderr
+    assert "not merged: " + str(tmp_path / "flat_b.pcd") in run.stderr
+    assert "knows free space" in run.stderr
 
 
 def test_known_poses_file(maps, tmp_path):

@@ -103,7 +103,20 @@ def test_2d_points_alone_are_not_placed_blind(house_slice):
     b = _part(house_slice, 8.5, 13, planar(10.0, 6.0, 1.0))
     result = merge_maps([a, b])
     assert result.merged == [True, False]
-    assert "map 0 and map 1 know no free space" in result.pairs[0].reason
+    assert "neither map 0 nor map 1 knows free space" in result.pairs[0].reason
+
+
+def test_a_2d_map_merges_with_a_3d_one_blind(house_points, house_slice):
+    # The 3D map's clear floor is enough for the conflict check: the 2D walls must not land
+    # on it. The house's two ends stay apart.
+    T_a, T_b = planar(0.5, 4.7, 0.0), planar(9.0, 1.0, 2.2)
+    result = merge_maps([_part(house_points, -1, 7.5, T_a), _part(house_slice, 4.0, 13, T_b)])
+    assert result.merged == [True, True], result.pairs[0].reason
+    dt, dyaw = _error(result.transforms[1], np.linalg.inv(T_a) @ T_b)
+    assert dt < 0.05 and dyaw < 1.0
+    result = merge_maps([_part(house_points, -1, 4.0, T_a),
+                         _part(house_slice, 8.5, 13, planar(10.0, 6.0, 1.0))])
+    assert result.merged == [True, False]
 
 
 def test_2d_maps_with_their_grids_merge_and_refuse_blind(house_slice):
