@@ -462,7 +462,8 @@ def _print_summary(result) -> None:
           f"T90 {_seconds(s['t90_s'])}, overlap rate {s['overlap_rate']:.2f}, paths "
           + ", ".join(f"{m:.1f} m" for m in s["path_length_m"]))
     m = s["messages"]
-    print(f"radio: {m['sent']} sent, {m['delivered']} delivered, {m['lost']} lost")
+    print(f"radio: {m['sent']} sent, {m['delivered']} delivered, {m['lost']} lost, "
+          f"{m['in_flight']} in flight at the end")
     print(f"PCD: {result.out / 'merged.pcd'} and robot_<k>.pcd; pictures: "
           f"{result.out / 'partition.png'}, {result.out / 'map.pgm'}; "
           f"summary: {result.out / 'summary.json'}")

@@ -581,7 +581,7 @@ class _Evaluator:
             "robot_coverage": [round(c, 4) for c in self.robot_coverage],
             "overlap_rate": round(sum(self.robot_coverage) / union - 1, 4),
             "messages": {"sent": bus.sent, "delivered": bus.delivered, "lost": bus.lost,
-                         "bytes": bus.bytes_sent},
+                         "in_flight": bus.in_flight, "bytes": bus.bytes_sent},
             "robot_contacts": sum(r.contacts for r in self.robots),
             "battery_left": [round(r.agent.battery, 4) for r in self.robots],
             "failed": [r.index for r in self.robots if not r.alive],

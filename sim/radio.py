@@ -116,6 +116,11 @@ class MessageBus:
         # A link depends on its two ends only: the others keep their levels.
         self._links = {key: level for key, level in self._links.items() if node not in key}
 
+    @property
+    def in_flight(self) -> int:
+        """Messages sent and not yet delivered or lost (sent = delivered + lost + in_flight)."""
+        return len(self._queue)
+
     def silence(self, node: int) -> None:
         self.silent.add(node)
 

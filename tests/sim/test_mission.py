@@ -54,7 +54,8 @@ def test_two_collaborating_robots_reach_every_victim(team_run, house):
         assert v["error_m"] < 0.9
     assert s["max_duration_s"] == max(v["time_s"] for v in s["victims"])
     assert s["robot_contacts"] == 0
-    assert s["messages"]["delivered"] > 0 and s["messages"]["sent"] >= s["messages"]["delivered"]
+    m = s["messages"]
+    assert m["delivered"] > 0 and m["sent"] == m["delivered"] + m["lost"] + m["in_flight"]
     assert 0 < s["coverage"] <= 1 and len(s["path_length_m"]) == 2
     assert s["fidelity"] == "fast" and "truth" in s["pose_source"]
 

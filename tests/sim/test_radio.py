@@ -36,10 +36,10 @@ def test_bus_delivers_after_the_delay_and_counts_losses():
     bus.move(0, (1, 2))
     bus.move(1, (3, 2))
     bus.send(0.0, 0, 1, "state", {"x": 1}, size=100)
-    assert bus.receive(0.0) == []                        # latency
+    assert bus.receive(0.0) == [] and bus.in_flight == 1   # latency
     (message,) = bus.receive(1.0)
     assert (message.src, message.dst, message.kind, message.payload) == (0, 1, "state", {"x": 1})
-    assert (bus.sent, bus.delivered, bus.lost) == (1, 1, 0)
+    assert (bus.sent, bus.delivered, bus.lost, bus.in_flight) == (1, 1, 0, 0)
 
 
 def test_out_of_range_messages_are_lost_unless_the_access_point_relays_them():
