@@ -63,20 +63,35 @@ def clean(sweep: Sweep) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return points[good], times[good], intensity[good]
 
 
+def frame_2d(sweep: Sweep) -> BaseFrame:
+    """A 2D sweep alone as a frame in the base frame (a robot without the 3D LiDAR)."""
+    points, times, intensity = clean(sweep)
+    T = np.asarray(sweep.T_robot_sensor, dtype=np.float64)
+    n = len(points)
+    return BaseFrame(stamp=sweep.stamp, period=sweep.period, points=points @ T[:3, :3].T +
+                     T[:3, 3], times=times, intensity=intensity,
+                     sensor=np.full(n, SENSOR_2D, np.uint8), origin=np.tile(T[:3, 3], (n, 1)))
+
+
 class FrameAssembler:
     """Pairs each 3D sweep with the 2D points measured during it; emits frames in time order.
 
     A 3D sweep is released once the 2D sensor has covered its whole time window (or at flush);
-    with `with_2d=False` (a robot without the 2D LiDAR) at once.
+    with `with_2d=False` (a robot without the 2D LiDAR) at once. With `with_3d=False` (a robot
+    with the 2D LiDAR alone) each 2D sweep is a frame of its own.
     """
 
-    def __init__(self, *, with_2d: bool = True):
-        self._with_2d = with_2d
+    def __init__(self, *, with_2d: bool = True, with_3d: bool = True):
+        if not (with_2d or with_3d):
+            raise ValueError("a frame needs one of the two LiDARs")
+        self._with_2d, self._with_3d = with_2d, with_3d
         self._pending: deque[Sweep] = deque()
         self._flat: deque[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = deque()
         self._covered = -np.inf
 
     def add(self, sweep: Sweep) -> list[BaseFrame]:
+        if not self._with_3d:
+            return [frame_2d(sweep)] if sweep.sensor == "lidar_2d" else []
         if sweep.sensor == "lidar_2d":
             points, times, intensity = clean(sweep)
             T = np.asarray(sweep.T_robot_sensor, dtype=np.float64)

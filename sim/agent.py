@@ -23,7 +23,7 @@ from scipy import ndimage
 from allocation import CostWeights, RobotState, allocate
 from allocation.frontiers import FREE, OCCUPIED, Frontier, dilate, find_frontiers
 from allocation.planning import GridGraph
-from digitize.frames import SENSOR_2D, BaseFrame, FrameAssembler
+from digitize.frames import BaseFrame, FrameAssembler, frame_2d
 from digitize.grid import LogOddsGrid, OccupancyGrid
 from digitize.mapping import RobotMapper
 from digitize.merge import merge_grids
@@ -241,7 +241,7 @@ class Agent:
                 step = self.odometry.register(frame, self.motion)
                 self._integrate(frame, step.pose, step.points)
         else:
-            frame = _frame_2d(sweep)
+            frame = frame_2d(sweep)
             x, y, yaw = self.motion.at(np.array([frame.stamp]))[0]
             self._integrate(frame, planar_matrix(x, y, yaw), deskew(frame, self.motion))
 
@@ -964,16 +964,6 @@ def to_planar_xyyaw(T: np.ndarray) -> tuple[float, float, float]:
     """(x, y, yaw) of `to_planar(T)`, in Python floats (its yaw from its own cos and sin)."""
     yaw = math.atan2(T[1, 0], T[0, 0])
     return float(T[0, 3]), float(T[1, 3]), math.atan2(math.sin(yaw), math.cos(yaw))
-
-
-def _frame_2d(sweep) -> BaseFrame:
-    """A 2D sweep alone as a frame in the base frame (the fast fidelity has no 3D LiDAR)."""
-    T = np.asarray(sweep.T_robot_sensor)
-    points = np.asarray(sweep.points, np.float64) @ T[:3, :3].T + T[:3, 3]
-    n = len(points)
-    return BaseFrame(stamp=sweep.stamp, period=sweep.period, points=points,
-                     times=np.asarray(sweep.times, np.float64), intensity=sweep.intensity,
-                     sensor=np.full(n, SENSOR_2D, np.uint8), origin=np.tile(T[:3, 3], (n, 1)))
 
 
 def _fill_specks(grid: OccupancyGrid, max_cells: int) -> OccupancyGrid:
