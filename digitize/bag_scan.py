@@ -42,14 +42,23 @@ class BagScanResult:
     files: list[Path] = field(default_factory=list)
 
 
-def scan_bag(*, bag: str | os.PathLike, points_topic: str, out: str | os.PathLike,
+def scan_bag(*, bag: str | os.PathLike, points_topic: str | None, out: str | os.PathLike,
              scan_topic: str | None = None, odom_topic: str | None = None,
              odometry: OdometryConfig | None = None, voxel: float = 0.03,
              progress: Callable[[int], None] | None = None) -> BagScanResult:
     """Read `bag`; write scan.pcd, trajectory_est.tum, map.pgm/yaml and config.yaml in `out`.
 
-    progress(frames) is called after each registered frame.
+    Without `points_topic`, the 2D scans alone are the frames (a robot with a 2D LiDAR only;
+    the cloud is then the scan plane's). progress(frames) is called after each registered
+    frame.
     """
+    if points_topic is None and scan_topic is None:
+        raise BagError(f"{bag}: give a points topic (PointCloud2), a scan topic (LaserScan), "
+                       f"or both")
+    if points_topic is None and odom_topic is None:
+        # KISS-ICP as shipped, on a 2D scan alone, drove 332 m of our 55 m house loop.
+        raise BagError(f"{bag}: 2D scans alone need an odometry topic (--odom-topic) as the "
+                       f"prior")
     wall_start = time.perf_counter()
     odometry = odometry or OdometryConfig()
     with BagReader(bag, points_topic=points_topic, scan_topic=scan_topic,
@@ -59,7 +68,8 @@ def scan_bag(*, bag: str | os.PathLike, points_topic: str, out: str | os.PathLik
         # Without odometry: KISS-ICP as shipped (its constant-velocity model), sized to the
         # sensor's reach, which the first cloud tells.
         registration = LidarOdometry(odometry) if odom_topic else None
-        assembler = FrameAssembler(with_2d=scan_topic is not None)
+        assembler = FrameAssembler(with_2d=scan_topic is not None,
+                                   with_3d=points_topic is not None)
         mapper, fixed, frames = None, "odom", 0
         for frame in _frames(reader.sweeps(base_frame=base_frame or None), assembler):
             if mapper is None:
@@ -73,7 +83,7 @@ def scan_bag(*, bag: str | os.PathLike, points_topic: str, out: str | os.PathLik
             if progress is not None:
                 progress(frames)
     if mapper is None:
-        raise BagError(f"{bag}: {points_topic} has no messages")
+        raise BagError(f"{bag}: {points_topic or scan_topic} has no messages")
     estimate = mapper.trajectory()
     # first_seen counts from the first pose: the bag's own clock is in trajectory_est.tum.
     points, fields = mapper.cloud.cloud(since=float(estimate.stamps[0]))

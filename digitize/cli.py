@@ -119,8 +119,9 @@ def _scan_bag(bag: Path, out: Path, points_topic, scan_topic, odom_topic, *, giv
         for flag, value in given.items():
             if value is not None:
                 raise BagError(f"{flag} does not go with --bag")
-        if points_topic is None:
-            raise BagError("--points-topic is required with --bag (a PointCloud2 topic)")
+        if points_topic is None and scan_topic is None:
+            raise BagError("--bag needs --points-topic (PointCloud2), --scan-topic (LaserScan) "
+                           "or both")
         result = scan_bag(bag=bag, points_topic=points_topic, scan_topic=scan_topic,
                           odom_topic=odom_topic, out=out)
     print(f"{result.points} points from {result.frames} frames over {result.duration_s:.1f} s, "

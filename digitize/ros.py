@@ -276,7 +276,7 @@ class BagReader:
     """Sweeps and odometry from a bag. Checks at open that each topic exists with the right
     type; BagError (listing the bag's topics) if not."""
 
-    def __init__(self, path: str | os.PathLike, *, points_topic: str,
+    def __init__(self, path: str | os.PathLike, *, points_topic: str | None,
                  scan_topic: str | None = None, odom_topic: str | None = None):
         from rosbags.highlevel import AnyReader
 
@@ -368,7 +368,7 @@ class BagReader:
         in their sensor frame; T_robot_sensor is the sensor's pose in `base_frame` (identity
         when the bag has no transform to it)."""
         mounts: dict[str, np.ndarray] = {}
-        topics = {self.points_topic} | ({self.scan_topic} if self.scan_topic else set())
+        topics = {t for t in (self.points_topic, self.scan_topic) if t is not None}
         pending: BagSweep | None = None   # a cloud waits for the next to know its period
         period_3d = None
         for topic, msg in self._messages(topics):

@@ -186,6 +186,28 @@ def test_without_odometry_the_lidar_alone_follows_the_route(recorded, tmp_path):
     assert result.points > 10_000
 
 
+def test_a_2d_lidar_alone_maps_the_room(recorded, tmp_path):
+    # A robot with the RPLiDAR only: its scans are the frames, with the wheels as the prior.
+    result = scan_bag(bag=recorded.out / "run.mcap", points_topic=None,
+                      scan_topic="/robot_0/scan", odom_topic="/robot_0/wheel_odom", out=tmp_path)
+    assert result.frame_id == "map" and result.frames == recorded.frames_2d
+    truth = read_tum(recorded.out / "trajectory_gt.tum")
+    est = read_tum(tmp_path / "trajectory_est.tum")
+    xy = np.column_stack([np.interp(est.stamps, truth.stamps, truth.poses[:, k, 3])
+                          for k in (0, 1)])
+    inside = (est.stamps >= truth.stamps[0]) & (est.stamps <= truth.stamps[-1])
+    assert np.abs(est.poses[inside, :2, 3] - xy[inside]).max() < 0.05
+    cloud = read_pcd(tmp_path / "scan.pcd").points
+    height = SimConfig().lidar_2d.mount[2]
+    assert np.allclose(cloud[:, 2], height, atol=1e-4)    # the scan plane's cloud
+    # Its walls are the 3D run's walls at that height.
+    sim_cloud = read_pcd(recorded.out / "scan.pcd").points
+    d, _ = cKDTree(sim_cloud).query(cloud)
+    assert np.median(d) < 0.02
+    grid = OccupancyGrid.load(tmp_path / "map.yaml")
+    assert (grid.data == OCCUPIED).sum() > 100 and (grid.data == FREE).sum() > 1000
+
+
 def test_unknown_topics_and_wrong_types_name_what_the_bag_has(recorded):
     bag = recorded.out / "run.mcap"
     with pytest.raises(BagError, match=r"--points-topic /points: no such topic; the bag has "
@@ -228,7 +250,9 @@ def test_the_cli_answers_bad_bag_input_in_one_line(recorded, tmp_path):
 
     bag = recorded.out / "run.mcap"
     for args, expected in [
-        (["--bag", bag, "--out", tmp_path / "a"], "--points-topic is required with --bag"),
+        (["--bag", bag, "--out", tmp_path / "a"], "--bag needs --points-topic (PointCloud2)"),
+        (["--bag", bag, "--scan-topic", "/robot_0/scan", "--out", tmp_path / "e"],
+         "2D scans alone need an odometry topic"),
         (["--bag", bag, "--points-topic", "/nope", "--out", tmp_path / "b"],
          "--points-topic /nope: no such topic"),
         (["--bag", bag, "--points-topic", "/robot_0/points", "--scene", "x.yaml", "--out",
