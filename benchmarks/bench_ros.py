@@ -3,9 +3,10 @@
     .venv/bin/python benchmarks/bench_ros.py [--seconds 120]
 
 Runs the first `--seconds` of data/routes/house_loop.yaml as a plain `scan` (the baseline), the
-same scan with `--mcap`, then `scan --bag` on that recording with the wheel odometry topic and
-without any odometry topic. Reports wall time, the recording's cost and size, and how far each
-bag run's map and trajectory are from the simulator path's and from the truth.
+same scan with `--mcap`, then `scan --bag` on that recording with the wheel odometry topic,
+without any odometry topic, and with the 2D scans alone (a robot with only the RPLiDAR; the
+wheel odometry topic as its prior). Reports wall time, the recording's cost and size, and how
+far each bag run's map and trajectory are from the simulator path's and from the truth.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from digitize.bag_scan import scan_bag  # noqa: E402
 from digitize.grid import UNKNOWN, OccupancyGrid  # noqa: E402
 from digitize.metrics import ate_rmse  # noqa: E402
 from digitize.pcd import read_pcd  # noqa: E402
-from digitize.trajectory import read_tum  # noqa: E402
+from digitize.trajectory import Trajectory, planar_matrix, read_tum  # noqa: E402
 from sim.config import SimConfig  # noqa: E402
 from sim.route import load_route  # noqa: E402
 from sim.scan import run_scan  # noqa: E402
@@ -40,14 +41,29 @@ def _dir(name: str) -> str:
     return "".join(c for c in name if c.isalnum())
 
 
+def _truth_at(truth: Trajectory, stamps: np.ndarray) -> Trajectory:
+    """The (planar) truth interpolated at `stamps` within its span: the 2D frames' stamps
+    are not the 3D frames' at which the truth was written."""
+    stamps = stamps[(stamps >= truth.stamps[0]) & (stamps <= truth.stamps[-1])]
+    yaw = np.unwrap(np.arctan2(truth.poses[:, 1, 0], truth.poses[:, 0, 0]))
+    x, y, yaw = (np.interp(stamps, truth.stamps, v)
+                 for v in (truth.poses[:, 0, 3], truth.poses[:, 1, 3], yaw))
+    return Trajectory(stamps, np.stack([planar_matrix(*p) for p in zip(x, y, yaw, strict=True)]))
+
+
 def _compare(reference: Path, run: Path, *, same_frame: bool = True) -> dict:
     """Against the reference run's outputs (when both are in the map frame), and ATE (after
-    alignment) against the truth the reference run wrote."""
+    alignment) against the truth the reference run wrote (interpolated at the run's stamps
+    when they are others)."""
     ref_t, run_t = (read_tum(p / "trajectory_est.tum") for p in (reference, run))
     truth = read_tum(reference / "trajectory_gt.tum")   # the bag runs have no truth
     same = len(ref_t) == len(run_t)
+    if not same:
+        truth = _truth_at(truth, run_t.stamps)
+        keep = np.isin(run_t.stamps, truth.stamps)
+        run_t = Trajectory(run_t.stamps[keep], run_t.poses[keep])
     if not same_frame:
-        return {"ate_cm": 100 * ate_rmse(run_t, truth) if same else float("nan")}
+        return {"ate_cm": 100 * ate_rmse(run_t, truth)}
     d, _ = cKDTree(read_pcd(reference / "scan.pcd").points).query(read_pcd(run / "scan.pcd")
                                                                   .points)
     a, b = (OccupancyGrid.load(p / "map.yaml") for p in (reference, run))
@@ -58,7 +74,7 @@ def _compare(reference: Path, run: Path, *, same_frame: bool = True) -> dict:
     return {"trajectory_max_cm": 100 * float(np.abs(ref_t.poses[:, :3, 3] -
                                                     run_t.poses[:, :3, 3]).max())
             if same else float("nan"),
-            "ate_cm": 100 * ate_rmse(run_t, truth) if same else float("nan"),
+            "ate_cm": 100 * ate_rmse(run_t, truth),
             "cloud_median_mm": 1000 * float(np.median(d)), "grid_agree": agree}
 
 
@@ -71,7 +87,7 @@ def main() -> None:
     route = _prefix(load_route(REPO / "data" / "routes" / "house_loop.yaml"), args.seconds)
     config = SimConfig()
     walls: dict[str, list[float]] = {"scan": [], "scan --mcap": [], "bag, wheel odometry": [],
-                                     "bag, no odometry": []}
+                                     "bag, no odometry": [], "bag, 2D scans alone": []}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         for k in range(args.repeats):
@@ -83,15 +99,17 @@ def main() -> None:
             sim_s = result.sim_time_s
             bag = result.out / "run.mcap"
             size_mb = bag.stat().st_size / 1e6
-            for name, odom in (("bag, wheel odometry", "/robot_0/wheel_odom"),
-                               ("bag, no odometry", None)):
+            for name, points, odom in (
+                    ("bag, wheel odometry", "/robot_0/points", "/robot_0/wheel_odom"),
+                    ("bag, no odometry", "/robot_0/points", None),
+                    ("bag, 2D scans alone", None, "/robot_0/wheel_odom")):
                 start = time.perf_counter()
-                scan_bag(bag=bag, points_topic="/robot_0/points", scan_topic="/robot_0/scan",
+                scan_bag(bag=bag, points_topic=points, scan_topic="/robot_0/scan",
                          odom_topic=odom, out=tmp / f"{_dir(name)}{k}")
                 walls[name].append(time.perf_counter() - start)
         reference = tmp / f"{_dir('scan --mcap')}0"
         scores = {name: _compare(reference, tmp / f"{_dir(name)}0")
-                  for name in ("scan", "bag, wheel odometry")}
+                  for name in ("scan", "bag, wheel odometry", "bag, 2D scans alone")}
         # Without odometry the map is in the first pose's frame, not the map frame.
         scores["bag, no odometry"] = _compare(reference, tmp / f"{_dir('bag, no odometry')}0",
                                               same_frame=False)
@@ -109,7 +127,8 @@ def main() -> None:
               f" {s.get('grid_agree', float('nan')):10.3f}")
     print("traj./cloud/grid: against the `scan --mcap` run's own outputs (the recording's "
           "source); ATE against the truth (aligned); the run without odometry maps in its "
-          "first pose's frame, so only its ATE compares")
+          "first pose's frame, so only its ATE compares; the 2D run's cloud is the scan "
+          "plane's, its grid of another kind")
 
 
 if __name__ == "__main__":
