@@ -12,6 +12,7 @@ far each bag run's map and trajectory are from the simulator path's and from the
 from __future__ import annotations
 
 import argparse
+import math
 import statistics
 import sys
 import tempfile
@@ -28,7 +29,7 @@ from digitize.bag_scan import scan_bag  # noqa: E402
 from digitize.grid import UNKNOWN, OccupancyGrid  # noqa: E402
 from digitize.metrics import ate_rmse  # noqa: E402
 from digitize.pcd import read_pcd  # noqa: E402
-from digitize.trajectory import Trajectory, planar_matrix, read_tum  # noqa: E402
+from digitize.trajectory import PoseHistory, Trajectory, poses_from_planar, read_tum  # noqa: E402
 from sim.config import SimConfig  # noqa: E402
 from sim.route import load_route  # noqa: E402
 from sim.scan import run_scan  # noqa: E402
@@ -45,10 +46,11 @@ def _truth_at(truth: Trajectory, stamps: np.ndarray) -> Trajectory:
     """The (planar) truth interpolated at `stamps` within its span: the 2D frames' stamps
     are not the 3D frames' at which the truth was written."""
     stamps = stamps[(stamps >= truth.stamps[0]) & (stamps <= truth.stamps[-1])]
-    yaw = np.unwrap(np.arctan2(truth.poses[:, 1, 0], truth.poses[:, 0, 0]))
-    x, y, yaw = (np.interp(stamps, truth.stamps, v)
-                 for v in (truth.poses[:, 0, 3], truth.poses[:, 1, 3], yaw))
-    return Trajectory(stamps, np.stack([planar_matrix(*p) for p in zip(x, y, yaw, strict=True)]))
+    history = PoseHistory()
+    for t, T in zip(truth.stamps, truth.poses, strict=True):
+        history.append(float(t), (T[0, 3], T[1, 3], math.atan2(T[1, 0], T[0, 0])))
+    x, y, yaw = history.at(stamps).T
+    return Trajectory(stamps, poses_from_planar(x, y, yaw))
 
 
 def _compare(reference: Path, run: Path, *, same_frame: bool = True) -> dict:
