@@ -161,7 +161,8 @@ def main() -> None:
                                   flat=args.flat))
     print(f"partial maps built at {args.pose} poses" +
           (", their 2D LiDAR slices merged" if args.flat else ""))
-    report(rows, baseline="ours on the 3D maps" if args.flat else "FPFH+RANSAC")
+    report(rows, baseline="ours on the 3D maps" if args.flat else "FPFH+RANSAC",
+           refusals=args.flat)
 
 
 def _pair(map_a, map_b, *, seed: int, other: bool = False, flat: bool = False) -> dict:
@@ -190,10 +191,10 @@ def _pair(map_a, map_b, *, seed: int, other: bool = False, flat: bool = False) -
     return {"overlap": shared, "ours": e_ours,
             "base": error(base, true, pb) if base is not None else None,
             "other_house": other, "t_ours": t_ours, "t_base": t_base,
-            "points": (len(sa) + len(sb)) / 2, "refusals": flat}
+            "points": (len(sa) + len(sb)) / 2}
 
 
-def report(rows, baseline: str = "FPFH+RANSAC") -> None:
+def report(rows, baseline: str = "FPFH+RANSAC", refusals: bool = False) -> None:
     """The table; the baseline's refusals get a column of their own when it can refuse."""
     def ok(e):
         return e is not None and e[0] <= 0.05 and e[1] <= 1.0
@@ -207,7 +208,7 @@ def report(rows, baseline: str = "FPFH+RANSAC") -> None:
           f"{statistics.median(r['points'] for r in rows) / 1e3:.0f}k points")
     print("pairs | n | ours: merged correctly / merged wrongly / refused | median error "
           f"cm, deg | {baseline}: correct / wrong" +
-          (" / refused" if rows and rows[0]["refusals"] else ""))
+          (" / refused" if refusals else ""))
     for name, group in groups.items():
         if not group:
             print(f"{name} | 0 | - | - | -")
@@ -222,7 +223,7 @@ def report(rows, baseline: str = "FPFH+RANSAC") -> None:
         b_refused = sum(r["base"] is None for r in group)
         print(f"{name} | {len(group)} | {right} / {wrong} / {refused} | {med} | "
               f"{b_right} / {len(group) - b_right - b_refused}" +
-              (f" / {b_refused}" if group[0]["refusals"] else ""))
+              (f" / {b_refused}" if refusals else ""))
     t_ours = [r["t_ours"] for r in rows]
     t_base = [r["t_base"] for r in rows]
     print(f"time per pair: ours median {statistics.median(t_ours):.2f} s (max "
