@@ -51,9 +51,8 @@ class RobotMap:
     def from_grid(cls, grid: OccupancyGrid) -> RobotMap:
         """A 2D map (e.g. a nav2 map.yaml): its occupied cells' centres as points at z = 0,
         and the grid itself, whose free space the checks need."""
-        rows, cols = np.nonzero(grid.data == OCCUPIED)
-        xs, ys = grid.centers()
-        points = np.column_stack([xs[cols], ys[rows], np.zeros(len(rows))])
+        walls = _cell_centres(grid, OCCUPIED)
+        points = np.column_stack([walls, np.zeros(len(walls))])
         return cls(points.astype(np.float32), grid=grid)
 
 
