@@ -76,11 +76,21 @@ def deskew(frame: BaseFrame, motion: PoseHistory) -> np.ndarray:
     poses over time, e.g. wheel odometry) for where the body was at each point's instant."""
     if len(frame) == 0 or np.ptp(frame.times) == 0:
         return frame.points.copy()
-    rel = motion.relative(frame.stamp, frame.times)  # body at t_i, seen from the body at stamp
-    c, s = np.cos(rel[:, 2]), np.sin(rel[:, 2])
+    # A spinning sensor measures a column of beams at one instant: each run of equal times is
+    # moved once, the same motion as point by point for a sixteenth of a 16-beam sweep's work.
+    t = frame.times
+    run = np.empty(len(t), dtype=bool)
+    run[0] = True
+    np.not_equal(t[1:], t[:-1], out=run[1:])
+    first = np.flatnonzero(run)
+    rel = motion.relative(frame.stamp, t[first])  # body at t_i, seen from the body at stamp
+    c, s, dx, dy = np.cos(rel[:, 2]), np.sin(rel[:, 2]), rel[:, 0], rel[:, 1]
+    if len(first) < len(t):
+        count = np.diff(first, append=len(t))
+        c, s, dx, dy = (np.repeat(v, count) for v in (c, s, dx, dy))
     p = frame.points
-    return np.stack([c * p[:, 0] - s * p[:, 1] + rel[:, 0],
-                     s * p[:, 0] + c * p[:, 1] + rel[:, 1], p[:, 2]], axis=1)
+    return np.stack([c * p[:, 0] - s * p[:, 1] + dx,
+                     s * p[:, 0] + c * p[:, 1] + dy, p[:, 2]], axis=1)
 
 
 class LidarOdometry:
