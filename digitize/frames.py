@@ -55,9 +55,9 @@ def clean(sweep: Sweep) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         log.warning("%s sweep at %.3f s: %d points, %d times, %d intensities; skipped",
                     sweep.sensor, sweep.stamp, len(points), len(times), len(intensity))
         return np.empty((0, 3)), np.empty(0), np.empty(0, np.float32)
+    if np.isfinite(points).all() and np.isfinite(times).all():
+        return points, times, intensity   # the usual case, without copying (nor a test by row)
     good = np.isfinite(points).all(axis=1) & np.isfinite(times)
-    if good.all():   # the usual case, without copying
-        return points, times, intensity
     log.warning("%s sweep at %.3f s: dropped %d points that are NaN/inf or have no valid "
                 "time", sweep.sensor, sweep.stamp, int((~good).sum()))
     return points[good], times[good], intensity[good]
@@ -120,7 +120,7 @@ class FrameAssembler:
         for p2, t2, i2, origin in self._flat:
             inside = (t2 >= start) & (t2 < end)
             if inside.any():
-                parts.append((p2[inside], t2[inside], i2[inside],
+                parts.append((np.compress(inside, p2, axis=0), t2[inside], i2[inside],
                               np.full(int(inside.sum()), SENSOR_2D, np.uint8),
                               np.tile(origin, (int(inside.sum()), 1))))
         # 2D sweeps that ended before this window are no longer needed.
@@ -128,5 +128,7 @@ class FrameAssembler:
             self._flat.popleft()
         p, t, i, s, o = (np.concatenate(col) for col in zip(*parts, strict=True))
         order = np.argsort(t, kind="stable")
-        return BaseFrame(stamp=start, period=sweep.period, points=p[order], times=t[order],
-                         intensity=i[order], sensor=s[order], origin=o[order])
+        # np.take and np.compress: rows of 3 gathered two to three times as fast as by p[order].
+        return BaseFrame(stamp=start, period=sweep.period, points=np.take(p, order, axis=0),
+                         times=t[order], intensity=i[order], sensor=s[order],
+                         origin=np.take(o, order, axis=0))
