@@ -180,7 +180,7 @@ class LogOddsGrid:
         cell *= self.log_odds.shape[1]
         cell += col.astype(index)
         free[cell] = True
-        occupied = self._flat(ends[hits])
+        occupied = self._flat(np.compress(hits, ends, axis=0))
         free[occupied] = False
         free = np.flatnonzero(free)
         low, high = np.float32(self.clamp[0]), np.float32(self.clamp[1])

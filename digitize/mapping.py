@@ -41,14 +41,14 @@ class RobotMapper:
         z = points[:, 2]
         obstacle = (frame.sensor == SENSOR_2D) | ((z >= self.band[0]) & (z <= self.band[1]))
         floor = (frame.sensor != SENSOR_2D) & (z < self.band[0])
-        use = obstacle | floor
-        origins = frame.origin[use] @ T[:3, :3].T + T[:3, 3]
-        ends, hits = world[use, :2], obstacle[use]
+        use = np.flatnonzero(obstacle | floor)
         # One ray per distinct (end cell, kind): the grid cannot resolve more.
-        cell = np.floor(ends / self.grid.resolution).astype(np.int64) + (1 << 24)
-        key = (cell[:, 0] << 26) | (cell[:, 1] << 1) | hits
-        _, first = np.unique(key, return_index=True)
-        self.grid.update(origins[first, :2], ends[first], hits=hits[first])
+        cell = np.floor(np.take(world[:, :2], use, axis=0) / self.grid.resolution
+                        ).astype(np.int64) + (1 << 24)
+        key = (cell[:, 0] << 26) | (cell[:, 1] << 1) | obstacle[use]
+        ray = use[np.unique(key, return_index=True)[1]]
+        origins = np.take(frame.origin, ray, axis=0) @ T[:3, :3].T + T[:3, 3]
+        self.grid.update(origins[:, :2], np.take(world[:, :2], ray, axis=0), hits=obstacle[ray])
 
     def trajectory(self) -> Trajectory:
         return Trajectory(np.asarray(self._stamps), np.asarray(self._poses).reshape(-1, 4, 4))
