@@ -112,12 +112,14 @@ class SpinningLidar:
         # 1. Sensor origin and ray directions in the world at each column's instant.
         origins, dirs, col_times = self.rays(stamp, poses)
         # 2. Cast, keep returns within the sensor's range, add range noise.
-        hits = caster.cast(origins, dirs, max_range=self.max_range, robot=robot)
+        hits = caster.cast(origins, dirs, max_range=self.max_range, robot=robot,
+                           fan=n_beam)
         keep = (hits.distance >= self.min_range) & (hits.distance <= self.max_range)
         r = hits.distance[keep]
         r = r + rng.normal(0, 1, len(r)) * np.maximum(self.sigma_min, self.sigma_rel * r)
         # 3. Points in the sensor frame of their own instant; intensity from material and angle.
-        points = (self.directions.reshape(-1, 3)[keep] * r[:, None]).astype(np.float32)
+        points = (np.compress(keep, self.directions.reshape(-1, 3), axis=0) *
+                  r[:, None]).astype(np.float32)
         reflect = self._reflect[hits.material[keep]]
         intensity = reflect * (0.25 + 0.75 * hits.cos_incidence[keep])
         intensity = np.clip(intensity + rng.normal(0, 0.01, len(r)), 0, 1).astype(np.float32)

@@ -40,8 +40,10 @@ class RayHits:
 
 class RayCaster(Protocol):
     def cast(self, origins: np.ndarray, directions: np.ndarray, *, max_range: float,
-             robot: int | None = None) -> RayHits:
-        """Cast rays (N, 3) origins along unit (N, 3) directions; `robot`'s own body is not hit."""
+             robot: int | None = None, fan: int = 1) -> RayHits:
+        """Cast rays (N, 3) origins along unit (N, 3) directions; `robot`'s own body is not hit.
+        fan > 1: the rays come in runs of `fan` that share an origin and a plane (a spinning
+        LiDAR's columns), which a backend may use to cull rays; the hits are the same."""
 
 
 def make_caster(world: World, backend: Literal["embree", "pybullet"], *,
@@ -56,7 +58,7 @@ class PyBulletCaster:
         self.world = world
         self.threads = threads
 
-    def cast(self, origins, directions, *, max_range, robot=None) -> RayHits:
+    def cast(self, origins, directions, *, max_range, robot=None, fan=1) -> RayHits:
         origins = np.asarray(origins, dtype=np.float64)
         targets = origins + np.asarray(directions, dtype=np.float64) * max_range
         mask = -1 if robot is None else ray_mask(robot)
@@ -104,7 +106,7 @@ class EmbreeCaster:
                                   o3d.core.Tensor(mesh.faces.astype(np.uint32)))
         self._face_material = mesh.face_attributes["material"].astype(np.int8)
 
-    def cast(self, origins, directions, *, max_range, robot=None) -> RayHits:
+    def cast(self, origins, directions, *, max_range, robot=None, fan=1) -> RayHits:
         o3d = self._o3d
         directions = np.asarray(directions, dtype=np.float32)
         rays = np.hstack([np.asarray(origins, dtype=np.float32), directions])
@@ -118,8 +120,8 @@ class EmbreeCaster:
         cos = np.where(hit, np.abs(np.einsum("ij,ij->i", normals, directions)), 0)
         others = [other for other in self.world.robots if other.index != robot]
         if others:
-            for index, d_box, c_box in _ray_boxes(self.world, others,
-                                                  _Rays.of(origins, directions)):
+            for index, d_box, c_box in _ray_boxes(self.world, others, origins, directions,
+                                                  fan=fan):
                 closer = d_box < np.minimum(distance[index], max_range)
                 index = index[closer]
                 distance[index] = d_box[closer]
@@ -128,56 +130,69 @@ class EmbreeCaster:
         return RayHits(distance, material, cos.astype(np.float32))
 
 
-@dataclass
-class _Rays:
-    """Rays in float64 with the terms of the bounding-sphere test that do not depend on the
-    box: for a box at p, o - p along d is `od - d @ p`, and |o - p|^2 is `oo - 2 o @ p + p @ p`
-    (two matrix-vector products per box, not a pass over every ray's (o - p))."""
-
-    origins: np.ndarray
-    directions: np.ndarray
-    od: np.ndarray
-    oo: np.ndarray
-
-    @classmethod
-    def of(cls, origins, directions) -> _Rays:
-        o = np.asarray(origins, dtype=np.float64)
-        d = np.asarray(directions, dtype=np.float64)
-        return cls(o, d, np.einsum("ij,ij->i", o, d), np.einsum("ij,ij->i", o, o))
-
-
-def _ray_boxes(world: World, robots: list, rays: _Rays
-               ) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+def _ray_boxes(world: World, robots: list, origins: np.ndarray, directions: np.ndarray, *,
+               fan: int = 1) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
     """Slab test of rays against each robot's oriented box: for each robot, the rays that hit
     it (indices), their distances and |cos incidence|.
 
-    Only rays whose line passes within a box's bounding sphere are tested (the spheres of all
-    boxes in one pass over the rays): a robot fills a few degrees of a sweep, and the slab
-    test of every ray was most of a 3D sweep's cost."""
-    poses = [world.client.getBasePositionAndOrientation(r.body) for r in robots]
-    centres = np.array([position for position, _ in poses])       # (K, 3)
-    along = rays.od[:, None] - rays.directions @ centres.T         # directions are unit
-    off2 = rays.oo[:, None] - 2 * (rays.origins @ centres.T) + \
-        np.einsum("ij,ij->i", centres, centres) - along ** 2
+    Only rays whose line passes within a box's bounding sphere are tested: a robot fills a few
+    degrees of a sweep, and the slab test of every ray was most of a 3D sweep's cost. Rays in
+    fans (`fan` > 1: each run of `fan` rays shares an origin and a plane, as a spinning LiDAR's
+    column of beams does) are first culled a fan at a time, by the plane's distance from the
+    sphere's centre: no line in the plane passes nearer."""
+    origins = np.asarray(origins, dtype=np.float64)
+    directions = np.asarray(directions, dtype=np.float64)
+    planes = _fan_planes(origins, directions, fan) if fan > 1 else None
     out = []
-    for k, robot in enumerate(robots):
+    for robot in robots:
+        position, quat = world.client.getBasePositionAndOrientation(robot.body)
+        centre = np.asarray(position)
         half = np.array([robot.config.length, robot.config.width, robot.config.height]) / 2
-        radius2 = half @ half                                      # the bounding sphere's
-        rays_in = np.nonzero((off2[:, k] <= radius2) & (along[:, k] < math.sqrt(radius2)))[0]
+        radius = math.sqrt(half @ half)                           # the bounding sphere's
+        if planes is None:
+            rays_in, o, d = np.arange(len(origins)), origins - centre, directions
+        else:
+            normal, offset = planes
+            fans = np.flatnonzero(np.abs(normal @ centre - offset) <= radius)
+            rays_in = (fans[:, None] * fan + np.arange(fan)).reshape(-1)
+            o = np.repeat(np.take(origins[::fan], fans, axis=0) - centre, fan, axis=0)
+            d = np.take(directions.reshape(-1, fan, 3), fans, axis=0).reshape(-1, 3)
+        along = np.einsum("ij,ij->i", o, d)       # directions are unit
+        near_line = (np.einsum("ij,ij->i", o, o) - along ** 2 <= radius ** 2) & (along < radius)
+        rays_in = rays_in[near_line]
+        o, d = np.compress(near_line, o, axis=0), np.compress(near_line, d, axis=0)
         if len(rays_in) == 0:
             out.append((rays_in, np.zeros(0), np.zeros(0)))
             continue
-        yaw = 2 * math.atan2(poses[k][1][2], poses[k][1][3])
+        yaw = 2 * math.atan2(quat[2], quat[3])
         c, s = math.cos(yaw), math.sin(yaw)
         R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-        o, d = (rays.origins[rays_in] - centres[k]) @ R, rays.directions[rays_in] @ R
+        o, d = o @ R, d @ R
         with np.errstate(divide="ignore", invalid="ignore"):
             t1, t2 = (-half - o) / d, (half - o) / d
         t_lo, t_hi = np.minimum(t1, t2), np.maximum(t1, t2)
         t_lo = np.where(np.isnan(t_lo), -np.inf, t_lo)
         t_hi = np.where(np.isnan(t_hi), np.inf, t_hi)
-        near, far = t_lo.max(axis=1), t_hi.min(axis=1)
-        hit = (near <= far) & (near > 0)
-        axis = t_lo.argmax(axis=1)
-        out.append((rays_in[hit], near[hit], np.abs(d[np.arange(len(d)), axis])[hit]))
+        # Across the three slabs column by column (a reduction along a row of 3 is slower).
+        near = np.maximum(np.maximum(t_lo[:, 0], t_lo[:, 1]), t_lo[:, 2])
+        far = np.minimum(np.minimum(t_hi[:, 0], t_hi[:, 1]), t_hi[:, 2])
+        hit = np.flatnonzero((near <= far) & (near > 0))
+        near, t_lo, d = near[hit], np.take(t_lo, hit, axis=0), np.take(d, hit, axis=0)
+        # The face a ray enters by is the slab it enters last (the first such, as argmax).
+        cos = np.where(t_lo[:, 0] == near, d[:, 0], np.where(t_lo[:, 1] == near, d[:, 1], d[:, 2]))
+        out.append((rays_in[hit], near, np.abs(cos)))
     return out
+
+
+def _fan_planes(origins: np.ndarray, directions: np.ndarray, fan: int
+                ) -> tuple[np.ndarray, np.ndarray] | None:
+    """Each fan's plane as unit normals (F, 3) and offsets (F,) (normal @ x = offset on it),
+    from its first and last ray; a fan whose two rays are parallel gets a zero normal, which
+    culls nothing. None when the rays do not split into fans."""
+    if len(origins) % fan:
+        return None
+    (ax, ay, az), (bx, by, bz) = directions[::fan].T, directions[fan - 1::fan].T
+    normal = np.stack([ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx], axis=1)
+    length = np.sqrt(np.einsum("ij,ij->i", normal, normal))[:, None]
+    normal = np.divide(normal, length, out=np.zeros_like(normal), where=length > 1e-9)
+    return normal, np.einsum("ij,ij->i", normal, origins[::fan])

@@ -6,7 +6,7 @@ import pytest
 from digitize.trajectory import PoseHistory
 from sim.config import Lidar2DConfig, Lidar3DConfig, RobotConfig
 from sim.lidar import DualLidar, SpinningLidar
-from sim.raycast import BATCH, HIT_MATERIALS, make_caster
+from sim.raycast import BATCH, HIT_MATERIALS, ROBOT_MATERIAL, make_caster
 from sim.scene import Furniture
 from sim.world import World
 from tests.helpers import box_room
@@ -165,7 +165,7 @@ def test_same_seed_same_frames(client):
 
 def test_robot_box_test_culls_rays_without_changing_a_hit(client):
     """The culled slab test against every ray's plain slab test, from near and far."""
-    from sim.raycast import _ray_boxes, _Rays
+    from sim.raycast import _ray_boxes
 
     world = _world(client, (2.0, 1.5, 0.4))
     other = world.robots[0]
@@ -174,7 +174,7 @@ def test_robot_box_test_culls_rays_without_changing_a_hit(client):
     origins[:2000] = (2.0, 1.5, 0.1) + rng.normal(0, 0.15, (2000, 3))   # some at the box
     directions = rng.normal(size=(20_000, 3))
     directions /= np.linalg.norm(directions, axis=1, keepdims=True)
-    [(index, got, got_cos)] = _ray_boxes(world, [other], _Rays.of(origins, directions))
+    [(index, got, got_cos)] = _ray_boxes(world, [other], origins, directions)
 
     position, quat = world.client.getBasePositionAndOrientation(other.body)
     yaw = 2 * math.atan2(quat[2], quat[3])
@@ -191,3 +191,19 @@ def test_robot_box_test_culls_rays_without_changing_a_hit(client):
     assert np.array_equal(index, np.flatnonzero(hit))
     assert np.allclose(got, near[hit])
     assert (got_cos > 0).all()
+
+
+@pytest.mark.parametrize("other", [(2.6, 1.5, 0.3), (1.75, 1.15, 1.2), (3.4, 2.3, -0.5)])
+def test_culling_a_sweep_by_its_columns_changes_no_hit(client, other):
+    """A 3D sweep's columns culled as fans (one origin, one plane) against the same rays one by
+    one, with a teammate beside the robot, behind it at an angle, and across the room."""
+    world = _world(client, (2.0, 1.5, 0.2), other)
+    lidar = SpinningLidar.multibeam(Lidar3DConfig())
+    origins, dirs, _ = lidar.rays(0.0, _still((2.0, 1.5, 0.2)))
+    caster = make_caster(world, "embree")
+    fans = caster.cast(origins, dirs, max_range=12, robot=0, fan=lidar.directions.shape[1])
+    rays = caster.cast(origins, dirs, max_range=12, robot=0)
+    assert (fans.material == ROBOT_MATERIAL).sum() > 50
+    for a, b in ((fans.distance, rays.distance), (fans.material, rays.material),
+                 (fans.cos_incidence, rays.cos_incidence)):
+        assert np.array_equal(a, b)
