@@ -97,7 +97,7 @@ class VoxelMap:
         leave it 128 s coarse."""
         self._fold()
         rows = self._rows
-        means = self._sums[rows] / np.maximum(self._counts[rows], 1)[:, None]
+        means = np.take(self._sums, rows, axis=0) / np.maximum(self._counts[rows], 1)[:, None]
         fields = {"intensity": means[:, 3].astype(np.float32),
                   "robot": np.full(len(means), self.robot, dtype=np.uint16),
                   "first_seen": (self._first[rows] - since).astype(np.float32)}

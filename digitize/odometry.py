@@ -138,8 +138,8 @@ class LidarOdometry:
         # 3. A keyframe: what lies within range, KISS-ICP's double down-sampling of what is
         # not floor.
         r = np.linalg.norm(deskewed - frame.origin, axis=1)
-        points = deskewed[(r >= cfg.min_range) & (r <= cfg.max_range)]
-        above = points[points[:, 2] >= cfg.floor_z]
+        points = np.compress((r >= cfg.min_range) & (r <= cfg.max_range), deskewed, axis=0)
+        above = np.compress(points[:, 2] >= cfg.floor_z, points, axis=0)
         frame_down = self._voxelize(above, cfg.voxel_size * 0.5)
         source = self._voxelize(frame_down, cfg.voxel_size * 1.5)
         icp, reason, new_pose = True, "", guess

@@ -260,10 +260,11 @@ class Agent:
         keep = ~self._near_teammates(x, y, self.sim.robot.radius + 0.05)
         if keep.all():
             return points
-        frame.points, frame.times = frame.points[keep], frame.times[keep]
-        frame.intensity, frame.sensor = frame.intensity[keep], frame.sensor[keep]
-        frame.origin = frame.origin[keep]
-        return points[keep]
+        rows = np.flatnonzero(keep)
+        frame.points, frame.times = np.take(frame.points, rows, axis=0), frame.times[rows]
+        frame.intensity, frame.sensor = frame.intensity[rows], frame.sensor[rows]
+        frame.origin = np.take(frame.origin, rows, axis=0)
+        return np.take(points, rows, axis=0)
 
     def _near_teammates(self, x: np.ndarray, y: np.ndarray, reach: float) -> np.ndarray:
         """(N,) bool: which world points lie within `reach` of where a teammate last said it
