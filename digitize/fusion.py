@@ -34,8 +34,8 @@ class VoxelMap:
         """Add world points (N, 3) with their intensity (N,), seen at `stamp`."""
         if len(points) == 0:
             return
-        self._pending.append(np.column_stack([points, intensity,
-                                              np.full(len(points), stamp)]).astype(np.float64))
+        self._pending.append(np.column_stack([points, intensity, np.full(len(points), stamp)]
+                                             ).astype(np.float64, copy=False))
         self._pending_n += len(points)
         if self._pending_n >= _BATCH:
             self._fold()
