@@ -118,7 +118,10 @@ def test_bad_frames_are_cleaned_or_skipped_not_fatal(caplog):
     assert odometry.fallbacks >= 1  # the empty frame fell back to the wheels
 
 
-def test_deskew_undoes_the_motion_during_a_sweep():
+@pytest.mark.parametrize("times", [[0.02, 0.09, 0.17],
+                                   # columns of beams measured at one instant, in any order
+                                   [0.17, 0.02, 0.02, 0.09, 0.17, 0.17]])
+def test_deskew_undoes_the_motion_during_a_sweep(times):
     # The robot drives 1 m/s along x and turns 1 rad/s; a wall point seen at time t was at
     # the body pose of time t. Deskewed, all of them land where the body at t=0 sees them.
     motion = PoseHistory()
@@ -127,8 +130,9 @@ def test_deskew_undoes_the_motion_during_a_sweep():
         x = math.sin(yaw) if yaw else 0.0
         y = 1 - math.cos(yaw)
         motion.append(float(t), (x, y, yaw))
-    world = np.array([[3.0, 0.5, 0.3], [2.0, -1.0, 0.3], [-1.0, 2.0, 0.3]])
-    times = np.array([0.02, 0.09, 0.17])
+    times = np.array(times)
+    world = np.array([[3.0, 0.5, 0.3], [2.0, -1.0, 0.3], [-1.0, 2.0, 0.3], [1.5, 1.5, 0.1],
+                      [0.5, -2.0, 0.6], [-2.0, -0.5, 0.3]])[:len(times)]
     body = motion.at(times)
     local = []
     for p, (x, y, yaw) in zip(world, body, strict=True):
@@ -136,8 +140,8 @@ def test_deskew_undoes_the_motion_during_a_sweep():
         d = p[:2] - (x, y)
         local.append([c * d[0] + s * d[1], -s * d[0] + c * d[1], p[2]])
     frame = BaseFrame(stamp=0.0, period=0.2, points=np.array(local), times=times,
-                      intensity=np.ones(3, np.float32), sensor=np.ones(3, np.uint8),
-                      origin=np.zeros((3, 3)))
+                      intensity=np.ones(len(times), np.float32),
+                      sensor=np.ones(len(times), np.uint8), origin=np.zeros((len(times), 3)))
     assert np.allclose(deskew(frame, motion), world, atol=1e-3)
 
 
