@@ -882,7 +882,9 @@ class Agent:
         if not len(q):
             moving[near] = True
             return moving
-        gap2 = ((p[near, None, :] - q[None, :, :]) ** 2).sum(axis=2).min(axis=1)
+        # By coordinate, not a sum along an axis of 2 (several times slower, the same values).
+        dx, dy = p[near, :1] - q[:, 0], p[near, 1:] - q[:, 1]
+        gap2 = (dx ** 2 + dy ** 2).min(axis=1)
         moving[near] = gap2 > self.nav.moving_gap ** 2
         return moving
 
