@@ -46,9 +46,28 @@ class RobotMapper:
         cell = np.floor(np.take(world[:, :2], use, axis=0) / self.grid.resolution
                         ).astype(np.int64) + (1 << 24)
         key = (cell[:, 0] << 26) | (cell[:, 1] << 1) | obstacle[use]
-        ray = use[np.unique(key, return_index=True)[1]]
+        ray = use[_first_of_each(key)]
         origins = np.take(frame.origin, ray, axis=0) @ T[:3, :3].T + T[:3, 3]
         self.grid.update(origins[:, :2], np.take(world[:, :2], ray, axis=0), hits=obstacle[ray])
 
     def trajectory(self) -> Trajectory:
         return Trajectory(np.asarray(self._stamps), np.asarray(self._poses).reshape(-1, 4, 4))
+
+
+def _first_of_each(key: np.ndarray) -> np.ndarray:
+    """`np.unique(key, return_index=True)[1]`: the index of each distinct key's first
+    occurrence, in key order. With each index packed into the low bits of its key's offset
+    from the smallest (when they fit in 63 bits), a plain sort does it, at a quarter of
+    the stable argsort's time on a frame's keys."""
+    n = len(key)
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    low = int(key.min())
+    bits = max(n - 1, 1).bit_length()
+    if (int(key.max()) - low).bit_length() + bits > 63:
+        return np.unique(key, return_index=True)[1]
+    packed = np.sort(((key - low) << bits) | np.arange(n))
+    first = np.empty(n, dtype=bool)
+    first[0] = True
+    np.not_equal(packed[1:] >> bits, packed[:-1] >> bits, out=first[1:])
+    return packed[first] & ((1 << bits) - 1)
