@@ -63,14 +63,21 @@ def clean(sweep: Sweep) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return points[good], times[good], intensity[good]
 
 
-def frame_2d(sweep: Sweep) -> BaseFrame:
-    """A 2D sweep alone as a frame in the base frame (a robot without the 3D LiDAR)."""
+def _in_base(sweep: Sweep) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A sweep's finite points in the base frame, their times and intensity, and the sensor's
+    origin (3,) there."""
     points, times, intensity = clean(sweep)
     T = np.asarray(sweep.T_robot_sensor, dtype=np.float64)
+    return points @ T[:3, :3].T + T[:3, 3], times, intensity, T[:3, 3]
+
+
+def frame_2d(sweep: Sweep) -> BaseFrame:
+    """A 2D sweep alone as a frame in the base frame (a robot without the 3D LiDAR)."""
+    points, times, intensity, origin = _in_base(sweep)
     n = len(points)
-    return BaseFrame(stamp=sweep.stamp, period=sweep.period, points=points @ T[:3, :3].T +
-                     T[:3, 3], times=times, intensity=intensity,
-                     sensor=np.full(n, SENSOR_2D, np.uint8), origin=np.tile(T[:3, 3], (n, 1)))
+    return BaseFrame(stamp=sweep.stamp, period=sweep.period, points=points, times=times,
+                     intensity=intensity, sensor=np.full(n, SENSOR_2D, np.uint8),
+                     origin=np.tile(origin, (n, 1)))
 
 
 class FrameAssembler:
@@ -93,9 +100,7 @@ class FrameAssembler:
         if not self._with_3d:
             return [frame_2d(sweep)] if sweep.sensor == "lidar_2d" else []
         if sweep.sensor == "lidar_2d":
-            points, times, intensity = clean(sweep)
-            T = np.asarray(sweep.T_robot_sensor, dtype=np.float64)
-            self._flat.append((points @ T[:3, :3].T + T[:3, 3], times, intensity, T[:3, 3]))
+            self._flat.append(_in_base(sweep))
             self._covered = max(self._covered, sweep.stamp + sweep.period)
         else:
             self._pending.append(sweep)
@@ -113,16 +118,15 @@ class FrameAssembler:
 
     def _combine(self, sweep: Sweep) -> BaseFrame:
         start, end = sweep.stamp, sweep.stamp + sweep.period
-        points, times, intensity = clean(sweep)
-        T = np.asarray(sweep.T_robot_sensor, dtype=np.float64)
-        parts = [(points @ T[:3, :3].T + T[:3, 3], times, intensity,
-                  np.full(len(times), SENSOR_3D, np.uint8), np.tile(T[:3, 3], (len(times), 1)))]
-        for p2, t2, i2, origin in self._flat:
+        points, times, intensity, origin = _in_base(sweep)
+        parts = [(points, times, intensity, np.full(len(times), SENSOR_3D, np.uint8),
+                  np.tile(origin, (len(times), 1)))]
+        for p2, t2, i2, o2 in self._flat:
             inside = (t2 >= start) & (t2 < end)
             if inside.any():
                 parts.append((np.compress(inside, p2, axis=0), t2[inside], i2[inside],
                               np.full(int(inside.sum()), SENSOR_2D, np.uint8),
-                              np.tile(origin, (int(inside.sum()), 1))))
+                              np.tile(o2, (int(inside.sum()), 1))))
         # 2D sweeps that ended before this window are no longer needed.
         while self._flat and (len(self._flat[0][1]) == 0 or self._flat[0][1].max() < start):
             self._flat.popleft()
