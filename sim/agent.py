@@ -780,11 +780,11 @@ class Agent:
         elif now - self._blocked_since > self.nav.yield_s * (self.id + 1):
             creep = self._wedged and self._safe(now, 0.1, 0.0)
             moves = ((0.1, w / 4), (0.1, w / 8), (0.1, 0.0)) if creep else ((-0.1, 0.0),)
-            for move in moves:
-                if self._safe(now, *move):
-                    self._blocked_since = None
-                    self._backing_until, self._backing = now + 1.0, move
-                    return move
+            k = self._first_safe(now, moves)
+            if k is not None:
+                self._blocked_since = None
+                self._backing_until, self._backing = now + 1.0, moves[k]
+                return moves[k]
         # Pure pursuit cuts the path's bends, and so brings the body near the corner a bend
         # goes round (a door jamb): the path followed closely may be clear. Turning swings
         # the body's corners out: where a jamb stands beside a corner, straight ahead may
@@ -794,14 +794,16 @@ class Agent:
         v_close, w_close, _ = self._steer(pose, plan.path, self.nav.lookahead_tight)
         behind = abs(err) >= math.pi / 2
         ahead, back = (0.0, -0.1) if behind else (max(v / 2, 0.05), 0.0)
-        for v_try, w_try in ((v / 2, w), (v_close, w_close), (v_close / 2, w_close),
-                             (0.0, w_close), (0.0, w), (ahead, 0.0), (back, w), (back, w / 2)):
-            # Turning on the spot by a hair is standing still.
-            if (v_try > 0 or abs(w_try) >= 0.05) and self._safe(now, v_try, w_try):
-                if v_try > 0:   # getting on, if slowly: no call to back off and give way
-                    self._blocked_since = None
-                return v_try, w_try
-        return 0.0, 0.0
+        tries = [(v_try, w_try) for v_try, w_try in (
+            (v / 2, w), (v_close, w_close), (v_close / 2, w_close), (0.0, w_close), (0.0, w),
+            (ahead, 0.0), (back, w), (back, w / 2))
+            if v_try > 0 or abs(w_try) >= 0.05]   # turning on the spot by a hair is standing still
+        k = self._first_safe(now, tries)
+        if k is None:
+            return 0.0, 0.0
+        if tries[k][0] > 0:   # getting on, if slowly: no call to back off and give way
+            self._blocked_since = None
+        return tries[k]
 
     def _steer(self, pose, path: np.ndarray, lookahead: float) -> tuple[float, float, float]:
         """Pure pursuit: (v, w) towards the path's point `lookahead` on, and the heading
@@ -892,13 +894,17 @@ class Agent:
         """The last 2D scan's points that any command could bring the body near within
         `guard_s`, in the body's frame at `now` (dead-reckoned on since the scan), which of
         them may be a teammate on the move (`_mates_moving`), and which may be a robot at all
-        (that, or near where a teammate said it was)."""
+        (that, or near where a teammate said it was). What the quick test of every move
+        checked at `now` needs of them (`_surely_clear`) is kept beside them."""
         key = (now, self._scan_stamp, len(self._scan_base))
         if self._near_cache[0] != key:
             p, moving, robot = self._scan_close
+            nearest = math.inf
             if len(p):
                 p = self._moved_on(p, self._scan_stamp, now)
-            self._near_cache = (key, (p, moving, robot))
+                nearest = math.sqrt(np.einsum("ij,ij->i", p, p).min())
+            self._near_cache = (key, (p, moving, robot),
+                                (nearest, bool(moving.any()), bool(robot.any())))
         return self._near_cache[1]
 
     def _moved_on(self, points: np.ndarray, since: float, now: float) -> np.ndarray:
@@ -908,59 +914,80 @@ class Agent:
         c, s = math.cos(dyaw), math.sin(dyaw)
         return (points - (dx, dy)) @ np.array([[c, -s], [s, c]])
 
-    def _surely_clear(self, now: float, v: float, p: np.ndarray, moving: np.ndarray,
-                      robot: np.ndarray) -> bool:
-        """`_safe`'s quick test: no point of `p` lies nearer than what the body can reach
-        within `guard_s` at speed v (its circumscribed circle, carried at most |v| t on), plus
-        the widest gap, nor the LiDAR within its blind radius of a robot's point. Then no
-        corner of the body can come too close at any instant, and most checks end here."""
+    def _surely_clear(self, now: float, v: float) -> bool:
+        """`_safe`'s quick test, on the scan points of `_scan_near(now)`: none lies nearer
+        than what the body can reach within `guard_s` at speed v (its circumscribed circle,
+        carried at most |v| t on), plus the widest gap, nor the LiDAR within its blind radius
+        of a robot's point. Then no corner of the body can come too close at any instant, and
+        most checks end here."""
         cfg, t = self.sim.robot, self._guard_t
-        any_moving = moving.any()
+        nearest, any_moving, any_robot = self._near_cache[2]
         widest = self.nav.safety_gap + \
             (cfg.max_speed * (now - self._scan_stamp + t[-1]) if any_moving else 0.0)
-        clear = math.sqrt(np.einsum("ij,ij->i", p, p).min()) - abs(v) * t[-1] - 1e-9
+        clear = nearest - abs(v) * t[-1] - 1e-9
         return clear - cfg.radius >= widest and (
-            not robot.any() or clear - math.hypot(*self._lidar_xy) >= self._blind_radius)
+            not any_robot or clear - math.hypot(*self._lidar_xy) >= self._blind_radius)
 
     def _safe(self, now: float, v: float, w: float) -> bool:
         """Does the body, driven at (v, w) for the next `guard_s`, keep `safety_gap` from every
         point of the last 2D scan (moved into the body's present frame by dead reckoning), and
         more from a teammate on the move? A point already closer may only get farther: the
         robot can always back away."""
-        if v == 0 and w == 0:
-            return True
+        return self._first_safe(now, ((v, w),)) == 0
+
+    def _first_safe(self, now: float, moves) -> int | None:
+        """The index of the first of `moves` ((v, w) pairs) that `_safe` allows, or None. A
+        blocked robot tries up to eight: those the quick test does not settle before the first
+        it passes are checked in full together."""
         p, moving, robot = self._scan_near(now)
-        if len(p) == 0:
-            return True
-        if self._surely_clear(now, v, p, moving, robot):
-            return True
+        easy, hard = None, []
+        for k, (v, w) in enumerate(moves):
+            if (v == 0 and w == 0) or len(p) == 0 or self._surely_clear(now, v):
+                easy = k
+                break
+            hard.append(k)
+        if hard:
+            clear = self._moves_clear(now, p, moving, robot, [moves[k] for k in hard])
+            for k, ok in zip(hard, clear, strict=True):
+                if ok:
+                    return k
+        return easy
+
+    def _moves_clear(self, now: float, p: np.ndarray, moving: np.ndarray, robot: np.ndarray,
+                     moves: list[tuple[float, float]]) -> list[bool]:
+        """`_safe`'s full check of each of `moves` ((v, w) pairs), all at once: the body's
+        rectangle at the checked instants against every point of `p`."""
         cfg, gap = self.sim.robot, self.nav.safety_gap
         t = self._guard_t
-        if moving.any():
+        _, any_moving, any_robot = self._near_cache[2]
+        if any_moving:
             # A teammate on the move may come on at full speed, since the scan and while this
             # move lasts: the gap to it grows by that much.
             age = now - self._scan_stamp
             gap = gap + np.where(moving[None, :], cfg.max_speed * (age + t[1:, None]), 0.0)
-        th = w * t
-        if abs(w) > 1e-6:
-            ox, oy = v / w * np.sin(th), v / w * (1 - np.cos(th))
-        else:
-            ox, oy = v * t, np.zeros_like(t)
-        c, s = np.cos(th)[:, None], np.sin(th)[:, None]
-        qx = c * (p[:, 0] - ox[:, None]) + s * (p[:, 1] - oy[:, None])
-        qy = -s * (p[:, 0] - ox[:, None]) + c * (p[:, 1] - oy[:, None])
+        v = np.array([m[0] for m in moves])[:, None]
+        w = np.array([m[1] for m in moves])[:, None]
+        th = w * t                                      # (moves, instants)
+        arc = np.abs(w) > 1e-6
+        radius = np.divide(v, w, out=np.zeros_like(v), where=arc)
+        ox = np.where(arc, radius * np.sin(th), v * t)
+        oy = np.where(arc, radius * (1 - np.cos(th)), 0.0)
+        c, s = np.cos(th)[..., None], np.sin(th)[..., None]
+        qx = c * (p[:, 0] - ox[..., None]) + s * (p[:, 1] - oy[..., None])
+        qy = -s * (p[:, 0] - ox[..., None]) + c * (p[:, 1] - oy[..., None])
         # Signed distance to the body's rectangle (negative inside).
         ex, ey = np.abs(qx) - cfg.length / 2, np.abs(qy) - cfg.width / 2
         d = np.where((ex > 0) & (ey > 0), np.hypot(ex, ey), np.maximum(ex, ey))
-        closer = (d[1:] < gap) & (d[1:] < d[0] - 1e-3)
-        if not closer.any() and robot.any():
+        closer = (d[:, 1:] < gap) & (d[:, 1:] < d[:, :1] - 1e-3)
+        blocked = closer.reshape(len(moves), -1).any(axis=1)
+        if any_robot and not blocked.all():
             # Nearer the LiDAR than its minimum range, a point is no longer seen. A wall's
             # face is still seen where a corner would swing into it, a robot's corner not:
             # a robot crept past a teammate 4 cm from its side, and turned into it.
-            r = np.hypot(qx[:, robot] - self._lidar_xy[0], qy[:, robot] - self._lidar_xy[1])
-            closer = (r[1:] < self._blind_radius) & (r[1:] < r[0] - 1e-3)
-        return not closer.any()
-
+            r = np.hypot(qx[..., robot] - self._lidar_xy[0], qy[..., robot] - self._lidar_xy[1])
+            closer = (r[:, 1:] < self._blind_radius) & (r[:, 1:] < r[:, :1] - 1e-3)
+            blocked |= closer.reshape(len(moves), -1).any(axis=1)
+        return (~blocked).tolist()
 
 
 def to_planar_xyyaw(T: np.ndarray) -> tuple[float, float, float]:
@@ -990,8 +1017,9 @@ def _fill_specks(grid: OccupancyGrid, max_cells: int) -> OccupancyGrid:
 
 
 def _lookahead(path: np.ndarray, xy: np.ndarray, distance: float) -> np.ndarray:
-    k = int(np.argmin(np.hypot(*(path - xy).T)))
-    rest = path[k:]
-    far = np.nonzero(np.hypot(*(rest - xy).T) >= distance)[0]
-    return rest[far[0]] if len(far) else rest[-1]
+    """The first point of `path`, on from its nearest to `xy`, at least `distance` away."""
+    gap = np.hypot(*(path - xy).T)
+    k = int(np.argmin(gap))
+    far = np.flatnonzero(gap[k:] >= distance)
+    return path[k + far[0]] if len(far) else path[-1]
 

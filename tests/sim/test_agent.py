@@ -395,7 +395,8 @@ def test_the_guards_quick_test_passes_only_moves_its_full_check_passes():
         agent._near_cache = (None, None)
         now, v = rng.uniform(0.0, 0.3), rng.uniform(-0.3, 0.3)
         w = 0.0 if rng.random() < 0.2 else rng.uniform(-1.5, 1.5)
-        clear = agent._surely_clear(now, v, *agent._scan_near(now))
+        agent._scan_near(now)
+        clear = agent._surely_clear(now, v)
         agent._surely_clear = lambda *_: False
         safe = agent._safe(now, v, w)
         del agent._surely_clear
@@ -403,3 +404,26 @@ def test_the_guards_quick_test_passes_only_moves_its_full_check_passes():
         quick += clear
         stopped += not safe
     assert quick > 300 and stopped > 300   # both sides of the guard were put to the test
+
+
+def test_a_blocked_robots_moves_checked_together_as_each_alone():
+    # A blocked robot checks up to eight moves at once (`_first_safe`): the first it allows
+    # is the first that `_safe` allows checked one by one, scan and moves random.
+    rng = np.random.default_rng(1)
+    agent = _agent([(1.0, 0.0)])
+    picked = set()
+    for _ in range(1500):
+        n = int(rng.integers(1, 8))
+        r, a = rng.uniform(0.1, 0.45, n), rng.uniform(-math.pi, math.pi, n)
+        moving = rng.random(n) < 0.2
+        agent._scan_close = (np.stack([r * np.cos(a), r * np.sin(a)], axis=1), moving,
+                             moving | (rng.random(n) < 0.3))
+        agent._near_cache = (None, None)
+        now = rng.uniform(0.0, 0.3)
+        moves = [(float(rng.choice([0.0, rng.uniform(-0.3, 0.3)])),
+                  float(rng.choice([0.0, rng.uniform(-1.5, 1.5)])))
+                 for _ in range(int(rng.integers(1, 9)))]
+        alone = next((k for k, move in enumerate(moves) if agent._safe(now, *move)), None)
+        assert agent._first_safe(now, moves) == alone
+        picked.add(alone if alone is None or alone < 2 else 2)
+    assert picked == {None, 0, 1, 2}   # none allowed, the first, and one further on
