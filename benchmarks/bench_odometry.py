@@ -10,7 +10,8 @@ produces them:
   default), evaluated at the instant within the sweep where it scores best (in its favour);
 - wheel odometry alone;
 - ours with the floor kept in registration, ours registering every frame (no keyframes), and
-  ours with KISS-ICP's 20 points per map voxel instead of 10: the design choices, measured.
+  ours with 10 (our former default) and KISS-ICP's 20 points per map voxel instead of 5: the
+  design choices, measured.
 Targets (issue 3): ATE <= 5 cm, RPE <= 1 %, yaw drift <= 0.5 deg per 10 m, beating both
 baselines; map accuracy <= 3 cm and completeness >= 90 % at 5 cm; >= 40 frames/s, reported as
 a ratio against stock KISS-ICP on the same frames. Failure suite: no divergence, ATE < 10 cm.
@@ -48,6 +49,8 @@ def _methods(with_variants: bool):
         methods["ours, floor kept"] = LidarOdometry(OdometryConfig(floor_z=-1.0))
         methods["ours, every frame"] = LidarOdometry(OdometryConfig(key_distance=0.0,
                                                                     key_angle_deg=0.0))
+        methods["ours, 10 points per voxel"] = LidarOdometry(OdometryConfig(
+            max_points_per_voxel=10))
         methods["ours, 20 points per voxel"] = LidarOdometry(OdometryConfig(
             max_points_per_voxel=20))
     return methods

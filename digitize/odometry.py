@@ -39,9 +39,9 @@ log = logging.getLogger(__name__)
 class OdometryConfig(BaseModel):
     model_config = ConfigDict(extra="forbid")
     voxel_size: float = Field(0.1, gt=0, description="KISS-ICP map voxel, m")
-    max_points_per_voxel: int = Field(10, gt=0, description="KISS-ICP's default is 20: twice "
-                                      "the points per correspondence search, and no more "
-                                      "accurate indoors (benchmarks/bench_odometry.py)")
+    max_points_per_voxel: int = Field(5, gt=0, description="KISS-ICP's default is 20: four "
+                                      "times the points per correspondence search, and no "
+                                      "more accurate indoors (benchmarks/bench_odometry.py)")
     min_range: float = Field(0.15, ge=0)
     max_range: float = Field(20.0, gt=0)
     floor_z: float = Field(0.05, description="points below this (base frame) are not registered")
