@@ -191,7 +191,7 @@ class Agent:
         # Its points any command could bring the body near, with their two flags (`_scan_near`).
         self._scan_close: tuple = (np.empty((0, 2)), np.zeros(0, bool), np.zeros(0, bool))
         self._scans: list[tuple[float, np.ndarray]] = []   # the scans before it (stamp, points)
-        self._near_cache: tuple = (None, None)
+        self._near_cache: tuple = (None, None, None)
         self._guard_t = np.linspace(0, nav.guard_s, 5)   # the instants a move is checked at
         cfg = sim.robot
         # Scan points farther than this cannot come within the gap while a move is checked; a
