@@ -380,6 +380,17 @@ def test_a_victim_known_but_out_of_reach_is_gone_for_once_the_map_opens_the_way(
     assert agent.plan.kind == "victim"
 
 
+def _random_near_scan(agent, rng, *, most: int, robot_share: float) -> None:
+    """Give `agent` 1 to `most` scan points within reach of its body, a fifth of them a
+    teammate on the move and a further `robot_share` some robot."""
+    n = int(rng.integers(1, most + 1))
+    r, a = rng.uniform(0.1, 0.45, n), rng.uniform(-math.pi, math.pi, n)
+    moving = rng.random(n) < 0.2
+    agent._scan_close = (np.stack([r * np.cos(a), r * np.sin(a)], axis=1), moving,
+                         moving | (rng.random(n) < robot_share))
+    agent._near_cache = (None, None, None)
+
+
 def test_the_guards_quick_test_passes_only_moves_its_full_check_passes():
     # Random points about the body (some a teammate on the move, some a robot), random moves:
     # wherever the quick test says clear, the full check of the body's corners agrees.
@@ -387,12 +398,7 @@ def test_the_guards_quick_test_passes_only_moves_its_full_check_passes():
     agent = _agent([(1.0, 0.0)])
     quick = stopped = 0
     for _ in range(3000):
-        n = int(rng.integers(1, 6))
-        r, a = rng.uniform(0.1, 0.45, n), rng.uniform(-math.pi, math.pi, n)
-        moving = rng.random(n) < 0.2
-        agent._scan_close = (np.stack([r * np.cos(a), r * np.sin(a)], axis=1), moving,
-                             moving | (rng.random(n) < 0.2))
-        agent._near_cache = (None, None)
+        _random_near_scan(agent, rng, most=5, robot_share=0.2)
         now, v = rng.uniform(0.0, 0.3), rng.uniform(-0.3, 0.3)
         w = 0.0 if rng.random() < 0.2 else rng.uniform(-1.5, 1.5)
         agent._scan_near(now)
@@ -413,12 +419,7 @@ def test_a_blocked_robots_moves_checked_together_as_each_alone():
     agent = _agent([(1.0, 0.0)])
     picked = set()
     for _ in range(1500):
-        n = int(rng.integers(1, 8))
-        r, a = rng.uniform(0.1, 0.45, n), rng.uniform(-math.pi, math.pi, n)
-        moving = rng.random(n) < 0.2
-        agent._scan_close = (np.stack([r * np.cos(a), r * np.sin(a)], axis=1), moving,
-                             moving | (rng.random(n) < 0.3))
-        agent._near_cache = (None, None)
+        _random_near_scan(agent, rng, most=7, robot_share=0.3)
         now = rng.uniform(0.0, 0.3)
         moves = [(float(rng.choice([0.0, rng.uniform(-0.3, 0.3)])),
                   float(rng.choice([0.0, rng.uniform(-1.5, 1.5)])))
