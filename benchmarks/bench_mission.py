@@ -22,9 +22,12 @@ radio, decisions, evaluation).
 With --full N: 3 collaborating robots at the full fidelity (KISS-ICP's poses) on N situations of
 each kind, for the victims reached, their time, the worst ATE and contacts. With --sweep FIRST
 COUNT: 3 collaborating robots on COUNT more generated houses, for the victims and contacts.
+With --teams FIRST COUNT: teams of 1, 2, 3 and 5 robots, the other strategies, three robots
+alone and a team that loses a robot at 20 s, on COUNT generated houses, each case's speedup
+over one robot on the same houses.
 
     python benchmarks/bench_mission.py [--seeds 10] [--workers 2] [--no-speed | --speed-only]
-                                       [--full N] [--sweep FIRST COUNT]
+                                       [--full N] [--sweep FIRST COUNT] [--teams FIRST COUNT]
 """
 
 from __future__ import annotations
@@ -45,6 +48,15 @@ CASES = {"3 collab": (3, True, "greedy", ()), "3 collab utility": (3, True, "uti
          "3 alone": (3, False, "greedy", ()), "1 robot": (1, True, "greedy", ()),
          "3 collab 2 blind": (3, True, "greedy", (0, 1))}
 EXPLORED = ("3 collab", "1 robot")   # also run to exhaustion
+# --teams: team sizes, the other strategies and a robot lost whole at 20 s; as CASES, with the
+# robots that fail at 20 s last.
+TEAMS = {"1 robot": (*CASES["1 robot"], ()), "2 collab": (2, True, "greedy", (), ()),
+         "3 collab": (*CASES["3 collab"], ()), "5 collab": (5, True, "greedy", (), ()),
+         "3 collab nearest": (3, True, "nearest", (), ()),
+         "3 collab utility": (*CASES["3 collab utility"], ()),
+         "3 collab hungarian": (3, True, "hungarian", (), ()),
+         "3 collab explore_lite": (3, True, "explore_lite", (), ()),
+         "3 alone": (*CASES["3 alone"], ()), "3 collab, 1 lost": (3, True, "greedy", (), (1,))}
 HOUSE = Path(__file__).resolve().parents[1] / "data" / "scenes" / "house.yaml"
 
 
@@ -58,8 +70,9 @@ def run_one(job: tuple) -> dict:
     from sim.config import SimConfig
     from sim.mission import Failure, MissionConfig, run_mission
 
-    robots, collab, strategy, blind = CASES[case]
-    failures = [Failure(robot=k, at_s=3.0, what="camera") for k in blind]
+    robots, collab, strategy, blind, lost = TEAMS[case] if case in TEAMS else (*CASES[case], ())
+    failures = [Failure(robot=k, at_s=3.0, what="camera") for k in blind] + \
+        [Failure(robot=k, at_s=20.0) for k in lost]
     mission = MissionConfig(robots=robots, collab=collab, strategy=strategy, fidelity=fidelity,
                             seed=seed, max_minutes=minutes, explore_all=explore_all,
                             failures=failures)
@@ -305,6 +318,31 @@ def sweep(first: int, count: int, workers: int) -> None:
     print()
 
 
+def teams(first: int, count: int, workers: int) -> None:
+    """Every TEAMS case on `count` generated houses from seed `first` on (fast fidelity, until
+    every victim is reached): how the time falls with the team's size, the other strategies,
+    and a team that loses a robot at 20 s, with each case's speedup over one robot on the
+    same houses."""
+    jobs = [("generated", seed, case, False, "fast", 30)
+            for seed in range(first, first + count) for case in TEAMS]
+    rows, wall = run_all(jobs, workers)
+    print(f"Teams on generated houses {first}-{first + count - 1}: {len(rows)} missions in "
+          f"{wall:.0f} s with {workers} workers (fast fidelity)")
+    print(f"{'case':<22} {'all victims':>11} {'median max duration':>20} {'slowest':>8} "
+          f"{'over 1 robot':>13} {'contacts':>9}")
+    one = {r["seed"]: r for r in rows if r["case"] == "1 robot"}
+    for case in TEAMS:
+        mine = [r for r in rows if r["case"] == case]
+        times = [r["max_duration_s"] for r in mine]
+        per = [one[r["seed"]]["max_duration_s"] / r["max_duration_s"] for r in mine
+               if r["all_reached"] and one[r["seed"]]["all_reached"]]
+        print(f"{case:<22} {sum(r['all_reached'] for r in mine):>5}/{len(mine):<5} "
+              f"{median_or_slower(times):>18.1f} s "
+              f"{max(math.inf if t is None else t for t in times):>6.1f} s "
+              f"{median(per):>12.2f}x {sum(r['contacts'] for r in mine):>9}")
+    print()
+
+
 def _count(text: str) -> int:
     try:
         value = int(text)
@@ -328,6 +366,9 @@ def main() -> None:
     parser.add_argument("--sweep", type=_count, nargs=2, metavar=("FIRST", "COUNT"),
                         help="also run 3 collaborating robots on COUNT generated houses from "
                         "seed FIRST on")
+    parser.add_argument("--teams", type=_count, nargs=2, metavar=("FIRST", "COUNT"),
+                        help="also run teams of 1-5 robots, the other strategies and a robot "
+                        "lost at 20 s on COUNT generated houses from seed FIRST on")
     args = parser.parse_args()
     if not args.no_speed:
         speed()
@@ -335,6 +376,8 @@ def main() -> None:
         full(args.full, args.workers)
     if args.sweep:
         sweep(*args.sweep, args.workers)
+    if args.teams:
+        teams(*args.teams, args.workers)
     if not args.speed_only and args.seeds > 0:
         quality(args.seeds, args.workers)
 
