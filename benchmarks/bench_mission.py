@@ -48,8 +48,8 @@ CASES = {"3 collab": (3, True, "greedy", ()), "3 collab utility": (3, True, "uti
          "3 alone": (3, False, "greedy", ()), "1 robot": (1, True, "greedy", ()),
          "3 collab 2 blind": (3, True, "greedy", (0, 1))}
 EXPLORED = ("3 collab", "1 robot")   # also run to exhaustion
-# --teams: team sizes, the other strategies and a robot lost whole at 20 s; as CASES, with the
-# robots that fail at 20 s last.
+# --teams: team sizes, the other strategies and a robot lost at 20 s; each a CASES entry with,
+# last, the robots that fail whole at 20 s.
 TEAMS = {"1 robot": (*CASES["1 robot"], ()), "2 collab": (2, True, "greedy", (), ()),
          "3 collab": (*CASES["3 collab"], ()), "5 collab": (5, True, "greedy", (), ()),
          "3 collab nearest": (3, True, "nearest", (), ()),
@@ -338,7 +338,7 @@ def teams(first: int, count: int, workers: int) -> None:
                if r["all_reached"] and one[r["seed"]]["all_reached"]]
         print(f"{case:<22} {sum(r['all_reached'] for r in mine):>5}/{len(mine):<5} "
               f"{median_or_slower(times):>18.1f} s "
-              f"{max(math.inf if t is None else t for t in times):>6.1f} s "
+              f"{max((math.inf if t is None else t for t in times), default=math.nan):>6.1f} s "
               f"{median(per):>12.2f}x {sum(r['contacts'] for r in mine):>9}")
     print()
 
