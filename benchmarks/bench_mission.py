@@ -20,8 +20,9 @@ and the speed it would have if sensing and mapping cost nothing (the mission's o
 radio, decisions, evaluation).
 
 With --full N: 3 collaborating robots at the full fidelity (KISS-ICP's poses) on N situations of
-each kind, for the victims reached, their time, the worst ATE and contacts. With --sweep FIRST
-COUNT: 3 collaborating robots on COUNT more generated houses, for the victims and contacts.
+each kind, for the victims reached, their time, the worst ATE (of any robot, and of the median
+mission's worst robot) and contacts. With --sweep FIRST COUNT: 3 collaborating robots on
+COUNT more generated houses, for the victims and contacts.
 With --teams FIRST COUNT: teams of 1, 2, 3 and 5 robots, the other strategies, three robots
 alone and a team that loses a robot at 20 s, on COUNT generated houses, each case's speedup
 over one robot on the same houses.
@@ -291,12 +292,14 @@ def full(seeds: int, workers: int) -> None:
     print(f"Full fidelity, 3 collab: {len(rows)} missions in {wall:.0f} s "
           f"with {workers} workers (their real-time factors are with {workers} at once)")
     print(f"{'situations':<17} {'all victims':>11} {'median max duration':>20} "
-          f"{'worst ATE':>10} {'contacts':>9} {'median x real time':>19}")
+          f"{'worst ATE':>10} {'median worst ATE':>17} {'contacts':>9} "
+          f"{'median x real time':>19}")
     for kind in ("house", "generated", "both"):
         mine = [r for r in rows if kind == "both" or r["kind"] == kind]
         print(f"{kind:<17} {sum(r['all_reached'] for r in mine):>5}/{len(mine):<5} "
               f"{median(r['max_duration_s'] for r in mine):>18.1f} s "
               f"{max(r['ate_m'] for r in mine) * 100:>7.2f} cm "
+              f"{median(r['ate_m'] for r in mine) * 100:>14.2f} cm "
               f"{sum(r['contacts'] for r in mine):>9} "
               f"{median(r['loop_factor'] for r in mine):>19.2f}")
     print()
