@@ -826,13 +826,22 @@ class Agent:
         minimum range is not in the scan any more: the last scan's such points (moved on by
         dead reckoning) are kept in it, for up to `blind_memory_s` since first seen, and may be
         a robot. A robot alone sees no teammate standing still otherwise: its points did not
-        move between scans."""
+        move between scans.
+
+        A reading under the minimum range is invalid, as a driver's range_min says, and is
+        dropped: the range noise puts some there from a face just beyond it, and kept they
+        would pass for blind points, be renewed by every scan, and could hold the body beside
+        that face for good (one robot stood so for six minutes)."""
+        lx, ly = self._lidar_xy
+        min2 = self.sim.lidar_2d.min_range ** 2
+        points = np.compress((points[:, 0] - lx) ** 2 + (points[:, 1] - ly) ** 2 >= min2,
+                             points, axis=0)
         blind = np.zeros(0, int)
         if len(self._scan_base) and stamp > self._scan_stamp:
             last = self._moved_on(self._scan_base, self._scan_stamp, stamp)
-            r2 = (last[:, 0] - self._lidar_xy[0]) ** 2 + (last[:, 1] - self._lidar_xy[1]) ** 2
-            blind = np.flatnonzero((r2 < self.sim.lidar_2d.min_range ** 2)
-                                   & (stamp - self._scan_seen <= self.nav.blind_memory_s))
+            r2 = (last[:, 0] - lx) ** 2 + (last[:, 1] - ly) ** 2
+            fresh = stamp - self._scan_seen <= self.nav.blind_memory_s
+            blind = np.flatnonzero((r2 < min2) & fresh)
             points = np.concatenate([last[blind], points])
         self._scan_seen = np.concatenate([self._scan_seen[blind],
                                           np.full(len(points) - len(blind), stamp)])

@@ -303,6 +303,22 @@ def test_a_robot_alone_still_guards_a_teammate_it_has_come_too_near_to_see():
         assert agent._safe(t, 0.0, 1.5) is not guarded
 
 
+def test_readings_under_the_lidars_minimum_range_do_not_hold_a_robot_beside_a_face():
+    """A face 15.1 cm to the left of the LiDAR, along the body: its range noise puts some
+    readings under the 15 cm minimum range, every scan. Taken for points come too near to
+    be seen (and so perhaps a robot), renewed by each scan, they forbade driving on past
+    them for good (a robot stood so beside a cabinet for six minutes). Dropped, the robot
+    drives on along the face, and the face still guards the turn into it."""
+    face = [(x, 0.151) for x in np.linspace(-0.3, 0.3, 49)]
+    noisy = [(0.02, 0.147), (0.03, 0.146)]               # 14.8 and 14.9 cm: under the minimum
+    agent = _agent(face + noisy)
+    for t in np.arange(0.2, 4.01, 0.2):                   # standing still, scan after scan
+        agent.motion.append(t, (0.0, 0.0, 0.0))
+        agent._take_scan(np.asarray(face + noisy), t)
+    assert agent._safe(t, 0.1, 0.0) and agent._safe(t, 0.3, 0.0)
+    assert not agent._safe(t, 0.0, 1.5)                    # a corner would swing into it
+
+
 def test_a_robot_wedged_by_a_jamb_with_its_path_behind_it_backs_round():
     """In the default house's kitchen door, facing 45 degrees off the way it must go, the
     jamb by the front-left corner: every turn on the spot swings a corner into it, straight
@@ -319,8 +335,11 @@ def test_a_robot_wedged_by_a_jamb_with_its_path_behind_it_backs_round():
         return np.array([(c * (x - 5.65) - s * (y - 1.86), s * (x - 5.65) + c * (y - 1.86))
                          for x, y in points])
 
-    agent = _agent(body([(x, 1.95) for x in np.linspace(5.45, 5.55, 6)]
-                        + [(5.55, y) for y in np.linspace(1.95, 2.6, 27)]))
+    # The jamb's nearest points lie inside the LiDAR's minimum range there: they were seen
+    # from 8 cm back, and the scan is moved on by the robot's motion since.
+    jamb = body([(x, 1.95) for x in np.linspace(5.45, 5.55, 6)]
+                + [(5.55, y) for y in np.linspace(1.95, 2.6, 27)])
+    agent = _agent(jamb + (0.08, 0.0), moved=0.08)
     agent.plan = Plan("frontier", (4.5, 1.6),
                       body([(5.65, 1.86), (5.63, 1.62), (5.3, 1.5), (4.5, 1.6)]))
     assert not agent._safe(1.0, 0.0, -1.5) and not agent._safe(1.0, 0.0, 1.5)
