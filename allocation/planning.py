@@ -25,12 +25,10 @@ class GridGraph:
 
     def __init__(self, grid: np.ndarray, *, resolution: float, origin, inflate: float = 0.0):
         self.resolution, self.origin = resolution, (float(origin[0]), float(origin[1]))
+        self.inflate = inflate
         free = np.asarray(grid) == FREE
         if inflate > 0:
-            blocked = np.asarray(grid) == OCCUPIED
-            r = int(math.ceil(inflate / resolution))
-            disk = np.hypot(*np.mgrid[-r:r + 1, -r:r + 1]) <= r
-            free &= ~dilate(blocked, disk)
+            free &= ~near_obstacles(np.asarray(grid) == OCCUPIED, inflate, resolution)
         self.free = free
         h, w = free.shape
         n = int(free.sum())
@@ -95,6 +93,14 @@ class GridGraph:
     def path(self, start, goal) -> tuple[np.ndarray, float]:
         """World waypoints (K, 2) of a shortest path from start to goal, and its length."""
         return self.tree(start).path(tuple(self.cells[self.node(goal)]))
+
+
+def near_obstacles(blocked: np.ndarray, inflate: float, resolution: float) -> np.ndarray:
+    """The cells whose centres lie within `inflate` (m, rounded up to whole cells) of a
+    `blocked` cell's: where a path that keeps `inflate` from obstacles may not go."""
+    r = int(math.ceil(inflate / resolution))
+    disk = np.hypot(*np.mgrid[-r:r + 1, -r:r + 1]) <= r
+    return dilate(blocked, disk)
 
 
 class PathTree:

@@ -22,7 +22,7 @@ from scipy import ndimage
 
 from allocation import CostWeights, RobotState, allocate
 from allocation.frontiers import FREE, OCCUPIED, Frontier, dilate, find_frontiers
-from allocation.planning import GridGraph
+from allocation.planning import GridGraph, near_obstacles
 from digitize.frames import BaseFrame, FrameAssembler, frame_2d
 from digitize.grid import LogOddsGrid, OccupancyGrid
 from digitize.mapping import RobotMapper
@@ -129,6 +129,7 @@ class Plan:
     path: np.ndarray
     victim: int | None = None
     since: float = 0.0
+    inflate: float = 0.0   # planned this far from obstacles (`_too_near` holds it to that)
     _rest: dict[int, float] = field(default_factory=dict, repr=False, compare=False)
 
     def remaining(self, xy) -> float:
@@ -444,9 +445,13 @@ class Agent:
         # robot heading for the far end of the house back). A victim out of reach is weighed
         # again at every check: the map may have opened the way.
         news, self._victim_news = self._victim_news, False
-        keep = self.plan if self.plan is not None and self._still_valid(grid, cells) else None
+        keep = self.plan if self.plan is not None and self._still_valid(grid, cells, xy) else None
+        # A goal still valid whose path now runs too near what has been mapped beside it
+        # keeps its goal, by a new path.
+        reroute = keep is not None and self._too_near(grid, xy)
         waiting = self.resources["camera"] and any(not v.reached for v in self.victims)
-        if keep is not None and not ((news or waiting) and keep.kind == "frontier"):
+        if keep is not None and not reroute and \
+                not ((news or waiting) and keep.kind == "frontier"):
             return
         self.status.replans += 1
         trees = []
@@ -455,7 +460,8 @@ class Agent:
                               inflate=inflate)
             tree = graph.tree(tuple(xy))
             trees.append(tree)
-            plan = self._victim_plan(xy, tree, now) or keep or \
+            kept = self._rerouted(keep, tree) if reroute else keep
+            plan = self._victim_plan(xy, tree, now) or kept or \
                 self._frontier_plan(grid, xy, tree, now)
             if plan is not None:
                 break
@@ -482,7 +488,8 @@ class Agent:
                 self.status.retired, self.plan = True, None
                 return
             path, _ = tree.path(cell)
-            plan = Plan("home", tuple(self.start[:2]), path, since=now)
+            plan = Plan("home", tuple(self.start[:2]), path, since=now,
+                        inflate=tree.graph.inflate)
         same = self.plan is not None and \
             math.dist(self.plan.goal, plan.goal) < self.nav.blacklist_radius
         self.plan = plan
@@ -562,10 +569,10 @@ class Agent:
         self.status.events.append(f"{now:.1f} s: gave up goal ({goal[0]:.2f}, {goal[1]:.2f}): "
                                   f"{why}")
 
-    def _still_valid(self, grid: OccupancyGrid, cells: np.ndarray) -> bool:
-        """Keep the plan while its path is clear on the newer grid and, for a frontier, while
-        the goal is still next to the unknown (news of a victim is `decide`'s to weigh); for
-        a victim, until a teammate reaches it; a search goal, never."""
+    def _still_valid(self, grid: OccupancyGrid, cells: np.ndarray, xy) -> bool:
+        """Keep the plan while its path on from `xy` is clear on the newer grid and, for a
+        frontier, while the goal is still next to the unknown (news of a victim is `decide`'s
+        to weigh); for a victim, until a teammate reaches it; a search goal, never."""
         plan = self.plan
         if plan.kind == "frontier":
             (r, c), = grid.cell_of(np.array([plan.goal]))
@@ -580,11 +587,36 @@ class Agent:
             # nearest cell no camera has looked at moves as the cameras look (and teammates,
             # for a robot making way).
             return False
-        on_path = grid.cell_of(plan.path)
-        h, w = grid.shape
-        inside = (on_path[:, 0] >= 0) & (on_path[:, 0] < h) & (on_path[:, 1] >= 0) & \
-            (on_path[:, 1] < w)
-        return not (cells[on_path[inside, 0], on_path[inside, 1]] == OCCUPIED).any()
+        rows, cols = _cells_ahead(grid, plan.path, xy)
+        return not (cells[rows, cols] == OCCUPIED).any()
+
+    def _too_near(self, grid: OccupancyGrid, xy) -> bool:
+        """Does the plan's path on from `xy` pass a cell nearer the map's obstacles than it
+        was planned to keep from them (`inflate`)? A face seen from afar only at a grazing
+        angle is mapped late, as the robot comes near: a path planned beside it may then run
+        too close for the body to turn. (A robot that followed one drove into the gap between
+        a victim's torso and legs, and could neither turn nor drive out of it.) One cell
+        nearer is let pass: the cells a wall's edge gains as the robot comes near it would
+        re-route one check in ten, with no wedge to come of it."""
+        plan = self.plan
+        rows, cols = _cells_ahead(grid, plan.path, xy)
+        if not len(rows) or plan.inflate <= 0:
+            return False
+        # Only the window around the path can hold obstacles that near it.
+        r = int(math.ceil(plan.inflate / grid.resolution))
+        r0, c0 = max(int(rows.min()) - r, 0), max(int(cols.min()) - r, 0)
+        window = grid.data[r0:int(rows.max()) + r + 1, c0:int(cols.max()) + r + 1] == OCCUPIED
+        near = near_obstacles(window, plan.inflate - grid.resolution, grid.resolution)
+        return bool(near[rows - r0, cols - c0].any())
+
+    def _rerouted(self, plan: Plan, tree) -> Plan | None:
+        """`plan`'s goal by a path of `tree`, or None if it is out of its reach."""
+        cell = tree.nearest(plan.path[-1], within=0.5)
+        if cell is None:
+            return None
+        path, _ = tree.path(cell)
+        return Plan(plan.kind, plan.goal, path, victim=plan.victim, since=plan.since,
+                    inflate=tree.graph.inflate)
 
     def _victim_plan(self, xy, tree, now) -> Plan | None:
         """The nearest victim not yet reached that this robot is the team's closest to, by path."""
@@ -599,7 +631,8 @@ class Agent:
             path, length = tree.path(cell)
             if self.collab and self._teammate_closer(path[-1], length, tree):
                 continue
-            return Plan("victim", tuple(path[-1]), path, victim=v.id, since=now)
+            return Plan("victim", tuple(path[-1]), path, victim=v.id, since=now,
+                        inflate=tree.graph.inflate)
         return None
 
     def _teammate_closer(self, at, mine: float, tree) -> bool:
@@ -662,7 +695,7 @@ class Agent:
             choice = min(range(len(reachable)), key=lambda i: tree.distance[reachable[i][1]])
         f, cell = reachable[choice]
         path, _ = tree.path(cell)
-        return Plan("frontier", f.goal, path, since=now)
+        return Plan("frontier", f.goal, path, since=now, inflate=tree.graph.inflate)
 
     def _look_plan(self, grid: OccupancyGrid, xy, tree, now) -> Plan | None:
         """The nearest reachable free cell that no camera of the team has looked at, in a patch
@@ -695,7 +728,7 @@ class Agent:
             return None
         k = np.flatnonzero(keep)[np.argmin(tree.distance[rows[keep], cols[keep]])]
         path, _ = tree.path((int(rows[k]), int(cols[k])))
-        return Plan("look", tuple(at[k]), path, since=now)
+        return Plan("look", tuple(at[k]), path, since=now, inflate=tree.graph.inflate)
 
     def _away_plan(self, xy, tree, now) -> Plan | None:
         """With nothing to do and a teammate within `make_way`: the nearest reachable cell
@@ -716,7 +749,7 @@ class Agent:
             return None
         k = clear[np.argmin(tree.distance[rows[clear], cols[clear]])]
         path, _ = tree.path((int(rows[k]), int(cols[k])))
-        return Plan("away", tuple(at[k]), path, since=now)
+        return Plan("away", tuple(at[k]), path, since=now, inflate=tree.graph.inflate)
 
     def _team_viewed(self, xy: np.ndarray) -> np.ndarray:
         """(N,) bool: which world points (N, 2) this robot's camera, or a teammate's (as last
@@ -1023,6 +1056,15 @@ def _fill_specks(grid: OccupancyGrid, max_cells: int) -> OccupancyGrid:
     data = grid.data.copy()
     data[speck] = FREE
     return OccupancyGrid(data, grid.resolution, grid.origin)
+
+
+def _cells_ahead(grid: OccupancyGrid, path: np.ndarray, xy) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, cols) of the grid cells of `path`, on from its waypoint nearest to `xy`."""
+    on_path = grid.cell_of(path[int(np.argmin(np.hypot(*(path - xy).T))):])
+    h, w = grid.shape
+    inside = (on_path[:, 0] >= 0) & (on_path[:, 0] < h) & (on_path[:, 1] >= 0) & \
+        (on_path[:, 1] < w)
+    return on_path[inside, 0], on_path[inside, 1]
 
 
 def _lookahead(path: np.ndarray, xy: np.ndarray, distance: float) -> np.ndarray:

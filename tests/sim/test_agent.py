@@ -447,3 +447,33 @@ def test_a_blocked_robots_moves_checked_together_as_each_alone():
         assert agent._first_safe(now, moves) == alone
         picked.add(alone if alone is None or alone < 2 else 2)
     assert picked == {None, 0, 1, 2}   # none allowed, the first, and one further on
+
+
+@pytest.mark.parametrize("gap, planned_again", [(0.12, True), (0.45, False)])
+def test_a_path_that_an_obstacle_mapped_since_lies_too_near_is_planned_again(gap, planned_again):
+    """A chair leg mapped `gap` from the middle of the path after it was planned (seen late,
+    as a face seen from afar only at a grazing angle is): well inside the clearance the path
+    was planned with (`inflate`), a path round it is planned, to the same goal; farther, the
+    plan stands. (Only a leg on the path itself made it plan again: a robot followed a path
+    13 cm from a victim's side into a gap it could neither turn nor drive out of.)"""
+    from digitize.grid import OccupancyGrid
+
+    grid = _room_with((slice(46, 56), slice(46, 56)))      # unknown in the north-east corner
+    agent = _agent([])
+    agent.team_grid = lambda: grid
+    agent.decide(1.0, (0.5, 0.5, 0.0))
+    first = agent.plan
+    k = len(first.path) // 2
+    along = first.path[k + 1] - first.path[k - 1]
+    normal = np.array([-along[1], along[0]]) / np.hypot(*along)
+    later = OccupancyGrid(grid.data.copy(), grid.resolution, grid.origin)
+    (r, c), = later.cell_of(np.array([first.path[k] + gap * normal]))
+    later.data[r, c] = 100
+    xs, ys = later.centers()
+    leg = np.array([xs[c], ys[r]])
+    agent.team_grid = lambda: later
+    agent.decide(3.0, (0.5, 0.5, 0.0))
+    assert (agent.plan is not first) == planned_again
+    assert agent.plan.goal == first.goal
+    keeps = NavConfig().inflate if planned_again else gap - 0.05   # the cell's centre, not gap
+    assert np.hypot(*(agent.plan.path - leg).T).min() >= keeps
