@@ -447,7 +447,8 @@ class Agent:
         news, self._victim_news = self._victim_news, False
         keep = self.plan if self.plan is not None and self._still_valid(grid, cells, xy) else None
         # A goal still valid whose path now runs too near what has been mapped beside it
-        # keeps its goal, by a new path.
+        # keeps its goal, by a new path; where no path to it keeps that clear, a goal is
+        # chosen afresh.
         reroute = keep is not None and self._too_near(grid, xy)
         waiting = self.resources["camera"] and any(not v.reached for v in self.victims)
         if keep is not None and not reroute and \
@@ -1060,7 +1061,9 @@ def _fill_specks(grid: OccupancyGrid, max_cells: int) -> OccupancyGrid:
 
 def _cells_ahead(grid: OccupancyGrid, path: np.ndarray, xy) -> tuple[np.ndarray, np.ndarray]:
     """(rows, cols) of the grid cells of `path`, on from its waypoint nearest to `xy`."""
-    on_path = grid.cell_of(path[int(np.argmin(np.hypot(*(path - xy).T))):])
+    if len(path):
+        path = path[int(np.argmin(np.hypot(*(path - xy).T))):]
+    on_path = grid.cell_of(path)
     h, w = grid.shape
     inside = (on_path[:, 0] >= 0) & (on_path[:, 0] < h) & (on_path[:, 1] >= 0) & \
         (on_path[:, 1] < w)
