@@ -445,11 +445,12 @@ class Agent:
         # robot heading for the far end of the house back). A victim out of reach is weighed
         # again at every check: the map may have opened the way.
         news, self._victim_news = self._victim_news, False
-        keep = self.plan if self.plan is not None and self._still_valid(grid, cells, xy) else None
+        ahead = _cells_ahead(grid, self.plan.path, xy) if self.plan is not None else None
+        keep = self.plan if ahead is not None and self._still_valid(grid, cells, ahead) else None
         # A goal still valid whose path now runs too near what has been mapped beside it
         # keeps its goal, by a new path; where no path to it keeps that clear, a goal is
         # chosen afresh.
-        reroute = keep is not None and self._too_near(grid, xy)
+        reroute = keep is not None and self._too_near(grid, ahead)
         waiting = self.resources["camera"] and any(not v.reached for v in self.victims)
         if keep is not None and not reroute and \
                 not ((news or waiting) and keep.kind == "frontier"):
@@ -570,10 +571,11 @@ class Agent:
         self.status.events.append(f"{now:.1f} s: gave up goal ({goal[0]:.2f}, {goal[1]:.2f}): "
                                   f"{why}")
 
-    def _still_valid(self, grid: OccupancyGrid, cells: np.ndarray, xy) -> bool:
-        """Keep the plan while its path on from `xy` is clear on the newer grid and, for a
-        frontier, while the goal is still next to the unknown (news of a victim is `decide`'s
-        to weigh); for a victim, until a teammate reaches it; a search goal, never."""
+    def _still_valid(self, grid: OccupancyGrid, cells: np.ndarray, ahead) -> bool:
+        """Keep the plan while its path ahead (the cells `ahead`, from `_cells_ahead`) is
+        clear on the newer grid and, for a frontier, while the goal is still next to the
+        unknown (news of a victim is `decide`'s to weigh); for a victim, until a teammate
+        reaches it; a search goal, never."""
         plan = self.plan
         if plan.kind == "frontier":
             (r, c), = grid.cell_of(np.array([plan.goal]))
@@ -588,19 +590,19 @@ class Agent:
             # nearest cell no camera has looked at moves as the cameras look (and teammates,
             # for a robot making way).
             return False
-        rows, cols = _cells_ahead(grid, plan.path, xy)
+        rows, cols = ahead
         return not (cells[rows, cols] == OCCUPIED).any()
 
-    def _too_near(self, grid: OccupancyGrid, xy) -> bool:
-        """Does the plan's path on from `xy` pass a cell nearer the map's obstacles than it
-        was planned to keep from them (`inflate`)? A face seen from afar only at a grazing
-        angle is mapped late, as the robot comes near: a path planned beside it may then run
-        too close for the body to turn. (A robot that followed one drove into the gap between
-        a victim's torso and legs, and could neither turn nor drive out of it.) One cell
-        nearer is let pass: the cells a wall's edge gains as the robot comes near it would
-        re-route one check in ten, with no wedge to come of it."""
+    def _too_near(self, grid: OccupancyGrid, ahead) -> bool:
+        """Does the plan's path ahead (the cells `ahead`) pass a cell nearer the map's
+        obstacles than it was planned to keep from them (`inflate`)? A face seen from afar
+        only at a grazing angle is mapped late, as the robot comes near: a path planned
+        beside it may then run too close for the body to turn. (A robot that followed one
+        drove into the gap between a victim's torso and legs, and could neither turn nor
+        drive out of it.) One cell nearer is let pass: the cells a wall's edge gains as the
+        robot comes near it would re-route one check in ten, with no wedge to come of it."""
         plan = self.plan
-        rows, cols = _cells_ahead(grid, plan.path, xy)
+        rows, cols = ahead
         if not len(rows) or plan.inflate <= 0:
             return False
         # Only the window around the path can hold obstacles that near it.
