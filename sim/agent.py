@@ -72,8 +72,15 @@ class NavConfig(BaseModel):
     moving_s: float = Field(0.3, gt=0, description="a scan point near a teammate is moving when "
                             "the scan this long before had nothing within `moving_gap` of it")
     moving_gap: float = Field(0.04, gt=0, description="m")
+    moved_memory_s: float = Field(1.5, ge=0, description="scan points within `moved_reach` of "
+                                  "where something was seen moving this recently may be a "
+                                  "robot, which may set off again at any moment, s")
+    moved_reach: float = Field(0.15, gt=0, description="scan points this near where "
+                               "something was seen moving, or this far beyond a teammate's "
+                               "body from where it last said it was, may be a robot, m")
     mate_reach: float = Field(0.3, gt=0, description="scan points this far beyond a teammate's "
-                              "body from where it last said it was may be that teammate, m")
+                              "body from where it last said it was are tested for moving (its "
+                              "word may be half a second old), m")
     blind_memory_s: float = Field(3.0, ge=0, description="scan points the body has since come "
                                   "so near that they are inside the 2D LiDAR's minimum range "
                                   "(no longer seen) are still guarded this long, s")
@@ -187,11 +194,12 @@ class Agent:
         self._scan_base = np.empty((0, 2))   # the last 2D scan, base frame, for the driving guard
         self._scan_stamp = 0.0
         self._scan_seen = np.zeros(0)   # when each of its points was first seen
-        self._scan_moving = np.zeros(0, bool)   # its points that are a teammate on the move
-        self._scan_robot = np.zeros(0, bool)    # those that may be a robot, moving or not
+        self._scan_mobile = np.zeros(0, bool)   # its points that may be a robot able to move
+        self._scan_robot = np.zeros(0, bool)    # those, or a robot come too near to be seen
         # Its points any command could bring the body near, with their two flags (`_scan_near`).
         self._scan_close: tuple = (np.empty((0, 2)), np.zeros(0, bool), np.zeros(0, bool))
         self._scans: list[tuple[float, np.ndarray]] = []   # the scans before it (stamp, points)
+        self._moved: list[tuple[float, np.ndarray]] = []   # (stamp, points) seen moving
         self._near_cache: tuple = (None, None, None)
         self._guard_t = np.linspace(0, nav.guard_s, 5)   # the instants a move is checked at
         cfg = sim.robot
@@ -864,6 +872,14 @@ class Agent:
         a robot. A robot alone sees no teammate standing still otherwise: its points did not
         move between scans.
 
+        Which points may be a robot that can set off at any moment, standing still or not
+        (`_safe` keeps farther from them): those within `moved_reach` of a teammate's body
+        where it last said it was, and those near where something was seen moving
+        (`_mates_moving`: near a teammate, within `mate_reach` of its body, for its word may be
+        half a second old) within `moved_memory_s`.
+        Two robots that faced each other standing still took each other for walls, and both
+        set off at once.
+
         A reading under the minimum range is invalid, as a driver's range_min says, and is
         dropped: the range noise puts some there from a face just beyond it, and kept they
         would pass for blind points, be renewed by every scan, and could hold the body beside
@@ -883,28 +899,33 @@ class Agent:
                                           np.full(len(points) - len(blind), stamp)])
         self._scan_base, self._scan_stamp = points, stamp
         self._scans = [(t, q) for t, q in self._scans if stamp - t <= 2 * self.nav.moving_s]
-        near_mate = self._near_mates(points, stamp)
-        self._scan_moving = self._mates_moving(near_mate)
-        self._scan_robot = self._scan_moving | near_mate
+        mate = self._mate_distance(points, stamp) - self.sim.robot.radius
+        moving = self._mates_moving(mate <= self.nav.mate_reach)
+        self._moved = [(t, q) for t, q in self._moved if stamp - t <= self.nav.moved_memory_s]
+        if moving.any():
+            self._moved.append((stamp, points[moving]))
+        self._scan_mobile = (mate <= self.nav.moved_reach) | self._near_moved(points, stamp)
+        self._scan_robot = self._scan_mobile.copy()
         self._scan_robot[:len(blind)] = True
         self._scans.append((stamp, points))
         r2 = np.einsum("ij,ij->i", points, points)
-        near = (r2 < self._guard_reach ** 2) | (self._scan_moving & (r2 < self._moving_reach ** 2))
-        self._scan_close = (points[near], self._scan_moving[near], self._scan_robot[near])
+        near = (r2 < self._guard_reach ** 2) | (self._scan_mobile & (r2 < self._moving_reach ** 2))
+        self._scan_close = (points[near], self._scan_mobile[near], self._scan_robot[near])
 
-    def _near_mates(self, points: np.ndarray, stamp: float) -> np.ndarray:
-        """(N,) bool: which scan points, within the reach of the guard's moving test, lie near
-        where a teammate last said it was (may be its body)."""
-        near = np.zeros(len(points), bool)
+    def _mate_distance(self, points: np.ndarray, stamp: float) -> np.ndarray:
+        """(N,) how far each scan point, within the reach of the guard's moving test, lies
+        from where the nearest teammate last said it was (inf for the others)."""
+        dist = np.full(len(points), np.inf)
         if not self.collab or not self.teammates or not len(points):
-            return near
+            return dist
         close = np.flatnonzero(np.einsum("ij,ij->i", points, points) < self._moving_reach ** 2)
         x, y, yaw = self.pose(stamp)
         c, s = math.cos(yaw), math.sin(yaw)
         px, py = points[close, 0], points[close, 1]
-        near[close] = self._near_teammates(x + c * px - s * py, y + s * px + c * py,
-                                           self.sim.robot.radius + self.nav.mate_reach)
-        return near
+        wx, wy = x + c * px - s * py, y + s * px + c * py
+        for m in self.teammates.values():
+            dist[close] = np.minimum(dist[close], np.hypot(wx - m.position[0], wy - m.position[1]))
+        return dist
 
     def _mates_moving(self, near_mate: np.ndarray) -> np.ndarray:
         """(N,) bool: the newest scan's points, near the body, that may be a teammate on the
@@ -935,21 +956,36 @@ class Agent:
         moving[near] = gap2 > self.nav.moving_gap ** 2
         return moving
 
+    def _near_moved(self, points: np.ndarray, stamp: float) -> np.ndarray:
+        """(N,) bool: which scan points, within the reach of the guard's moving test, lie
+        within `moved_reach` of a point seen moving in the last `moved_memory_s` (this scan's
+        moving points among them)."""
+        near = np.zeros(len(points), bool)
+        if not self._moved or not len(points):
+            return near
+        close = np.flatnonzero(np.einsum("ij,ij->i", points, points) < self._moving_reach ** 2)
+        if not len(close):
+            return near
+        seen = np.concatenate([self._moved_on(q, t, stamp) for t, q in self._moved])
+        dx, dy = points[close, :1] - seen[:, 0], points[close, 1:] - seen[:, 1]
+        near[close] = (dx ** 2 + dy ** 2).min(axis=1) <= self.nav.moved_reach ** 2
+        return near
+
     def _scan_near(self, now: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The last 2D scan's points that any command could bring the body near within
         `guard_s`, in the body's frame at `now` (dead-reckoned on since the scan), which of
-        them may be a teammate on the move (`_mates_moving`), and which may be a robot at all
-        (that, or near where a teammate said it was). What the quick test of every move
+        them may be a robot able to set off (`_take_scan`), and which may be a robot at all
+        (those, or a robot come too near to be seen). What the quick test of every move
         checked at `now` needs of them (`_surely_clear`) is kept beside them."""
         key = (now, self._scan_stamp, len(self._scan_base))
         if self._near_cache[0] != key:
-            p, moving, robot = self._scan_close
+            p, mobile, robot = self._scan_close
             nearest = math.inf
             if len(p):
                 p = self._moved_on(p, self._scan_stamp, now)
                 nearest = math.sqrt(np.einsum("ij,ij->i", p, p).min())
-            self._near_cache = (key, (p, moving, robot),
-                                (nearest, bool(moving.any()), bool(robot.any())))
+            self._near_cache = (key, (p, mobile, robot),
+                                (nearest, bool(mobile.any()), bool(robot.any())))
         return self._near_cache[1]
 
     def _moved_on(self, points: np.ndarray, since: float, now: float) -> np.ndarray:
@@ -966,9 +1002,9 @@ class Agent:
         of a robot's point. Then no corner of the body can come too close at any instant, and
         most checks end here."""
         cfg, t = self.sim.robot, self._guard_t
-        nearest, any_moving, any_robot = self._near_cache[2]
+        nearest, any_mobile, any_robot = self._near_cache[2]
         widest = self.nav.safety_gap + \
-            (cfg.max_speed * (now - self._scan_stamp + t[-1]) if any_moving else 0.0)
+            (cfg.max_speed * (now - self._scan_stamp + t[-1]) if any_mobile else 0.0)
         clear = nearest - abs(v) * t[-1] - 1e-9
         return clear - cfg.radius >= widest and (
             not any_robot or clear - math.hypot(*self._lidar_xy) >= self._blind_radius)
@@ -976,15 +1012,15 @@ class Agent:
     def _safe(self, now: float, v: float, w: float) -> bool:
         """Does the body, driven at (v, w) for the next `guard_s`, keep `safety_gap` from every
         point of the last 2D scan (moved into the body's present frame by dead reckoning), and
-        more from a teammate on the move? A point already closer may only get farther: the
-        robot can always back away."""
+        more from what may be a robot able to set off? A point already closer may only get
+        farther: the robot can always back away."""
         return self._first_safe(now, ((v, w),)) == 0
 
     def _first_safe(self, now: float, moves) -> int | None:
         """The index of the first of `moves` ((v, w) pairs) that `_safe` allows, or None. A
         blocked robot tries up to eight: those the quick test does not settle before the first
         it passes are checked in full together."""
-        p, moving, robot = self._scan_near(now)
+        p, mobile, robot = self._scan_near(now)
         easy, hard = None, []
         for k, (v, w) in enumerate(moves):
             if (v == 0 and w == 0) or len(p) == 0 or self._surely_clear(now, v):
@@ -992,24 +1028,19 @@ class Agent:
                 break
             hard.append(k)
         if hard:
-            clear = self._moves_clear(now, p, moving, robot, [moves[k] for k in hard])
+            clear = self._moves_clear(now, p, mobile, robot, [moves[k] for k in hard])
             for k, ok in zip(hard, clear, strict=True):
                 if ok:
                     return k
         return easy
 
-    def _moves_clear(self, now: float, p: np.ndarray, moving: np.ndarray, robot: np.ndarray,
+    def _moves_clear(self, now: float, p: np.ndarray, mobile: np.ndarray, robot: np.ndarray,
                      moves: list[tuple[float, float]]) -> list[bool]:
         """`_safe`'s full check of each of `moves` ((v, w) pairs), all at once: the body's
         rectangle at the checked instants against every point of `p`."""
         cfg, gap = self.sim.robot, self.nav.safety_gap
         t = self._guard_t
-        _, any_moving, any_robot = self._near_cache[2]
-        if any_moving:
-            # A teammate on the move may come on at full speed, since the scan and while this
-            # move lasts: the gap to it grows by that much.
-            age = now - self._scan_stamp
-            gap = gap + np.where(moving[None, :], cfg.max_speed * (age + t[1:, None]), 0.0)
+        _, any_mobile, any_robot = self._near_cache[2]
         v = np.array([m[0] for m in moves])[:, None]
         w = np.array([m[1] for m in moves])[:, None]
         th = w * t                                      # (moves, instants)
@@ -1024,6 +1055,16 @@ class Agent:
         ex, ey = np.abs(qx) - cfg.length / 2, np.abs(qy) - cfg.width / 2
         d = np.where((ex > 0) & (ey > 0), np.hypot(ex, ey), np.maximum(ex, ey))
         closer = (d[:, 1:] < gap) & (d[:, 1:] < d[:, :1] - 1e-3)
+        if any_mobile:
+            # A robot, standing still or not, may come on at full speed, since the scan and
+            # while this move lasts: the gap to it grows by that much, for a move that brings
+            # the body's centre nearer it. Its own guard keeps it from coming on so to this
+            # body (a robot to it too), so turning on the spot beside it is let be.
+            age = now - self._scan_stamp
+            wide = gap + cfg.max_speed * (age + t[1:, None])
+            centre = np.hypot(qx[..., mobile], qy[..., mobile])
+            closer[..., mobile] |= (d[:, 1:, mobile] < wide) & \
+                (centre[:, 1:] < centre[:, :1] - 1e-3)
         blocked = closer.reshape(len(moves), -1).any(axis=1)
         if any_robot and not blocked.all():
             # Nearer the LiDAR than its minimum range, a point is no longer seen. A wall's

@@ -57,25 +57,42 @@ def test_the_scan_is_moved_on_by_the_robots_own_motion(moved, safe):
     assert _agent(_wall(0.35), moved=moved)._safe(1.0, 0.3, 0.0) is safe
 
 
-@pytest.mark.parametrize("before, mate_at, moving", [
-    (0.35, (0.5, 0.0), False),    # a teammate standing still
+@pytest.mark.parametrize("before, mate_at, mobile", [
+    (0.35, (0.5, 0.0), True),     # a teammate standing still: it may set off at any moment
     (0.45, (0.5, 0.0), True),     # a teammate coming on
     (0.45, (3.0, 0.0), False),    # no teammate near it: taken as still
     (0.35, None, False),          # alone: a face standing still
     (0.45, None, True),           # alone, it knows no teammate: whatever comes on may be one
 ])
-def test_a_teammate_coming_on_since_the_scan_before_is_kept_farther_from(before, mate_at,
-                                                                          moving):
-    # A face 0.35 m ahead; 0.36 s before, it was at `before`. Standing still, driving on at
-    # full speed is safe (10 cm left after the checked 0.3 s); a teammate coming on could
-    # close that gap too, so then only backing away is.
+def test_what_may_be_a_robot_is_kept_farther_from(before, mate_at, mobile):
+    # A face 0.35 m ahead; 0.36 s before, it was at `before`. Were it a wall, driving on at
+    # full speed would be safe (10 cm left after the checked 0.3 s); a robot, coming on or
+    # standing still (it may set off), could close that gap too, so then only backing away is.
     agent = _agent(_wall(before, -0.1, 0.1), collab=mate_at is not None)
     if mate_at is not None:
         agent.teammates[1] = Teammate(1, 0.0, mate_at, 1.0, 1.0, {"camera": True}, None)
     agent._take_scan(np.asarray(_wall(0.35, -0.1, 0.1)), 0.36)
-    assert bool(agent._scan_moving.all()) is moving
-    assert agent._safe(0.36, 0.3, 0.0) is not moving
+    assert bool(agent._scan_mobile.all()) is mobile
+    assert agent._safe(0.36, 0.3, 0.0) is not mobile
     assert agent._safe(0.36, -0.1, 0.0)
+
+
+def test_a_robot_alone_keeps_farther_from_what_it_saw_moving_for_a_while_after_it_stops():
+    """Robots alone know nothing of each other. Two that faced each other, each standing
+    still, took each other for a wall, and both set off at once into each other. What came on
+    and then stopped is kept as far from for `moved_memory_s` after it was last seen moving:
+    it may set off again."""
+    agent = _agent(_wall(0.45, -0.1, 0.1))
+    face = np.asarray(_wall(0.35, -0.1, 0.1))
+    agent._take_scan(face, 0.36)                       # came on 0.1 m, then stood still
+    memory = agent.nav.moved_memory_s
+    # It is seen moving until no scan `moving_s` before has it elsewhere (by 0.66 s).
+    for t in np.arange(0.46, 0.36 + memory + 0.8, 0.1):
+        agent.motion.append(t, (0.0, 0.0, 0.0))
+        agent._take_scan(face, t)
+        if t < 0.36 + memory or t > 0.66 + memory:
+            assert agent._safe(t, 0.3, 0.0) is bool(t > 0.66 + memory), t
+        assert agent._safe(t, -0.1, 0.0)
 
 
 def _room_with(unknown):
