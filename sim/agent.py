@@ -266,7 +266,7 @@ class Agent:
         T = self.T_world_odom @ T_odom_base
         x = points[:, 0] * T[0, 0] + points[:, 1] * T[0, 1] + T[0, 3]
         y = points[:, 0] * T[1, 0] + points[:, 1] * T[1, 1] + T[1, 3]
-        keep = ~self._near_teammates(x, y, self.sim.robot.radius + 0.05)
+        keep = self._teammate_dist2(x, y) > (self.sim.robot.radius + 0.05) ** 2
         if keep.all():
             return points
         rows = np.flatnonzero(keep)
@@ -275,13 +275,13 @@ class Agent:
         frame.origin = np.take(frame.origin, rows, axis=0)
         return np.take(points, rows, axis=0)
 
-    def _near_teammates(self, x: np.ndarray, y: np.ndarray, reach: float) -> np.ndarray:
-        """(N,) bool: which world points lie within `reach` of where a teammate last said it
-        was."""
-        near = np.zeros(len(x), bool)
+    def _teammate_dist2(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """(N,) the squared distance from each world point to where the nearest teammate
+        last said it was (inf with none)."""
+        dist2 = np.full(len(x), np.inf)
         for m in self.teammates.values():
-            near |= (x - m.position[0]) ** 2 + (y - m.position[1]) ** 2 <= reach ** 2
-        return near
+            dist2 = np.minimum(dist2, (x - m.position[0]) ** 2 + (y - m.position[1]) ** 2)
+        return dist2
 
     def pose(self, now: float) -> tuple[float, float, float]:
         """World (x, y, yaw) at `now`: the last mapped pose moved on by dead reckoning."""
@@ -899,38 +899,39 @@ class Agent:
                                           np.full(len(points) - len(blind), stamp)])
         self._scan_base, self._scan_stamp = points, stamp
         self._scans = [(t, q) for t, q in self._scans if stamp - t <= 2 * self.nav.moving_s]
-        mate = self._mate_distance(points, stamp) - self.sim.robot.radius
-        moving = self._mates_moving(mate <= self.nav.mate_reach)
+        r2 = np.einsum("ij,ij->i", points, points)
+        close = np.flatnonzero(r2 < self._moving_reach ** 2)   # what the moving tests look at
+        mate = self._mate_distance(points, close, stamp) - self.sim.robot.radius
+        moving = self._mates_moving(mate <= self.nav.mate_reach, close)
         self._moved = [(t, q) for t, q in self._moved if stamp - t <= self.nav.moved_memory_s]
         if moving.any():
             self._moved.append((stamp, points[moving]))
-        self._scan_mobile = (mate <= self.nav.moved_reach) | self._near_moved(points, stamp)
+        self._scan_mobile = (mate <= self.nav.moved_reach) | \
+            self._near_moved(points, close, stamp)
         self._scan_robot = self._scan_mobile.copy()
         self._scan_robot[:len(blind)] = True
         self._scans.append((stamp, points))
-        r2 = np.einsum("ij,ij->i", points, points)
         near = (r2 < self._guard_reach ** 2) | (self._scan_mobile & (r2 < self._moving_reach ** 2))
         self._scan_close = (points[near], self._scan_mobile[near], self._scan_robot[near])
 
-    def _mate_distance(self, points: np.ndarray, stamp: float) -> np.ndarray:
-        """(N,) how far each scan point, within the reach of the guard's moving test, lies
-        from where the nearest teammate last said it was (inf for the others)."""
+    def _mate_distance(self, points: np.ndarray, close: np.ndarray, stamp: float) -> np.ndarray:
+        """(N,) how far each scan point of `close` (the indices within the reach of the
+        guard's moving test) lies from where the nearest teammate last said it was (inf for
+        the others)."""
         dist = np.full(len(points), np.inf)
-        if not self.collab or not self.teammates or not len(points):
+        if not self.collab or not self.teammates or not len(close):
             return dist
-        close = np.flatnonzero(np.einsum("ij,ij->i", points, points) < self._moving_reach ** 2)
         x, y, yaw = self.pose(stamp)
         c, s = math.cos(yaw), math.sin(yaw)
         px, py = points[close, 0], points[close, 1]
-        wx, wy = x + c * px - s * py, y + s * px + c * py
-        for m in self.teammates.values():
-            dist[close] = np.minimum(dist[close], np.hypot(wx - m.position[0], wy - m.position[1]))
+        dist[close] = np.sqrt(self._teammate_dist2(x + c * px - s * py, y + s * px + c * py))
         return dist
 
-    def _mates_moving(self, near_mate: np.ndarray) -> np.ndarray:
+    def _mates_moving(self, near_mate: np.ndarray, close: np.ndarray) -> np.ndarray:
         """(N,) bool: the newest scan's points, near the body, that may be a teammate on the
-        move: near where a teammate last said it was (`near_mate`; anywhere, for a robot
-        alone: it does not know where the others are), with no point of the scan `moving_s`
+        move: near where a teammate last said it was (`near_mate`; for a robot alone, which
+        does not know where the others are, any of `close`, the indices within the moving
+        test's reach), with no point of the scan `moving_s`
         before within `moving_gap` (both in the body's frame at the newest scan). A wall, or a
         teammate standing still, was there before."""
         p, stamp = self._scan_base, self._scan_stamp
@@ -941,7 +942,7 @@ class Agent:
         if self.collab:
             near = np.flatnonzero(near_mate)   # all within the moving test's reach
         else:
-            near = np.flatnonzero(np.einsum("ij,ij->i", p, p) < self._moving_reach ** 2)
+            near = close
         if not len(near):
             return moving
         t, q = older[-1]
@@ -956,15 +957,12 @@ class Agent:
         moving[near] = gap2 > self.nav.moving_gap ** 2
         return moving
 
-    def _near_moved(self, points: np.ndarray, stamp: float) -> np.ndarray:
-        """(N,) bool: which scan points, within the reach of the guard's moving test, lie
-        within `moved_reach` of a point seen moving in the last `moved_memory_s` (this scan's
-        moving points among them)."""
+    def _near_moved(self, points: np.ndarray, close: np.ndarray, stamp: float) -> np.ndarray:
+        """(N,) bool: which scan points of `close` (as for `_mate_distance`) lie within
+        `moved_reach` of a point seen moving in the last `moved_memory_s` (this scan's moving
+        points among them)."""
         near = np.zeros(len(points), bool)
-        if not self._moved or not len(points):
-            return near
-        close = np.flatnonzero(np.einsum("ij,ij->i", points, points) < self._moving_reach ** 2)
-        if not len(close):
+        if not self._moved or not len(close):
             return near
         seen = np.concatenate([self._moved_on(q, t, stamp) for t, q in self._moved])
         dx, dy = points[close, :1] - seen[:, 0], points[close, 1:] - seen[:, 1]
