@@ -356,7 +356,9 @@ def _loop(robots: list[_Robot], world, caster, bus: MessageBus, evaluator: _Eval
                 r.agent.on_view(t, r.camera.sight(image, mission.nav.look_range))
                 clock.lap("map")
         # 3. Radio: where everyone is, the links they measure, what arrives, what they send.
-        if step % max(int(round(0.25 / dt)), 1) == 0:
+        # From the first step: a robot not yet on the network is sent nothing (the first
+        # state and map messages went to no one, and the first goals were chosen blind).
+        if (step - 1) % max(int(round(0.25 / dt)), 1) == 0:
             for r in robots:
                 if r.alive:
                     bus.move(r.index, r.body.pose[:2])

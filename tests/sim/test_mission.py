@@ -175,6 +175,15 @@ def test_robots_set_off_as_soon_as_they_have_sensed_something(house, tmp_path):
     assert min(s["path_length_m"]) > 0.1
 
 
+def test_robots_are_on_the_network_from_the_first_step(house, tmp_path):
+    # Before, the radio learnt where the robots were at 0.25 s: what they sent until then
+    # (their first state and their first maps) went to no one.
+    s = run_mission(scene=house, mission=MissionConfig(robots=2, fidelity="fast", seed=3,
+                                                       max_minutes=0.3 / 60),
+                    sim=SimConfig(), out=tmp_path).summary
+    assert s["messages"]["sent"] >= 4 and s["messages"]["delivered"] >= 4
+
+
 def test_a_robot_that_dies_has_its_work_taken_over(house, tmp_path):
     mission = MissionConfig(robots=2, fidelity="fast", seed=3,
                             failures=[Failure(robot=1, at_s=5.0)])
