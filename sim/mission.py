@@ -831,6 +831,9 @@ def _write_outputs(out: Path, robots: list[_Robot], evaluator: _Evaluator, summa
     summary["merge"] = merge_note
     write_pcd(out / "merged.pcd", merged_points, fields=merged_fields)
     team = team_map(robots)
+    if team is None:   # ended before the first sweep: nothing is known yet
+        team = OccupancyGrid(np.full((1, 1), -1, np.int8), robots[0].agent.mapper.grid.resolution,
+                             (0.0, 0.0))
     team.save(out)
     draw_partition(out / "partition.png", team, robots, scene=evaluator.scene)
     files += [out / "merged.pcd", out / "map.pgm", out / "map.yaml", out / "partition.png"]

@@ -184,6 +184,15 @@ def test_robots_are_on_the_network_from_the_first_step(house, tmp_path):
     assert s["messages"]["sent"] >= 4 and s["messages"]["delivered"] >= 4
 
 
+def test_a_mission_ended_before_the_first_sweep_still_writes_every_output(house, tmp_path):
+    # It had no map to write, and failed.
+    s = run_mission(scene=house, mission=MissionConfig(robots=2, fidelity="fast", seed=3,
+                                                       max_minutes=0.1 / 60),
+                    sim=SimConfig(), out=tmp_path).summary
+    assert s["ended_because"] == "time_limit"
+    assert all((tmp_path / name).exists() for name in OUTPUTS)
+
+
 def test_a_robot_that_dies_has_its_work_taken_over(house, tmp_path):
     mission = MissionConfig(robots=2, fidelity="fast", seed=3,
                             failures=[Failure(robot=1, at_s=5.0)])
