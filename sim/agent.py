@@ -125,6 +125,7 @@ class Teammate:
     link: float
     resources: dict[str, bool]
     goal: tuple[float, float] | None
+    task: str | None = None   # its plan's kind: "victim" or "home" leaves no frontier to it
     grid: OccupancyGrid | None = None
     viewed: OccupancyGrid | None = None   # free where its camera has looked
 
@@ -357,10 +358,11 @@ class Agent:
             # Making way is no task: it holds no frontier (P) and looks at nothing.
             goal = self.plan.goal if self.plan is not None and self.plan.kind != "away" \
                 else None
+            task = None if self.plan is None else self.plan.kind
             out.append(("state", {"id": self.id, "t": now, "position": tuple(position[:2]),
                                   "battery": self.battery, "link": self.link,
                                   "resources": dict(self.resources), "goal": goal,
-                                  "retired": self.status.retired}, 96))
+                                  "task": task, "retired": self.status.retired}, 96))
         if self._victims_dirty:
             self._victims_dirty = False
             out.append(("victims", [(v.position.copy(), v.weight, v.seen_at, v.seen_by,
@@ -391,6 +393,7 @@ class Agent:
             mate.heard, mate.position = now, payload["position"]
             mate.battery, mate.link = payload["battery"], payload["link"]
             mate.resources, mate.goal = payload["resources"], payload["goal"]
+            mate.task = payload["task"]
         elif kind == "map" and src in self.teammates:
             self.teammates[src].grid = payload
         elif kind == "viewed" and src in self.teammates:
@@ -773,10 +776,15 @@ class Agent:
         return out
 
     def _allocate(self, grid, xy, frontiers: list[Frontier], tree) -> int | None:
+        """This robot's frontier, of `frontiers`, by the strategy run for the team as this
+        robot knows it. A teammate on its way to a victim or home is not available for a
+        frontier and is left out. Left in, it owned the frontiers nearest it and was given
+        one of them, which no robot then went to: the corridor to the far end of the house
+        went unexplored while the robot nearest it went to the first victim found."""
         robots = [RobotState(self.id, tuple(xy), battery=self.battery, link=self.link,
                              resources=dict(self.resources), energy_per_m=self.energy_per_m)]
         for m in sorted(self.teammates.values(), key=lambda m: m.id):
-            if grid.contains(np.array([m.position]))[0]:
+            if m.task not in ("victim", "home") and grid.contains(np.array([m.position]))[0]:
                 robots.append(RobotState(m.id, tuple(m.position), battery=m.battery,
                                          link=m.link, resources=dict(m.resources),
                                          energy_per_m=self.energy_per_m))

@@ -494,3 +494,23 @@ def test_a_path_that_an_obstacle_mapped_since_lies_too_near_is_planned_again(gap
     assert agent.plan.goal == first.goal
     keeps = NavConfig().inflate if planned_again else gap - 0.05   # the cell's centre, not gap
     assert np.hypot(*(agent.plan.path - leg).T).min() >= keeps
+
+
+@pytest.mark.parametrize("task, goes_right", [("frontier", False), ("victim", True),
+                                              ("home", True)])
+def test_a_teammate_on_its_way_to_a_victim_or_home_is_given_no_frontier(task, goes_right):
+    """Two unknown patches, the one down right nearer this robot and nearer still a teammate.
+    Searching, the teammate owns that one, and this robot goes to the other. On its way to a
+    victim, it was still given that one in this robot's allocation, and no robot went there
+    (the corridor to the far end of the house went unexplored so)."""
+    grid = _room_with((slice(0, 0), slice(0, 0)))
+    grid.data[4:14, 46:56] = -1                               # unknown near (2.55, 0.45)
+    grid.data[46:56, 4:14] = -1                               # and near (0.45, 2.55)
+    agent = _agent([], collab=True)
+    agent.nav = NavConfig(held_radius=1.0)      # its goal, far from both, holds neither
+    agent.team_grid = lambda: grid
+    agent.teammates[1] = Teammate(1, 0.0, (2.6, 0.9), 1.0, 1.0, {"camera": True}, (2.9, 2.9),
+                                  task=task)
+    agent.decide(1.0, (1.8, 1.2, 0.0))
+    assert agent.plan.kind == "frontier"
+    assert (agent.plan.goal[0] > 1.5) is goes_right
