@@ -245,6 +245,10 @@ class LogOddsGrid:
         `to_grid` calls them, without building the whole grid."""
         return self._value.reshape(-1)[flat] != UNKNOWN
 
+    def count_known(self) -> int:
+        """How many cells are free or occupied (as `to_grid` calls them)."""
+        return int(np.count_nonzero(self._value != UNKNOWN))
+
     def to_grid(self) -> OccupancyGrid:
         """ROS values: 100 where occupied, 0 where free, -1 where not yet known (see the class
         for when a cell is which)."""

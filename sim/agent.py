@@ -92,6 +92,10 @@ class NavConfig(BaseModel):
                            "times k + 1, backs off to give way")
     state_period_s: float = Field(0.5, gt=0)
     map_period_s: float = Field(2.0, gt=0)
+    map_growth: float = Field(1.5, gt=1, description="a map whose known cells have grown by "
+                              "this factor since the last one sent goes out sooner, one "
+                              "`state_period_s` after it; a teammate's map so grown is news "
+                              "that frontier goals are chosen again on")
     stale_s: float = Field(5.0, gt=0, description="a teammate unheard this long is gone")
     look_range: float = Field(3.0, gt=0, description="how far a camera is trusted to spot a "
                               "victim, m: once no frontier is left, known free space that no "
@@ -232,8 +236,10 @@ class Agent:
         self._blocked_since: float | None = None   # the driving guard has held it back since
         self._last_state = -math.inf
         self._last_map = -math.inf
+        self._map_known = 0   # known cells of the last map sent
         self._victims_dirty = False
         self._victim_news = False     # a victim this robot has not planned for yet
+        self._map_news = False        # a teammate's map much grown, since the last decision
         self.last_allocation = None
         self.last_grid: OccupancyGrid | None = None
 
@@ -368,9 +374,15 @@ class Agent:
             out.append(("victims", [(v.position.copy(), v.weight, v.seen_at, v.seen_by,
                                      v.reached, v.reached_by) for v in self.victims],
                         32 * len(self.victims) + 16))
-        if now - self._last_map >= self.nav.map_period_s and len(self.mapper.grid.log_odds):
+        # The first sweeps make few cells known (a cell takes two rays to be called free):
+        # while the map grows fast, as at the start, it goes out more often.
+        since = now - self._last_map
+        grown = since >= self.nav.state_period_s and \
+            self.mapper.grid.count_known() >= self.nav.map_growth * self._map_known
+        if len(self.mapper.grid.log_odds) and (since >= self.nav.map_period_s or grown):
             self._last_map = now
             grid = self.mapper.grid.to_grid().cropped()
+            self._map_known = _known(grid)
             out.append(("map", grid, grid.data.size + 32))
             if self._viewed_dirty:
                 self._viewed_dirty = False
@@ -395,6 +407,9 @@ class Agent:
             mate.resources, mate.goal = payload["resources"], payload["goal"]
             mate.task = payload["task"]
         elif kind == "map" and src in self.teammates:
+            old = self.teammates[src].grid
+            if old is None or _known(payload) >= self.nav.map_growth * _known(old):
+                self._map_news, self._next_replan = True, min(self._next_replan, now)
             self.teammates[src].grid = payload
         elif kind == "viewed" and src in self.teammates:
             self.teammates[src].viewed = payload
@@ -458,6 +473,12 @@ class Agent:
         news, self._victim_news = self._victim_news, False
         ahead = _cells_ahead(grid, self.plan.path, xy) if self.plan is not None else None
         keep = self.plan if ahead is not None and self._still_valid(grid, cells, ahead) else None
+        # A teammate's map much grown: a frontier goal chosen without it is chosen again. At
+        # the start each robot's own map has the teammates beside it in it, and their
+        # shadows, and the first goals were the near edges of those shadows.
+        fresh, self._map_news = self._map_news, False
+        if fresh and keep is not None and keep.kind == "frontier":
+            keep = None
         # A goal still valid whose path now runs too near what has been mapped beside it
         # keeps its goal, by a new path; where no path to it keeps that clear, a goal is
         # chosen afresh.
@@ -1106,6 +1127,10 @@ def _fill_specks(grid: OccupancyGrid, max_cells: int) -> OccupancyGrid:
     data = grid.data.copy()
     data[speck] = FREE
     return OccupancyGrid(data, grid.resolution, grid.origin)
+
+
+def _known(grid: OccupancyGrid) -> int:
+    return int(np.count_nonzero(grid.data != -1))
 
 
 def _cells_ahead(grid: OccupancyGrid, path: np.ndarray, xy) -> tuple[np.ndarray, np.ndarray]:

@@ -514,3 +514,47 @@ def test_a_teammate_on_its_way_to_a_victim_or_home_is_given_no_frontier(task, go
     agent.decide(1.0, (1.8, 1.2, 0.0))
     assert agent.plan.kind == "frontier"
     assert (agent.plan.goal[0] > 1.5) is goes_right
+
+
+def _mapped(agent, arc_deg):
+    """The agent's own map: rays from the origin, 1.5 m long, over `arc_deg` degrees."""
+    a = np.radians(np.linspace(0, arc_deg, 4 * arc_deg))
+    ends = 1.5 * np.stack([np.cos(a), np.sin(a)], axis=1)
+    for _ in range(2):                      # a cell takes two rays to be called free
+        agent.mapper.grid.update(np.zeros_like(ends), ends)
+
+
+def test_a_map_that_grows_fast_goes_out_sooner_and_has_teammates_choose_again():
+    """The first sweeps make few cells known: the first map, sent on the first, told the
+    teammates next to nothing for a whole `map_period_s` (2 s), and they chose their first
+    goals on their own maps, the teammates' shadows in them."""
+    agent = _agent([], collab=True)
+    _mapped(agent, 30)
+
+    def maps(now):
+        return [p for kind, p, _ in agent.outbox(now, (0.0, 0.0, 0.0)) if kind == "map"]
+
+    first, = maps(0.0)
+    _mapped(agent, 90)
+    assert maps(0.3) == []                  # not sooner than `state_period_s`
+    grown, = maps(0.5)
+    assert maps(1.0) == []                  # nothing new
+    _mapped(agent, 100)
+    assert maps(1.5) == [] and len(maps(2.5)) == 1   # grown by little: at the period
+    # A teammate hearing them (as robot 1: both are robot 0): the much-grown map is news, on
+    # which it chooses its frontier goal again.
+    mate = _agent([], collab=True)
+    room = _room_with((slice(4, 14), slice(46, 56)))
+    mate.team_grid = lambda: room
+    mate.on_message(1, "state", {"id": 1, "position": (0.5, 0.5), "battery": 1.0, "link": 1.0,
+                                 "resources": {"camera": True}, "goal": None, "task": None,
+                                 "retired": False}, 0.0)
+    mate.on_message(1, "map", first, 0.1)
+    mate.decide(0.2, (1.0, 1.0, 0.0))
+    plan = mate.plan
+    assert plan.kind == "frontier"
+    mate.decide(0.7, (1.0, 1.0, 0.0))
+    assert mate.plan is plan                # kept: no news, and not due
+    mate.on_message(1, "map", grown, 0.8)
+    mate.decide(0.8, (1.0, 1.0, 0.0))
+    assert mate.plan is not plan and mate.plan.kind == "frontier"
