@@ -357,7 +357,8 @@ def _loop(robots: list[_Robot], world, caster, bus: MessageBus, evaluator: _Eval
                 clock.lap("map")
         # 3. Radio: where everyone is, the links they measure, what arrives, what they send.
         # From the first step: a robot not yet on the network is sent nothing (the first
-        # state and map messages went to no one, and the first goals were chosen blind).
+        # state and map messages went to no one, and the first goals were chosen without
+        # word of any teammate).
         if (step - 1) % max(int(round(0.25 / dt)), 1) == 0:
             for r in robots:
                 if r.alive:
