@@ -377,17 +377,17 @@ class Agent:
         # The first sweeps make few cells known (a cell takes two rays to be called free):
         # while the map grows fast, as at the start, it goes out more often.
         since = now - self._last_map
-        grown = since >= self.nav.state_period_s and \
-            self.mapper.grid.count_known() >= self.nav.map_growth * self._map_known
-        if len(self.mapper.grid.log_odds) and (since >= self.nav.map_period_s or grown):
-            self._last_map = now
-            grid = self.mapper.grid.to_grid().cropped()
-            self._map_known = _known(grid)
-            out.append(("map", grid, grid.data.size + 32))
-            if self._viewed_dirty:
-                self._viewed_dirty = False
-                viewed = self.viewed.to_grid().cropped()
-                out.append(("viewed", viewed, viewed.data.size // 8 + 32))   # one bit a cell
+        due = since >= self.nav.map_period_s
+        if len(self.mapper.grid.log_odds) and (due or since >= self.nav.state_period_s):
+            known = self.mapper.grid.count_known()
+            if due or known >= self.nav.map_growth * self._map_known:
+                self._last_map, self._map_known = now, known
+                grid = self.mapper.grid.to_grid().cropped()
+                out.append(("map", grid, grid.data.size + 32))
+                if self._viewed_dirty:
+                    self._viewed_dirty = False
+                    viewed = self.viewed.to_grid().cropped()
+                    out.append(("viewed", viewed, viewed.data.size // 8 + 32))   # a bit a cell
         return out
 
     def on_message(self, src: int, kind: str, payload, now: float) -> None:
