@@ -144,7 +144,6 @@ def merge(
 
     with _bad_input_is_one_line():
         from digitize.atomic import write_text
-        from digitize.grid import UNKNOWN
         from digitize.merge import MergeError, merge_maps, report
         from digitize.pcd import write_pcd
 
@@ -164,7 +163,7 @@ def merge(
         if report_path is not None:
             write_text(report_path, json.dumps(report(result, names), indent=2) + "\n")
     unmerged = [k for k, ok in enumerate(result.merged) if not ok]
-    size = f"{int((result.grid.data != UNKNOWN).sum())} known cells" if as_grid else \
+    size = f"{result.grid.count_known()} known cells" if as_grid else \
         f"{len(result.points)} points"
     print(f"merged {len(inputs) - len(unmerged)} of {len(inputs)} maps into {output} ({size})")
     for k in unmerged:

@@ -57,6 +57,10 @@ class OccupancyGrid:
         out[inside] = self.data[rows, cols]
         return out
 
+    def count_known(self) -> int:
+        """How many cells are free or occupied."""
+        return int(np.count_nonzero(self.data != UNKNOWN))
+
     def cropped(self, *, margin: int = 0) -> OccupancyGrid:
         """The grid cut down to its known cells' bounding box plus `margin` cells, within its
         own bounds (itself when nothing is known)."""

@@ -445,7 +445,7 @@ def _grid_agreement(ga: OccupancyGrid, gb: OccupancyGrid, T_a_b: np.ndarray
     if both.sum() == 0:
         return 0.0, 0.0
     clash = (a_clear & (vb == OCCUPIED)) | ((va == OCCUPIED) & b_clear)
-    smaller = min(len(rows), int((ga.data != UNKNOWN).sum()))
+    smaller = min(len(rows), ga.count_known())
     return float(clash[both].sum() / both.sum()), float(both.sum() / smaller)
 
 

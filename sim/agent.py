@@ -408,7 +408,7 @@ class Agent:
             mate.task = payload["task"]
         elif kind == "map" and src in self.teammates:
             old = self.teammates[src].grid
-            if old is None or _known(payload) >= self.nav.map_growth * _known(old):
+            if old is None or payload.count_known() >= self.nav.map_growth * old.count_known():
                 self._map_news, self._next_replan = True, min(self._next_replan, now)
             self.teammates[src].grid = payload
         elif kind == "viewed" and src in self.teammates:
@@ -1127,10 +1127,6 @@ def _fill_specks(grid: OccupancyGrid, max_cells: int) -> OccupancyGrid:
     data = grid.data.copy()
     data[speck] = FREE
     return OccupancyGrid(data, grid.resolution, grid.origin)
-
-
-def _known(grid: OccupancyGrid) -> int:
-    return int(np.count_nonzero(grid.data != -1))
 
 
 def _cells_ahead(grid: OccupancyGrid, path: np.ndarray, xy) -> tuple[np.ndarray, np.ndarray]:

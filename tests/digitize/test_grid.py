@@ -164,8 +164,10 @@ def test_a_grid_crops_to_its_known_cells_with_a_margin_kept_within_its_bounds():
     xy = [(1.85, 2.35), (1.55, 2.25), (1.45, 2.25)]
     assert grid.at(xy).tolist() == tight.at(xy).tolist() == wide.at(xy).tolist() == \
         [OCCUPIED, FREE, UNKNOWN]
+    # Cropping drops unknown cells only (a map's growth is counted on either).
+    assert grid.count_known() == tight.count_known() == wide.count_known() == 8
     nothing = OccupancyGrid(np.full((3, 3), UNKNOWN, np.int8), 0.1, (0.0, 0.0))
-    assert nothing.cropped(margin=2) is nothing
+    assert nothing.cropped(margin=2) is nothing and nothing.count_known() == 0
 
 
 def test_rays_from_one_origin_trace_as_rays_from_many_do():
