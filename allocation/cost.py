@@ -8,7 +8,8 @@ Each term is in [0, 1] before weighting, and the weights are validated to sum to
 - Disp^Res (eq. 16): 1 when the resource the task needs answers OK.
 - Disp^All (eq. 17): the AND of all the robot's resources.
 Hard constraints: a robot that cannot reach the task and then the access point on its energy,
-has no link, or lacks the task's resource, scores 0 for that task and is not given it.
+has no link, lacks the task's resource, or is busy with a task it keeps, scores 0 for that task
+and is not given it.
 """
 
 from __future__ import annotations
@@ -43,7 +44,9 @@ class RobotState:
 
     battery: remaining energy as a share of a full battery [0, 1]; link: radio link quality
     [0, 1] to the access point or a connected teammate; resources: name -> answers OK;
-    energy_per_m: share of a full battery one metre of driving costs.
+    energy_per_m: share of a full battery one metre of driving costs; busy: it holds a task
+    already (one of the team on its way to a goal it keeps): it owns its area S^k still, but
+    bids on nothing and is given nothing.
     """
 
     id: int
@@ -52,6 +55,7 @@ class RobotState:
     link: float = 1.0
     resources: dict[str, bool] = field(default_factory=lambda: {"lidar": True, "camera": True})
     energy_per_m: float = 0.002
+    busy: bool = False
 
     def __post_init__(self):
         p = np.asarray(self.position, dtype=np.float64)
@@ -75,12 +79,13 @@ def cost_matrix(robots: list[RobotState], d_task: np.ndarray, d_task_ap: np.ndar
     link = np.array([r.link for r in robots])[:, None]
     per_m = np.array([r.energy_per_m for r in robots])[:, None]
     has_res = np.array([bool(r.resources.get(resource, False)) for r in robots])[:, None]
+    busy = np.array([r.busy for r in robots])[:, None]
     all_res = np.array([all(r.resources.values()) for r in robots])[:, None]
     need = per_m * (d_task + np.broadcast_to(d_task_ap, d_task.shape)) + reserve
     with np.errstate(divide="ignore", invalid="ignore"):
         f_auton = np.where(battery > 0, np.clip((battery - need) / battery, 0, 1), 0.0)
     f_con = np.clip(link / link_ref, 0, 1)
-    feasible = (need <= battery) & (link > 0) & has_res & np.isfinite(d_task)
+    feasible = (need <= battery) & (link > 0) & has_res & ~busy & np.isfinite(d_task)
     f = (weights.k1 * f_con + weights.k2 * f_auton + weights.k3 * all_res +
          weights.k4 * has_res)
     return np.where(feasible, f, 0.0), feasible

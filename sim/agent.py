@@ -496,7 +496,7 @@ class Agent:
             trees.append(tree)
             kept = self._rerouted(keep, tree) if reroute else keep
             plan = self._victim_plan(xy, tree, now) or kept or \
-                self._frontier_plan(grid, xy, tree, now)
+                self._frontier_plan(grid, xy, tree, now, together=fresh)
             if plan is not None:
                 break
         else:
@@ -699,9 +699,11 @@ class Agent:
                 return True
         return False
 
-    def _frontier_plan(self, grid: OccupancyGrid, xy, tree, now) -> Plan | None:
+    def _frontier_plan(self, grid: OccupancyGrid, xy, tree, now, *,
+                       together: bool = False) -> Plan | None:
         """Frontiers of the (team) grid, minus given-up ones and those teammates hold (P),
-        allocated by the strategy; alone, the nearest reachable one."""
+        allocated by the strategy; alone, the nearest reachable one. `together`: the team
+        chooses afresh at this moment (see `_allocate`)."""
         frontiers = find_frontiers(grid.data, resolution=grid.resolution, origin=grid.origin,
                                    min_size=self.nav.frontier_min_cells,
                                    sensor_range=self.nav.sensor_range)
@@ -723,7 +725,7 @@ class Agent:
             return None
         for i, (f, _) in enumerate(reachable):
             f.id = i
-        choice = self._allocate(grid, xy, [f for f, _ in reachable], tree) \
+        choice = self._allocate(grid, xy, [f for f, _ in reachable], together=together) \
             if self.collab else None
         if choice is None:
             # Alone (or the allocator gave this robot nothing): the nearest by path.
@@ -796,19 +798,27 @@ class Agent:
                 out |= g.at(xy) == FREE
         return out
 
-    def _allocate(self, grid, xy, frontiers: list[Frontier], tree) -> int | None:
+    def _allocate(self, grid, xy, frontiers: list[Frontier], *,
+                  together: bool = False) -> int | None:
         """This robot's frontier, of `frontiers`, by the strategy run for the team as this
         robot knows it. A teammate on its way to a victim or home is not available for a
         frontier and is left out. Left in, it owned the frontiers nearest it and was given
         one of them, which no robot then went to: the corridor to the far end of the house
-        went unexplored while the robot nearest it went to the first victim found."""
+        went unexplored while the robot nearest it went to the first victim found.
+
+        Choosing alone (this robot reached, gave up or lost its goal), a teammate with a
+        goal it keeps is busy: it owns its area still, but bids on nothing. Bidding, it won
+        the frontiers it would have wanted had it been choosing too, and this robot was sent
+        past it, to the far side. Choosing `together` (a teammate's much-grown map, on which
+        the team's robots choose afresh at about the same moment), every teammate bids."""
         robots = [RobotState(self.id, tuple(xy), battery=self.battery, link=self.link,
                              resources=dict(self.resources), energy_per_m=self.energy_per_m)]
         for m in sorted(self.teammates.values(), key=lambda m: m.id):
             if m.task not in ("victim", "home") and grid.contains(np.array([m.position]))[0]:
                 robots.append(RobotState(m.id, tuple(m.position), battery=m.battery,
                                          link=m.link, resources=dict(m.resources),
-                                         energy_per_m=self.energy_per_m))
+                                         energy_per_m=self.energy_per_m,
+                                         busy=not together and m.task is not None))
         alloc = allocate(grid.data, robots, strategy=self.strategy,
                          resolution=grid.resolution, origin=grid.origin,
                          weights=self.weights, frontiers=frontiers,

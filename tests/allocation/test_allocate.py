@@ -112,6 +112,26 @@ def test_dead_battery_lost_link_or_missing_lidar_get_nothing():
     assert a.assignments[0] is not None and a.assignments[0].goal[0] < 3
 
 
+def test_a_busy_robot_keeps_its_area_but_is_given_nothing():
+    """Robot 0 owns no frontier (2 owns the left end, 1 the door and the right end): it bids
+    on the others'. Bidding, robot 1 wins the door, and 0 is sent 6 m down the corridor past
+    it. Busy with a goal it keeps, robot 1 bids on nothing, and 0 takes the door."""
+    g = corridor_world()
+    positions = ((6.0, 1.5), (7.6, 1.5), (2.5, 1.5))
+    bidding = allocate(g, _robots(*positions), resolution=RES, origin=(0, 0), min_size=3)
+    assert bidding.assignments[1].goal[0] == pytest.approx(7.0, abs=0.3)
+    assert bidding.assignments[0].goal[0] > 11
+    robots = _robots(*positions)
+    robots[1].busy = True
+    for strategy in STRATEGIES:
+        a = allocate(g, robots, strategy=strategy, resolution=RES, origin=(0, 0), min_size=3)
+        assert a.assignments[1] is None
+    a = allocate(g, robots, resolution=RES, origin=(0, 0), min_size=3)
+    assert a.assignments[0].goal[0] == pytest.approx(7.0, abs=0.3)
+    assert a.assignments[2].goal[0] < 3
+    assert all(np.array_equal(a.areas[k], bidding.areas[k]) for k in range(3))
+
+
 def test_greedy_prefers_high_value_per_distance_and_reports_eq11():
     g = corridor_world()
     robots = _robots((2.5, 1.5), (11.5, 1.5))

@@ -516,6 +516,28 @@ def test_a_teammate_on_its_way_to_a_victim_or_home_is_given_no_frontier(task, go
     assert (agent.plan.goal[0] > 1.5) is goes_right
 
 
+@pytest.mark.parametrize("together", [False, True])
+def test_choosing_alone_a_teammate_keeping_its_goal_bids_on_nothing(together):
+    """Two unknown patches along the bottom wall, both nearer a teammate than this robot: one
+    between them, one beyond the teammate. Bidding, the teammate wins the near one, and this
+    robot is sent past it to the far one; but the teammate keeps its own goal (at the top,
+    holding neither). Choosing alone, this robot takes the near one. When the team chooses
+    afresh together (on a teammate's first map, or one much grown), every teammate bids."""
+    grid = _room_with((slice(2, 12), slice(28, 40)))            # near (1.7, 0.35)
+    grid.data[2:10, 50:58] = -1                                 # beyond it, near (2.7, 0.3)
+    agent = _agent([], collab=True)
+    agent.nav = NavConfig(held_radius=1.0)
+    agent.team_grid = lambda: grid
+    agent.on_message(1, "state", {"id": 1, "position": (1.8, 1.0), "battery": 1.0, "link": 1.0,
+                                  "resources": {"lidar": True, "camera": True}, "goal": (0.5, 2.7),
+                                  "task": "frontier", "retired": False}, 0.0)
+    if together:
+        agent.on_message(1, "map", grid, 0.5)
+    agent.decide(1.0, (0.4, 1.0, 0.0))
+    assert agent.plan.kind == "frontier"
+    assert (agent.plan.goal[0] > 2.2) is together
+
+
 def _mapped(agent, arc_deg):
     """The agent's own map: rays from the origin, 1.5 m long, over `arc_deg` degrees."""
     a = np.radians(np.linspace(0, arc_deg, 4 * arc_deg))
