@@ -806,11 +806,12 @@ class Agent:
         one of them, which no robot then went to: the corridor to the far end of the house
         went unexplored while the robot nearest it went to the first victim found.
 
-        Choosing alone (this robot reached, gave up or lost its goal), a teammate with a
-        goal it keeps is busy: it owns its area still, but bids on nothing. Bidding, it won
-        the frontiers it would have wanted had it been choosing too, and this robot was sent
-        past it, to the far side. Choosing `together` (a teammate's much-grown map, on which
-        the team's robots choose afresh at about the same moment), every teammate bids."""
+        Choosing on its own (this robot reached, gave up or lost its goal, or weighs a known
+        victim again), a teammate with a plan, which it keeps, is busy: it owns its area
+        still, but bids on nothing. Bidding, it won the frontiers it would have wanted had it
+        been choosing too, and this robot was sent past it, to the far side. Choosing
+        `together` (on a teammate's much-grown map, when the team's robots choose afresh at
+        about the same moment), every teammate bids."""
         robots = [RobotState(self.id, tuple(xy), battery=self.battery, link=self.link,
                              resources=dict(self.resources), energy_per_m=self.energy_per_m)]
         for m in sorted(self.teammates.values(), key=lambda m: m.id):
