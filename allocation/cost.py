@@ -67,6 +67,9 @@ class RobotState:
             raise AllocationError(f"robot {self.id}: link {self.link} is outside [0, 1]")
         if not self.energy_per_m >= 0:
             raise AllocationError(f"robot {self.id}: energy_per_m must be >= 0")
+        if not isinstance(self.busy, (bool, np.bool_)):
+            raise AllocationError(f"robot {self.id}: busy must be True or False, got "
+                                  f"{self.busy!r}")
 
 
 def cost_matrix(robots: list[RobotState], d_task: np.ndarray, d_task_ap: np.ndarray, *,
@@ -79,7 +82,7 @@ def cost_matrix(robots: list[RobotState], d_task: np.ndarray, d_task_ap: np.ndar
     link = np.array([r.link for r in robots])[:, None]
     per_m = np.array([r.energy_per_m for r in robots])[:, None]
     has_res = np.array([bool(r.resources.get(resource, False)) for r in robots])[:, None]
-    busy = np.array([r.busy for r in robots])[:, None]
+    busy = np.array([bool(r.busy) for r in robots])[:, None]
     all_res = np.array([all(r.resources.values()) for r in robots])[:, None]
     need = per_m * (d_task + np.broadcast_to(d_task_ap, d_task.shape)) + reserve
     with np.errstate(divide="ignore", invalid="ignore"):

@@ -122,7 +122,7 @@ def test_a_busy_robot_keeps_its_area_but_is_given_nothing():
     assert bidding.assignments[1].goal[0] == pytest.approx(7.0, abs=0.3)
     assert bidding.assignments[0].goal[0] > 11
     robots = _robots(*positions)
-    robots[1].busy = True
+    robots[1] = RobotState(1, positions[1], busy=True)
     for strategy in STRATEGIES:
         a = allocate(g, robots, strategy=strategy, resolution=RES, origin=(0, 0), min_size=3)
         assert a.assignments[1] is None
@@ -157,6 +157,8 @@ def test_bad_input_raises_clear_errors():
         CostWeights(0.5, 0.5, 0.5, 0.5)
     with pytest.raises(AllocationError, match="battery"):
         RobotState(0, (1, 1), battery=-0.1)
+    with pytest.raises(AllocationError, match="busy must be True or False"):
+        RobotState(0, (1, 1), busy="yes")
     with pytest.raises(AllocationError, match="no free cell"):
         allocate(np.full((100, 100), UNKNOWN, np.int8), ok, resolution=RES, origin=(0, 0))
     with pytest.raises(AllocationError, match="non-empty"):
