@@ -212,6 +212,7 @@ class Agent:
         # teammate coming on at full speed (`_safe`), from twice as far beyond.
         self._guard_reach = cfg.radius + nav.safety_gap + cfg.max_speed * nav.guard_s + 0.1
         self._lidar_xy = tuple(sim.lidar_2d.mount[:2])
+        self._sample_angle = 2 * math.pi / sim.lidar_2d.samples   # between 2D readings, rad
         self._blind_radius = sim.lidar_2d.min_range + 0.01
         self._moving_reach = self._guard_reach + 2 * cfg.max_speed * nav.guard_s
         self.victims: list[VictimTrack] = []
@@ -249,17 +250,19 @@ class Agent:
         """A finished LiDAR sweep. The full fidelity registers frames with KISS-ICP (wheel
         prior); the fast one takes its 2D scans at the poses of `motion`."""
         if sweep.sensor == "lidar_2d":
-            T = sweep.T_robot_sensor
-            xy = sweep.points[:, :2] @ T[:2, :2].T + T[:2, 3]
-            self._take_scan(xy.astype(np.float64), sweep.stamp + sweep.period / 2)
+            # The guard's scan, deskewed by dead reckoning: taken as measured, a sweep's ends
+            # (a period apart) disagreed by up to 5 cm driving and 27 cm turning, and whatever
+            # the scan before had not seen where it lay passed for a robot on the move.
+            flat = frame_2d(sweep)
+            scan = deskew(flat, self.motion)
+            self._take_scan(scan[:, :2], flat.stamp, measured=flat.points[:, :2])
         if self.fidelity == "full":
             for frame in self.assembler.add(sweep):
                 step = self.odometry.register(frame, self.motion)
                 self._integrate(frame, step.pose, step.points)
         else:
-            frame = frame_2d(sweep)
-            x, y, yaw = self.motion.at(np.array([frame.stamp]))[0]
-            self._integrate(frame, planar_matrix(x, y, yaw), deskew(frame, self.motion))
+            x, y, yaw = self.motion.at(np.array([flat.stamp]))[0]
+            self._integrate(flat, planar_matrix(x, y, yaw), scan)
 
     def _integrate(self, frame: BaseFrame, T_odom_base: np.ndarray, points: np.ndarray) -> None:
         if self.collab and self.teammates and len(points):
@@ -903,8 +906,11 @@ class Agent:
             v *= min(1.0, 0.3 + math.dist((x, y), path[-1]) / 0.5)
         return v, w, err
 
-    def _take_scan(self, points: np.ndarray, stamp: float) -> None:
+    def _take_scan(self, points: np.ndarray, stamp: float, *,
+                   measured: np.ndarray | None = None) -> None:
         """The newest 2D scan, (N, 2) in the base frame at `stamp`, for the driving guard.
+        measured: the same points in the base frame of their own instants (default `points`),
+        from which the LiDAR's minimum range is measured.
 
         A point the body has come so near since it was seen that it lies inside the LiDAR's
         minimum range is not in the scan any more: the last scan's such points (moved on by
@@ -926,7 +932,8 @@ class Agent:
         that face for good (one robot stood so for six minutes)."""
         lx, ly = self._lidar_xy
         min2 = self.sim.lidar_2d.min_range ** 2
-        points = np.compress((points[:, 0] - lx) ** 2 + (points[:, 1] - ly) ** 2 >= min2,
+        measured = points if measured is None else measured
+        points = np.compress((measured[:, 0] - lx) ** 2 + (measured[:, 1] - ly) ** 2 >= min2,
                              points, axis=0)
         blind = np.zeros(0, int)
         if len(self._scan_base) and stamp > self._scan_stamp:
@@ -971,9 +978,9 @@ class Agent:
         """(N,) bool: the newest scan's points, near the body, that may be a teammate on the
         move: near where a teammate last said it was (`near_mate`; for a robot alone, which
         does not know where the others are, any of `close`, the indices within the moving
-        test's reach), with no point of the scan `moving_s`
-        before within `moving_gap` (both in the body's frame at the newest scan). A wall, or a
-        teammate standing still, was there before."""
+        test's reach), where the scan `moving_s` before saw free space (`_seen_through`; both
+        in the body's frame at the newest scan). A wall, or a teammate standing still, was
+        there before."""
         p, stamp = self._scan_base, self._scan_stamp
         moving = np.zeros(len(p), bool)
         older = [(t, q) for t, q in self._scans if stamp - t >= self.nav.moving_s]
@@ -986,16 +993,33 @@ class Agent:
         if not len(near):
             return moving
         t, q = older[-1]
-        q = self._moved_on(q, t, stamp)
-        q = q[np.einsum("ij,ij->i", q, q) < (self._moving_reach + 0.2) ** 2]
-        if not len(q):
-            moving[near] = True
-            return moving
-        # By coordinate, not a sum along an axis of 2 (several times slower, the same values).
-        dx, dy = p[near, :1] - q[:, 0], p[near, 1:] - q[:, 1]
-        gap2 = (dx ** 2 + dy ** 2).min(axis=1)
-        moving[near] = gap2 > self.nav.moving_gap ** 2
+        moving[near] = self._seen_through(p[near], self._moved_on(q, t, stamp),
+                                          self._moved_on(np.array([self._lidar_xy]), t, stamp)[0])
         return moving
+
+    def _seen_through(self, p: np.ndarray, q: np.ndarray, origin: np.ndarray) -> np.ndarray:
+        """(N,) bool: which points `p` lie where an older scan, points `q` measured from
+        `origin` (all in one frame), saw free space: every one of its rays within `moving_gap`
+        of a point's bearing (at least two samples either side) reached more than
+        `moving_gap` farther, or none returned. A face coming into view past an edge was behind
+        what the older scan saw, and a wall seen again is where it was: neither is moving."""
+        gap = self.nav.moving_gap
+        pr = np.hypot(p[:, 0] - origin[0], p[:, 1] - origin[1])
+        qr = np.hypot(q[:, 0] - origin[0], q[:, 1] - origin[1])
+        keep = qr <= pr.max(initial=0.0) + gap        # farther returns cannot hide a point
+        q, qr = q[keep], qr[keep]
+        if not len(q):
+            return np.ones(len(p), bool)
+        qb = np.arctan2(q[:, 1] - origin[1], q[:, 0] - origin[0])
+        order = np.argsort(qb)
+        qb, qr = qb[order], qr[order]
+        qb, qr = np.concatenate([qb - 2 * math.pi, qb, qb + 2 * math.pi]), np.tile(qr, 3)
+        pb = np.arctan2(p[:, 1] - origin[1], p[:, 0] - origin[0])
+        half = np.maximum(gap / np.maximum(pr, gap), 2 * self._sample_angle)
+        lo, hi = np.searchsorted(qb, pb - half), np.searchsorted(qb, pb + half, side="right")
+        k = lo[:, None] + np.arange(int((hi - lo).max(initial=0)))
+        ranges = np.where(k < hi[:, None], qr[np.minimum(k, len(qr) - 1)], np.inf)
+        return ranges.min(axis=1, initial=np.inf) > pr + gap
 
     def _near_moved(self, points: np.ndarray, close: np.ndarray, stamp: float) -> np.ndarray:
         """(N,) bool: which scan points of `close` (as for `_mate_distance`) lie within

@@ -63,10 +63,11 @@ def test_the_scan_is_moved_on_by_the_robots_own_motion(moved, safe):
     (0.45, (3.0, 0.0), False),    # no teammate near it: taken as still
     (0.35, None, False),          # alone: a face standing still
     (0.45, None, True),           # alone, it knows no teammate: whatever comes on may be one
-])
+    (0.30, None, False),          # alone, behind what was seen there: come into view past an
+])                                # edge (or going away), not coming on
 def test_what_may_be_a_robot_is_kept_farther_from(before, mate_at, mobile):
-    # A face 0.35 m ahead; 0.36 s before, it was at `before`. Were it a wall, driving on at
-    # full speed would be safe (10 cm left after the checked 0.3 s); a robot, coming on or
+    # A face 0.35 m ahead; 0.36 s before, the scan saw `before` there. Were it a wall, driving
+    # on at full speed would be safe (10 cm left after the checked 0.3 s); a robot, coming on or
     # standing still (it may set off), could close that gap too, so then only backing away is.
     agent = _agent(_wall(before, -0.1, 0.1), collab=mate_at is not None)
     if mate_at is not None:
