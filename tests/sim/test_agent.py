@@ -78,6 +78,43 @@ def test_what_may_be_a_robot_is_kept_farther_from(before, mate_at, mobile):
     assert agent._safe(0.36, -0.1, 0.0)
 
 
+def _sweep_of_wall(start: float, rate: float, x: float = 0.5):
+    """The 2D LiDAR's turn from `start` on a robot at the origin turning at `rate` (rad/s,
+    from yaw 0 at t = 0), facing a wall along x = `x`: each reading from its own instant."""
+    from types import SimpleNamespace
+
+    from sim.lidar import mount_transform
+
+    cfg = SimConfig().lidar_2d
+    period, n = 1.0 / cfg.rate_hz, cfg.samples
+    times = start + np.arange(n) * period / n
+    azimuth = 2 * math.pi * np.arange(n) / n
+    heading = rate * times + azimuth           # each ray's direction in the world
+    keep = np.cos(heading) > x / 3.0           # the wall within 3 m
+    r = x / np.cos(heading[keep])
+    points = np.stack([r * np.cos(azimuth[keep]), r * np.sin(azimuth[keep]), 0 * r], axis=1)
+    return SimpleNamespace(sensor="lidar_2d", stamp=start, period=period, points=points,
+                           times=times[keep], intensity=np.full(len(r), 0.5, np.float32),
+                           T_robot_sensor=mount_transform(cfg.mount, cfg.mount_pitch_deg))
+
+
+def test_a_robot_turning_before_a_wall_does_not_take_it_for_a_robot():
+    # A turn of the LiDAR lasts 0.18 s, in which the body turns 0.27 rad at 1.5 rad/s: taken
+    # as measured, the wall's readings at the turn's two ends disagreed by up to 27 cm at 1 m.
+    rate = 1.5
+    motion = PoseHistory()
+    for t in np.arange(0.0, 1.0, 0.01):
+        motion.append(t, (0.0, 0.0, rate * t))
+    agent = Agent(0, start=(0.0, 0.0, 0.0), sim=SimConfig(), nav=NavConfig(), fidelity="fast",
+                  collab=False, strategy="greedy", weights=CostWeights(), access_point=(0, 0),
+                  energy_per_m=0.002, motion=motion)
+    for start in (0.0, 0.36):
+        agent.on_sweep(_sweep_of_wall(start, rate))
+    near = np.einsum("ij,ij->i", agent._scan_base, agent._scan_base) < agent._moving_reach ** 2
+    assert near.sum() > 100                    # the wall is in the moving test's reach
+    assert not agent._scan_mobile.any()
+
+
 def test_a_robot_alone_keeps_farther_from_what_it_saw_moving_for_a_while_after_it_stops():
     """Robots alone know nothing of each other. Two that faced each other, each standing
     still, took each other for a wall, and both set off at once into each other. What came on
