@@ -250,9 +250,9 @@ class Agent:
         """A finished LiDAR sweep. The full fidelity registers frames with KISS-ICP (wheel
         prior); the fast one takes its 2D scans at the poses of `motion`."""
         if sweep.sensor == "lidar_2d":
-            # The guard's scan, deskewed by dead reckoning: taken as measured, a sweep's ends
-            # (a period apart) disagreed by up to 5 cm driving and 27 cm turning, and whatever
-            # the scan before had not seen where it lay passed for a robot on the move.
+            # The guard's scan, deskewed by dead reckoning: taken as measured, a sweep's two
+            # ends (0.18 s apart) disagreed by 5.5 cm at full speed and, at 1 m, by 27 cm
+            # turning at 1.5 rad/s, and could pass for something on the move.
             flat = frame_2d(sweep)
             scan = deskew(flat, self.motion)
             self._take_scan(scan[:, :2], flat.stamp, measured=flat.points[:, :2])
