@@ -207,11 +207,11 @@ def test_a_robot_that_dies_has_its_work_taken_over(house, tmp_path):
 def test_with_two_cameras_failed_the_third_searches_until_it_has_seen_every_victim(house,
                                                                                    tmp_path):
     # On seed 6 the one camera left sees the first victim at 3.2 s, starts looking where the
-    # frontiers did not take it at 25.0 s and sees the second at 73.2 s: when the robots
-    # stopped with the frontiers, a victim was never seen. (Which seeds are such missions
-    # changes with how robots drive and choose: seed 5 was one until the guard's moving test
-    # asked whether the scan before saw free space; now on seed 5 the frontiers take robot 2
-    # in sight of both victims.)
+    # frontiers did not take it at 25.0 s and sees the second at 73.2 s. (Robots stopping with
+    # the frontiers left a victim never seen in 7 of the benchmark's 40 such missions, before
+    # the cameras searched. Which seeds need the search changes with how robots drive and
+    # choose: seed 5 did until the guard's moving test asked whether the scan before saw free
+    # space; now on seed 5 the frontiers take robot 2 in sight of both victims.)
     blind = [Failure(robot=k, at_s=3.0, what="camera") for k in (0, 1)]
     mission = MissionConfig(robots=3, fidelity="fast", seed=6, failures=blind)
     s = run_mission(scene=house, mission=mission, sim=SimConfig(), out=tmp_path).summary
