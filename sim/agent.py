@@ -69,8 +69,10 @@ class NavConfig(BaseModel):
     safety_gap: float = Field(0.025, gt=0, description="no move may bring the body closer than "
                               "this to anything the 2D LiDAR sees, m")
     guard_s: float = Field(0.3, gt=0, description="a move is checked this far ahead, s")
-    moving_s: float = Field(0.3, gt=0, description="a scan point near a teammate is moving when "
-                            "the scan this long before had nothing within `moving_gap` of it")
+    moving_s: float = Field(0.3, gt=0, description="a scan point near a teammate (any near "
+                            "point, for a robot alone) is moving when the scan this long "
+                            "before saw free space there: its readings within `moving_gap` of "
+                            "the point's bearing all reached more than `moving_gap` beyond")
     moving_gap: float = Field(0.04, gt=0, description="m")
     moved_memory_s: float = Field(1.5, ge=0, description="scan points within `moved_reach` of "
                                   "where something was seen moving this recently may be a "
