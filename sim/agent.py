@@ -1006,17 +1006,17 @@ class Agent:
         `moving_gap` farther, or none returned. A face coming into view past an edge was behind
         what the older scan saw, and a wall seen again is where it was: neither is moving."""
         gap = self.nav.moving_gap
-        pr = np.hypot(p[:, 0] - origin[0], p[:, 1] - origin[1])
-        qr = np.hypot(q[:, 0] - origin[0], q[:, 1] - origin[1])
+        p, q = p - origin, q - origin
+        pr, qr = np.hypot(p[:, 0], p[:, 1]), np.hypot(q[:, 0], q[:, 1])
         keep = qr <= pr.max(initial=0.0) + gap        # farther returns cannot hide a point
         q, qr = q[keep], qr[keep]
         if not len(q):
             return np.ones(len(p), bool)
-        qb = np.arctan2(q[:, 1] - origin[1], q[:, 0] - origin[0])
+        qb = np.arctan2(q[:, 1], q[:, 0])
         order = np.argsort(qb)
         qb, qr = qb[order], qr[order]
         qb, qr = np.concatenate([qb - 2 * math.pi, qb, qb + 2 * math.pi]), np.tile(qr, 3)
-        pb = np.arctan2(p[:, 1] - origin[1], p[:, 0] - origin[0])
+        pb = np.arctan2(p[:, 1], p[:, 0])
         half = np.maximum(gap / np.maximum(pr, gap), 2 * self._sample_angle)
         lo, hi = np.searchsorted(qb, pb - half), np.searchsorted(qb, pb + half, side="right")
         k = lo[:, None] + np.arange(int((hi - lo).max(initial=0)))
