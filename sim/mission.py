@@ -16,7 +16,6 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from itertools import permutations
 from pathlib import Path
 from typing import Literal
 
@@ -634,12 +633,27 @@ def fastest_possible(scene: Scene, starts, *, reach_m: float = 1.0, radius: floa
         return dijkstra(joined.tocsr(), directed=True, indices=n)[:n]
 
     team = max((least(from_starts.min(axis=0), g) for g in goals), default=0.0)
-    one = math.inf if goals else 0.0
-    for order in permutations(range(len(goals))):
-        cost = from_starts[0]
-        for reached in order[:-1]:   # cost: to every node, with the victims so far reached
-            cost = onward(cost, goals[reached])
-        one = min(one, least(cost, goals[order[-1]]))
+    # One robot, the best order of victims (Held-Karp): at[(reached, last)] is the least cost
+    # to each node of the last victim's goal area, with the victims of the bit set `reached`
+    # reached, `last` the last of them. The way on depends only on where in that area the
+    # robot stands, so of every order that ends so the cheapest is enough: 6 victims take
+    # 186 searches, where every order (720) took 3600.
+    k = len(goals)
+    at = {(1 << j, j): from_starts[0][goals[j]] for j in range(k)}
+    for count in range(1, k):
+        for (reached, last), cost in [(key, c) for key, c in at.items()
+                                      if key[0].bit_count() == count]:
+            field = np.full(n, np.inf)
+            field[goals[last]] = cost
+            field = onward(field, goals[last])
+            for j in range(k):
+                if not reached >> j & 1:
+                    key = (reached | 1 << j, j)
+                    best = field[goals[j]]
+                    at[key] = best if key not in at else np.minimum(at[key], best)
+    full = (1 << k) - 1
+    one = min((float(at[full, j].min()) if len(goals[j]) else math.inf for j in range(k)),
+              default=0.0)
     scale = 1.0824 * speed
     return team / scale, one / scale
 

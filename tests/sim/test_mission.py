@@ -269,6 +269,17 @@ def test_the_fastest_possible_times_drive_straight_to_the_victims():
         (math.inf, math.inf)
 
 
+def test_one_robot_takes_the_victims_in_the_best_order():
+    # A 16 m hall, one robot at x = 6 and victims at 1.5, 10 and 14.5 (reached from 3.35, 8.15
+    # and 12.65). Nearest first goes right (2.15 m), on to the far end and back: 15.95 m. Left
+    # first is 2.65 m, then 9.3 m to the far end, past the middle one and round its body.
+    victims = [Victim(position=(x, 1.0)) for x in (1.5, 10.0, 14.5)]
+    hall = box_room(16, 2, victims=victims)
+    grid_metric, speed = 1.0824, 0.3
+    _, one = fastest_possible(hall, [(6.0, 1.0)], radius=0.1, speed=speed)
+    assert one * speed * grid_metric == pytest.approx(12.05, abs=0.2)
+
+
 def test_a_scene_without_victims_is_refused_unless_asked_to_map_it(tmp_path):
     scene = box_room(4, 3, robots=[(1.0, 1.0, 0.0)])
     with pytest.raises(SceneError, match="no victims"):
