@@ -25,10 +25,13 @@ mission's worst robot) and contacts. With --sweep FIRST COUNT: 3 collaborating r
 COUNT more generated houses, for the victims and contacts.
 With --teams FIRST COUNT: teams of 1, 2, 3 and 5 robots, the other strategies, three robots
 alone and a team that loses a robot at 20 s, on COUNT generated houses, each case's speedup
-over one robot on the same houses.
+over one robot on the same houses. With --victims FIRST COUNT: one robot, 3 collaborating and
+3 alone on COUNT generated houses, each with every number of victims in --victim-counts
+(2 and 4 unless given), for the team's lead as the victims grow in number, and the bound's.
 
     python benchmarks/bench_mission.py [--seeds 10] [--workers 2] [--no-speed | --speed-only]
                                        [--full N] [--sweep FIRST COUNT] [--teams FIRST COUNT]
+                                       [--victims FIRST COUNT [--victim-counts N ...]]
 """
 
 from __future__ import annotations
@@ -61,13 +64,19 @@ TEAMS = {"1 robot": (*CASES["1 robot"], ()), "2 collab": (2, True, "greedy", (),
 HOUSE = Path(__file__).resolve().parents[1] / "data" / "scenes" / "house.yaml"
 
 
-def _scene(kind: str, seed: int):
+def _scene(kind: str, seed: int, victims: int | None = None):
+    """The default house, or generated house `seed` (with `victims` victims: default 2)."""
     from sim.scene import generate_house, load_scene
-    return load_scene(HOUSE) if kind == "house" else generate_house(seed)
+    if kind == "house":
+        return load_scene(HOUSE)
+    return generate_house(seed) if victims is None else generate_house(seed, victims=victims)
 
 
 def run_one(job: tuple) -> dict:
-    kind, seed, case, explore_all, fidelity, minutes = (*job, 30)[:6]
+    """One mission. job: (kind, seed, case, explore_all, fidelity[, minutes[, victims]])."""
+    kind, seed, case, explore_all, fidelity = job[:5]
+    minutes = job[5] if len(job) > 5 else 30
+    victims = job[6] if len(job) > 6 else None
     from sim.config import SimConfig
     from sim.mission import Failure, MissionConfig, run_mission
 
@@ -78,9 +87,10 @@ def run_one(job: tuple) -> dict:
                             seed=seed, max_minutes=minutes, explore_all=explore_all,
                             failures=failures)
     with tempfile.TemporaryDirectory() as out:
-        s = run_mission(scene=_scene(kind, seed), mission=mission, sim=SimConfig(),
+        s = run_mission(scene=_scene(kind, seed, victims), mission=mission, sim=SimConfig(),
                         out=out).summary
     return {"kind": kind, "seed": seed, "case": case, "explore_all": explore_all,
+            "victims": len(s["victims"]),
             "max_duration_s": s["max_duration_s"], "t90_s": s["t90_s"],
             "coverage": s["coverage"], "overlap_rate": s["overlap_rate"],
             "ended_because": s["ended_because"], "contacts": s["robot_contacts"],
@@ -91,15 +101,17 @@ def run_one(job: tuple) -> dict:
 
 
 def bounds(job: tuple) -> dict:
-    """Ground truth's fastest possible times for one situation: 3 robots and 1 robot."""
-    kind, seed = job
+    """Ground truth's fastest possible times for one situation: 3 robots and 1 robot.
+    job: (kind, seed[, victims])."""
+    kind, seed, victims = (*job, None)[:3]
     from sim.config import SimConfig
     from sim.mission import fastest_possible, start_poses
 
-    scene, robot = _scene(kind, seed), SimConfig().robot
+    scene, robot = _scene(kind, seed, victims), SimConfig().robot
     starts = start_poses(scene, 3, radius=robot.radius, seed=seed)
     team, one = fastest_possible(scene, starts, radius=robot.radius, speed=robot.max_speed)
-    return {"kind": kind, "seed": seed, "team": team, "one": one}
+    return {"kind": kind, "seed": seed, "victims": len(scene.victims), "team": team,
+            "one": one}
 
 
 def median(values):
@@ -346,6 +358,68 @@ def teams(first: int, count: int, workers: int) -> None:
     print()
 
 
+VICTIM_CASES = ("1 robot", "3 collab", "3 alone")
+
+
+def _lead(other: list[dict], team: list[dict]) -> str:
+    """The team's lead over `other` (the same houses, in order): the ratio of the medians,
+    then the median per house of the houses where both reached every victim."""
+    per = [o["max_duration_s"] / t["max_duration_s"] for o, t in zip(other, team, strict=True)
+           if o["all_reached"] and t["all_reached"]]
+    ratio = median_or_slower([r["max_duration_s"] for r in other]) / \
+        median_or_slower([r["max_duration_s"] for r in team])
+    return f"{ratio:.2f}x, {median(per):.2f}x"
+
+
+def victim_counts(first: int, count: int, counts: list[int], workers: int) -> None:
+    """One robot, 3 collaborating and 3 alone (fast fidelity, until every victim is reached)
+    on `count` generated houses from seed `first` on, each house once with each number of
+    victims in `counts` (`generate_house(seed, victims=n)`; a house with no room for them is
+    left out, and said): how the team's lead moves with the victims, against the bound."""
+    from sim.errors import SceneError
+
+    places, left_out = [], []
+    for n in counts:
+        for seed in range(first, first + count):
+            try:
+                _scene("generated", seed, n)
+            except SceneError:
+                left_out.append((seed, n))
+                continue
+            places.append((seed, n))
+    jobs = [("generated", seed, case, False, "fast", 30, n)
+            for seed, n in places for case in VICTIM_CASES]
+    rows, wall = run_all(jobs, workers)
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        best = {(b["seed"], b["victims"]): b
+                for b in pool.map(bounds, [("generated", seed, n) for seed, n in places])}
+    print(f"Victims on generated houses {first}-{first + count - 1}: {len(rows)} missions in "
+          f"{wall:.0f} s with {workers} workers (fast fidelity); left out, no room for the "
+          f"victims (house, victims): {left_out or 'none'}")
+    print(f"{'victims':>7} {'houses':>6} {'all victims: 1, team, alone':>28} "
+          f"{'median: 1 robot':>16} {'team':>7} {'alone':>7} {'team over 1':>12} "
+          f"{'team over alone':>16} {'bound over 1':>13} {'contacts':>9}")
+    for n in counts:
+        mine = {(r["seed"], r["case"]): r for r in rows if r["victims"] == n}
+        seeds = sorted({seed for seed, _ in mine})
+        if not seeds:
+            continue
+        by = {c: [mine[seed, c] for seed in seeds] for c in VICTIM_CASES}
+        times = {c: [r["max_duration_s"] for r in by[c]] for c in VICTIM_CASES}
+
+        room = [r["max_duration_s"] / best[r["seed"], n]["team"] for r in by["1 robot"]
+                if r["all_reached"]]
+        reached = ", ".join(str(sum(r["all_reached"] for r in by[c])) for c in VICTIM_CASES)
+        print(f"{n:>7} {len(seeds):>6} {reached:>28} "
+              f"{median_or_slower(times['1 robot']):>14.1f} s "
+              f"{median_or_slower(times['3 collab']):>5.1f} s "
+              f"{median_or_slower(times['3 alone']):>5.1f} s "
+              f"{_lead(by['1 robot'], by['3 collab']):>12} "
+              f"{_lead(by['3 alone'], by['3 collab']):>16} {median(room):>12.2f}x "
+              f"{sum(r['contacts'] for rs in by.values() for r in rs):>9}")
+    print()
+
+
 def _count(text: str) -> int:
     try:
         value = int(text)
@@ -372,6 +446,12 @@ def main() -> None:
     parser.add_argument("--teams", type=_count, nargs=2, metavar=("FIRST", "COUNT"),
                         help="also run teams of 1-5 robots, the other strategies and a robot "
                         "lost at 20 s on COUNT generated houses from seed FIRST on")
+    parser.add_argument("--victims", type=_count, nargs=2, metavar=("FIRST", "COUNT"),
+                        help="also run 1 robot, 3 collaborating and 3 alone on COUNT "
+                        "generated houses from seed FIRST on, each with every number of "
+                        "victims in --victim-counts")
+    parser.add_argument("--victim-counts", type=_count, nargs="+", default=[2, 4],
+                        metavar="N", help="for --victims (default: 2 4)")
     args = parser.parse_args()
     if not args.no_speed:
         speed()
@@ -381,6 +461,8 @@ def main() -> None:
         sweep(*args.sweep, args.workers)
     if args.teams:
         teams(*args.teams, args.workers)
+    if args.victims:
+        victim_counts(*args.victims, args.victim_counts, args.workers)
     if not args.speed_only and args.seeds > 0:
         quality(args.seeds, args.workers)
 
