@@ -150,6 +150,7 @@ class LogOddsGrid:
         self.origin = np.zeros(2)
         self.log_odds = np.zeros((0, 0), dtype=np.float32)
         self._value = np.zeros((0, 0), dtype=np.int8)   # ROS values, kept by `_settle`
+        self._known = 0   # cells of `_value` not UNKNOWN, kept by `_settle`
 
     def update(self, origins: np.ndarray, ends: np.ndarray, *, hits: np.ndarray | None = None
                ) -> None:
@@ -209,8 +210,13 @@ class LogOddsGrid:
         """The values of changed cells (flat indices): occupied or free once past a threshold,
         as they were in between."""
         odds, value = self.log_odds.reshape(-1)[cells], self._value.reshape(-1)
-        value[cells[odds >= self.occupied_above]] = OCCUPIED
-        value[cells[odds <= self.free_below]] = FREE
+        for to, past in ((OCCUPIED, odds >= self.occupied_above),
+                         (FREE, odds <= self.free_below)):
+            past = cells[past]
+            new = past[value[past] == UNKNOWN]
+            if len(new):   # the hits' cells may come more than once
+                self._known += len(np.unique(new))
+            value[past] = to
 
     def _flat(self, xy: np.ndarray) -> np.ndarray:
         cells = ((xy - self.origin) / self.resolution).astype(np.int64)  # >= 0 inside the grid
@@ -251,7 +257,7 @@ class LogOddsGrid:
 
     def count_known(self) -> int:
         """How many cells are free or occupied (as `to_grid` calls them)."""
-        return int(np.count_nonzero(self._value != UNKNOWN))
+        return self._known
 
     def to_grid(self) -> OccupancyGrid:
         """ROS values: 100 where occupied, 0 where free, -1 where not yet known (see the class
