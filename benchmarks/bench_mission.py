@@ -406,7 +406,6 @@ def victim_counts(first: int, count: int, counts: list[int], workers: int) -> No
             continue
         by = {c: [mine[seed, c] for seed in seeds] for c in VICTIM_CASES}
         times = {c: [r["max_duration_s"] for r in by[c]] for c in VICTIM_CASES}
-
         room = [r["max_duration_s"] / best[r["seed"], n]["team"] for r in by["1 robot"]
                 if r["all_reached"]]
         reached = ", ".join(str(sum(r["all_reached"] for r in by[c])) for c in VICTIM_CASES)

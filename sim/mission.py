@@ -643,13 +643,13 @@ def fastest_possible(scene: Scene, starts, *, reach_m: float = 1.0, radius: floa
     for count in range(1, k):
         for (reached, last), cost in [(key, c) for key, c in at.items()
                                       if key[0].bit_count() == count]:
-            field = np.full(n, np.inf)
-            field[goals[last]] = cost
-            field = onward(field, goals[last])
+            there = np.full(n, np.inf)
+            there[goals[last]] = cost
+            on = onward(there, goals[last])
             for j in range(k):
                 if not reached >> j & 1:
                     key = (reached | 1 << j, j)
-                    best = field[goals[j]]
+                    best = on[goals[j]]
                     at[key] = best if key not in at else np.minimum(at[key], best)
     full = (1 << k) - 1
     one = min((float(at[full, j].min()) if len(goals[j]) else math.inf for j in range(k)),

@@ -139,7 +139,6 @@ def test_known_cells_are_those_to_grid_calls_free_or_occupied():
     assert grid.known(flat).any() and not grid.known(flat).all()
 
 
-
 def test_the_count_of_known_cells_follows_every_update_and_growth():
     # Kept as cells settle, not counted afresh: hits that end in the same cell, rays seen
     # again, and the grid growing to the side must all leave it what a count of the grid says.
@@ -150,6 +149,7 @@ def test_the_count_of_known_cells_follows_every_update_and_growth():
         ends = np.repeat(rng.uniform(-4, 4, (50, 2)) + 2 * k, 3, axis=0)   # each end thrice
         grid.update(origins, ends, hits=rng.random(150) < 0.7)
         assert grid.count_known() == np.count_nonzero(grid.to_grid().data != UNKNOWN) > 0
+
 
 def test_a_grid_reads_its_value_at_world_points_and_unknown_off_it():
     from digitize.grid import OccupancyGrid
