@@ -652,8 +652,7 @@ def fastest_possible(scene: Scene, starts, *, reach_m: float = 1.0, radius: floa
                     best = on[goals[j]]
                     at[key] = best if key not in at else np.minimum(at[key], best)
     full = (1 << k) - 1
-    one = min((float(at[full, j].min()) if len(goals[j]) else math.inf for j in range(k)),
-              default=0.0)
+    one = min((float(at[full, j].min(initial=math.inf)) for j in range(k)), default=0.0)
     scale = 1.0824 * speed
     return team / scale, one / scale
 
