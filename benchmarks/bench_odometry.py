@@ -9,9 +9,10 @@ produces them:
 - stock KISS-ICP: its constant-velocity model and deskew, voxel = max_range / 100 (its loader's
   default), evaluated at the instant within the sweep where it scores best (in its favour);
 - wheel odometry alone;
-- ours with the floor kept in registration, ours registering every frame (no keyframes), and
-  ours with 10 (our former default) and KISS-ICP's 20 points per map voxel instead of 5: the
-  design choices, measured.
+- ours with the floor kept in registration, ours registering every frame (no keyframes),
+  ours with 10 (our former default) and KISS-ICP's 20 points per map voxel instead of 5, and
+  ours with ICP run to KISS-ICP's convergence of 1e-4 instead of 1e-3 (our former default):
+  the design choices, measured.
 Targets (issue 3): ATE <= 5 cm, RPE <= 1 %, yaw drift <= 0.5 deg per 10 m, beating both
 baselines; map accuracy <= 3 cm and completeness >= 90 % at 5 cm; >= 40 frames/s, reported as
 a ratio against stock KISS-ICP on the same frames. Failure suite: no divergence, ATE < 10 cm.
@@ -53,6 +54,8 @@ def _methods(with_variants: bool):
             max_points_per_voxel=10))
         methods["ours, 20 points per voxel"] = LidarOdometry(OdometryConfig(
             max_points_per_voxel=20))
+        methods["ours, ICP converged to 1e-4"] = LidarOdometry(OdometryConfig(
+            convergence=1e-4))
     return methods
 
 

@@ -55,6 +55,8 @@ class OdometryConfig(BaseModel):
     key_distance: float = Field(0.15, ge=0, description="register after moving this far, m")
     key_angle_deg: float = Field(7.0, ge=0, description="or after turning this much, degrees")
     max_iterations: int = Field(500, gt=0)
+    convergence: float = Field(1e-3, gt=0, description="ICP stops once an iteration changes "
+                               "the pose by less (m and rad); KISS-ICP's default is 1e-4")
     threads: int = Field(1, ge=0, description="KISS-ICP threads (0: all cores)")
 
 
@@ -105,7 +107,7 @@ class LidarOdometry:
         self.config = cfg = config or OdometryConfig()
         self._voxelize = voxel_down_sample
         self._registration = Registration(max_num_iterations=cfg.max_iterations,
-                                          convergence_criterion=1e-4,
+                                          convergence_criterion=cfg.convergence,
                                           max_num_threads=cfg.threads)
         self._map = VoxelHashMap(voxel_size=cfg.voxel_size, max_distance=cfg.max_range,
                                  max_points_per_voxel=cfg.max_points_per_voxel)
