@@ -11,7 +11,7 @@ produces them:
 - wheel odometry alone;
 - ours with the floor kept in registration, ours registering every frame (no keyframes),
   ours with 10 (our former default) and KISS-ICP's 20 points per map voxel instead of 5, and
-  ours with ICP run to KISS-ICP's convergence of 1e-4 instead of 1e-3 (our former default):
+  ours with ICP run to KISS-ICP's convergence of 1e-4 (our former default) instead of 1e-3:
   the design choices, measured.
 Targets (issue 3): ATE <= 5 cm, RPE <= 1 %, yaw drift <= 0.5 deg per 10 m, beating both
 baselines; map accuracy <= 3 cm and completeness >= 90 % at 5 cm; >= 40 frames/s, reported as
