@@ -171,3 +171,20 @@ def test_a_pose_history_answers_one_time_as_it_answers_many():
                                history.at(asked), atol=1e-12)
     with pytest.raises(ValueError):
         PoseHistory().relative_one(0.0, 1.0)
+
+
+def test_icp_stops_where_the_config_says():
+    # The convergence threshold reaches KISS-ICP: a coarse one ends ICP sooner, elsewhere (by
+    # about 1 cm here), and both stay on the true path.
+    frames, run = _record([(3, 0.25, 0.0), (1, 0.0, 0.8)])
+    truth = _truth(frames, run, (1.0, 1.0, 0.0))
+    estimates = {}
+    for convergence in (1e-4, 3e-2):
+        odometry = LidarOdometry(OdometryConfig(convergence=convergence))
+        estimates[convergence] = np.array([odometry.register(f, run.wheel).pose
+                                           for f in frames])
+        ate = metrics.ate_rmse(Trajectory(truth.stamps, estimates[convergence]), truth)
+        assert ate < 0.03, (convergence, ate)
+        assert odometry.fallbacks == 0
+    gap = np.abs(estimates[1e-4][:, :2, 3] - estimates[3e-2][:, :2, 3]).max()
+    assert gap > 1e-4, gap
