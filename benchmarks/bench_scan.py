@@ -1,21 +1,25 @@
 """A whole `scan` run on the default house loop with each ray-cast backend, in the same process.
 
-    .venv/bin/python benchmarks/bench_scan.py [--seconds 60]
+    .venv/bin/python benchmarks/bench_scan.py [--seconds 60] [--repeats 1]
 
 Drives the first `--seconds` of simulated time of data/routes/house_loop.yaml (the full loop is
 about 275 s) and reports the real-time factor of each backend and their ratio (pybullet is the
-baseline).
+baseline). A third row runs the embree backend with ICP stopping at KISS-ICP's own 1e-4 (ours
+until 2026-12-18's sixteenth session; `OdometryConfig.convergence`). With --repeats, the rows
+take turns and each wall time is the median of its runs.
 """
 
 from __future__ import annotations
 
 import argparse
+import statistics
 import sys
 import tempfile
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from digitize.odometry import OdometryConfig  # noqa: E402
 from sim.config import SimConfig  # noqa: E402
 from sim.route import Route, load_route  # noqa: E402
 from sim.scan import run_scan  # noqa: E402
@@ -38,24 +42,30 @@ def _prefix(route: Route, seconds: float) -> Route:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=60.0)
+    parser.add_argument("--repeats", type=int, default=1)
     args = parser.parse_args()
     scene = load_scene(REPO / "data" / "scenes" / "house.yaml")
     route = _prefix(load_route(REPO / "data" / "routes" / "house_loop.yaml"), args.seconds)
+    rows = {"pybullet": ("pybullet", OdometryConfig()), "embree": ("embree", OdometryConfig()),
+            "embree, ICP to 1e-4": ("embree", OdometryConfig(convergence=1e-4))}
+    walls = {name: [] for name in rows}
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for backend in ("pybullet", "embree"):
-            config = SimConfig(raycast=backend)
-            results[backend] = run_scan(scene=scene, route=route, config=config,
-                                        out=Path(tmp) / backend, seed=0)
+        for k in range(args.repeats):
+            for name, (backend, odometry) in rows.items():
+                r = run_scan(scene=scene, route=route, config=SimConfig(raycast=backend),
+                             odometry=odometry, out=Path(tmp) / f"{k}_{len(walls[name])}_"
+                             f"{backend}_{odometry.convergence}", seed=0)
+                walls[name].append(r.wall_time_s)
+                results[name] = r
     print(f"scan on {scene.name}, first {len(route.waypoints)} waypoints "
-          f"({route.length():.1f} m)")
-    print("backend | simulated s | wall s | real-time factor | points | vs pybullet")
-    base = results["pybullet"]
-    for backend, r in results.items():
-        print(f"{backend} | {r.sim_time_s:.1f} | {r.wall_time_s:.1f} | "
-              f"{r.sim_time_s / r.wall_time_s:.1f}x | {r.points} | "
-              f"{base.wall_time_s / r.wall_time_s:.2f}x")
-
+          f"({route.length():.1f} m), median of {args.repeats} run(s) each")
+    print("run | simulated s | wall s | real-time factor | points | vs pybullet")
+    base = statistics.median(walls["pybullet"])
+    for name, r in results.items():
+        wall = statistics.median(walls[name])
+        print(f"{name} | {r.sim_time_s:.1f} | {wall:.1f} | {r.sim_time_s / wall:.1f}x | "
+              f"{r.points} | {base / wall:.2f}x")
 
 if __name__ == "__main__":
     main()
