@@ -60,12 +60,12 @@ def main() -> None:
                 results[name] = r
     print(f"scan on {scene.name}, first {len(route.waypoints)} waypoints "
           f"({route.length():.1f} m), median of {args.repeats} run(s) each")
-    print("run | simulated s | wall s | real-time factor | points | vs pybullet")
+    print("run | simulated s | wall s | real-time factor | points | ATE cm | vs pybullet")
     base = statistics.median(walls["pybullet"])
     for name, r in results.items():
         wall = statistics.median(walls[name])
         print(f"{name} | {r.sim_time_s:.1f} | {wall:.1f} | {r.sim_time_s / wall:.1f}x | "
-              f"{r.points} | {base / wall:.2f}x")
+              f"{r.points} | {100 * r.metrics['ate_rmse_m']:.2f} | {base / wall:.2f}x")
 
 if __name__ == "__main__":
     main()
