@@ -107,6 +107,9 @@ class NavConfig(BaseModel):
     make_way: float = Field(1.0, gt=0, description="a robot with nothing to do this close to "
                             "a teammate moves off (it may stand in a doorway the teammate "
                             "needs), m")
+    stalled_reach: float = Field(0.3, gt=0, description="a robot that gave a goal up for "
+                                 "want of progress holds no frontier (tells of no goal) until "
+                                 "it is this far from where it gave up, m")
 
 
 @dataclass
@@ -236,6 +239,7 @@ class Agent:
         self._backing = (-0.1, 0.0)   # (v, w) until then: backing off, or making room to turn
         self._wedged = False          # gave a goal up twice without moving: creep out
         self._gave_up_at: tuple[float, float] | None = None
+        self._stalled_at: tuple[float, float] | None = None   # gave up there (`outbox`)
         self._blocked_since: float | None = None   # the driving guard has held it back since
         self._last_state = -math.inf
         self._last_map = -math.inf
@@ -369,6 +373,16 @@ class Agent:
             # Making way is no task: it holds no frontier (P) and looks at nothing.
             goal = self.plan.goal if self.plan is not None and self.plan.kind != "away" \
                 else None
+            # Nor does a robot that gave a goal up for want of progress and has not moved off
+            # since (wedged, or held by a teammate in a doorway): its next goal is no nearer
+            # its reach, and the frontiers round it would wait for it. (In generated house 10
+            # two robots held each other up in a doorway for 15 s, their goals holding the
+            # frontiers beyond.)
+            if self._stalled_at is not None:
+                if math.dist(position[:2], self._stalled_at) >= self.nav.stalled_reach:
+                    self._stalled_at = None
+                else:
+                    goal = None
             task = None if self.plan is None else self.plan.kind
             out.append(("state", {"id": self.id, "t": now, "position": tuple(position[:2]),
                                   "battery": self.battery, "link": self.link,
@@ -594,6 +608,7 @@ class Agent:
             return True   # somewhere else next time: making way is no search goal to give up
         self._wedged = self._gave_up_at is not None and math.dist(xy, self._gave_up_at) < 0.05
         self._gave_up_at = (float(xy[0]), float(xy[1]))
+        self._stalled_at = self._gave_up_at
         self._give_up(self.plan.goal, now, "no progress")
         self._backing_until, self._backing = now + 1.0, (-0.1, 0.0)
         return True

@@ -618,3 +618,25 @@ def test_a_map_that_grows_fast_goes_out_sooner_and_has_teammates_choose_again():
     mate.on_message(1, "map", grown, 0.8)
     mate.decide(0.8, (1.0, 1.0, 0.0))
     assert mate.plan is not plan and mate.plan.kind == "frontier"
+
+
+def test_a_robot_that_gave_up_for_want_of_progress_holds_no_frontier_until_it_moves_off():
+    """Its goal, told to the team, holds the frontiers round it (P). Stalled where it gave a
+    goal up (wedged, or held up by a teammate in a doorway), it tells of none: its next goal is
+    no nearer its reach. Once it is `stalled_reach` on, it tells of its goal again."""
+    from sim.agent import Plan
+
+    agent = _agent([], collab=True)
+    xy = np.array([0.5, 1.5])
+    agent.plan = Plan("frontier", (2.5, 1.5), np.array([[0.5, 1.5], [2.5, 1.5]]))
+    (_, state, _), = agent.outbox(1.0, (*xy, 0.0))[:1]
+    assert state["goal"] == (2.5, 1.5)
+    agent._progress = (1.0, agent.plan.remaining(xy))
+    assert agent._stuck(xy, 1.0 + agent.nav.stuck_s + 0.1)        # no progress: given up
+    agent.plan = Plan("frontier", (2.5, 2.5), np.array([[0.5, 1.5], [2.5, 2.5]]))
+    (_, state, _), = agent.outbox(8.0, (0.6, 1.5, 0.0))[:1]       # 0.1 m on: still stalled
+    assert state["goal"] is None and state["task"] == "frontier"
+    (_, state, _), = agent.outbox(9.0, (0.5, 1.85, 0.0))[:1]      # 0.35 m on: moving again
+    assert state["goal"] == (2.5, 2.5)
+    (_, state, _), = agent.outbox(10.0, (0.5, 1.5, 0.0))[:1]      # back where it gave up
+    assert state["goal"] == (2.5, 2.5)
