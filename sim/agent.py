@@ -374,10 +374,9 @@ class Agent:
             goal = self.plan.goal if self.plan is not None and self.plan.kind != "away" \
                 else None
             # Nor does a robot that gave a goal up for want of progress and has not moved off
-            # since (wedged, or held by a teammate in a doorway): its next goal is no nearer
-            # its reach, and the frontiers round it would wait for it. (In generated house 10
-            # two robots held each other up in a doorway for 15 s, their goals holding the
-            # frontiers beyond.)
+            # since (wedged, or held up by a teammate): its next goal is no nearer its reach,
+            # and the frontiers round it would wait for it. (In generated house 10 two robots
+            # held each other up for 15 s, their goals holding the frontiers beyond.)
             if self._stalled_at is not None:
                 if math.dist(position[:2], self._stalled_at) >= self.nav.stalled_reach:
                     self._stalled_at = None

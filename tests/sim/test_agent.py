@@ -622,8 +622,8 @@ def test_a_map_that_grows_fast_goes_out_sooner_and_has_teammates_choose_again():
 
 def test_a_robot_that_gave_up_for_want_of_progress_holds_no_frontier_until_it_moves_off():
     """Its goal, told to the team, holds the frontiers round it (P). Stalled where it gave a
-    goal up (wedged, or held up by a teammate in a doorway), it tells of none: its next goal is
-    no nearer its reach. Once it is `stalled_reach` on, it tells of its goal again."""
+    goal up (wedged, or held up by a teammate), it tells of none: its next goal is no nearer
+    its reach. Once it is `stalled_reach` on, it tells of its goal again."""
     from sim.agent import Plan
 
     agent = _agent([], collab=True)
