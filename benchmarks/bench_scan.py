@@ -54,8 +54,8 @@ def main() -> None:
         for k in range(args.repeats):
             for name, (backend, odometry) in rows.items():
                 r = run_scan(scene=scene, route=route, config=SimConfig(raycast=backend),
-                             odometry=odometry, out=Path(tmp) / f"{k}_{len(walls[name])}_"
-                             f"{backend}_{odometry.convergence}", seed=0)
+                             odometry=odometry,
+                             out=Path(tmp) / f"{k}_{backend}_{odometry.convergence}", seed=0)
                 walls[name].append(r.wall_time_s)
                 results[name] = r
     print(f"scan on {scene.name}, first {len(route.waypoints)} waypoints "
@@ -66,6 +66,7 @@ def main() -> None:
         wall = statistics.median(walls[name])
         print(f"{name} | {r.sim_time_s:.1f} | {wall:.1f} | {r.sim_time_s / wall:.1f}x | "
               f"{r.points} | {100 * r.metrics['ate_rmse_m']:.2f} | {base / wall:.2f}x")
+
 
 if __name__ == "__main__":
     main()
