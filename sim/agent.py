@@ -107,10 +107,6 @@ class NavConfig(BaseModel):
     make_way: float = Field(1.0, gt=0, description="a robot with nothing to do this close to "
                             "a teammate moves off (it may stand in a doorway the teammate "
                             "needs), m")
-    trade_margin: float = Field(0.5, ge=0, description="choosing on its own, a robot takes a "
-                                "busy teammate's frontier goal, leaving it its own pick, when "
-                                "it is this much nearer to it in a straight line and the two "
-                                "trips together are this much shorter by path, m")
     stalled_reach: float = Field(0.3, gt=0, description="a robot that gave a goal up for "
                                  "want of progress holds no frontier (tells of no goal) until "
                                  "it is this far from where it gave up, m")
@@ -428,10 +424,6 @@ class Agent:
             mate.battery, mate.link = payload["battery"], payload["link"]
             mate.resources, mate.goal = payload["resources"], payload["goal"]
             mate.task = payload["task"]
-            if self.plan is not None and self.plan.kind == "frontier" and \
-                    mate.goal is not None and \
-                    math.dist(mate.goal, self.plan.goal) < self.nav.blacklist_radius:
-                self._next_replan = min(self._next_replan, now)
         elif kind == "map" and src in self.teammates:
             old = self.teammates[src].grid
             if old is None or payload.count_known() >= self.nav.map_growth * old.count_known():
@@ -504,8 +496,6 @@ class Agent:
         # shadows, and the first goals were the near edges of those shadows.
         fresh, self._map_news = self._map_news, False
         if fresh and keep is not None and keep.kind == "frontier":
-            keep = None
-        if keep is not None and keep.kind == "frontier" and self._yields(keep.goal, xy):
             keep = None
         # A goal still valid whose path now runs too near what has been mapped beside it
         # keeps its goal, by a new path; where no path to it keeps that clear, a goal is
@@ -760,54 +750,8 @@ class Agent:
             # Alone (or the allocator gave this robot nothing): the nearest by path.
             choice = min(range(len(reachable)), key=lambda i: tree.distance[reachable[i][1]])
         f, cell = reachable[choice]
-        if self.collab and not together:
-            traded = self._trade(xy, tree, cell)
-            if traded is not None:
-                goal, cell = traded
-                path, _ = tree.path(cell)
-                return Plan("frontier", goal, path, since=now, inflate=tree.graph.inflate)
         path, _ = tree.path(cell)
         return Plan("frontier", f.goal, path, since=now, inflate=tree.graph.inflate)
-
-    def _trade(self, xy, tree, cell) -> tuple[tuple[float, float], tuple[int, int]] | None:
-        """A busy teammate's frontier goal to take instead of `cell` (this robot's pick), when
-        this robot is `trade_margin` nearer to it in a straight line and the two trips, its own
-        to that goal and the teammate's to `cell`, are `trade_margin` shorter by path than the
-        two as chosen. The teammate, hearing of it, is the farther from that goal, gives it up
-        (`_yields`) and chooses again, with that goal held. None when no trade gains.
-
-        A teammate keeping its goal bids on nothing, so a robot choosing on its own was sent
-        past it: in generated house 13 the front robot of two took the frontier behind the
-        other, and they stood nose to nose for 10 s; in generated house 0 three robots whose
-        ways crossed stood 8-22 s where they met."""
-        margin, best = self.nav.trade_margin, None
-        for m in self.teammates.values():
-            if m.task != "frontier" or m.goal is None:
-                continue
-            if math.dist(xy, m.goal) + margin > math.dist(m.position, m.goal):
-                continue
-            if any(math.dist(m.goal, b) < self.nav.blacklist_radius
-                   for b in (*self.blacklist, *self.visited)):
-                continue
-            theirs = tree.nearest(m.goal, within=0.5)
-            if theirs is None:
-                continue
-            d_mine, d_theirs = tree.distance[cell], tree.distance[theirs]
-            d_m = tree.graph.distances_at([m.position], np.array([cell, theirs]))[0]
-            if not np.isfinite(d_m).all():
-                continue
-            gain = d_mine + d_m[1] - (d_theirs + d_m[0])
-            if gain > margin and (best is None or gain > best[0]):
-                best = (gain, (float(m.goal[0]), float(m.goal[1])), theirs)
-        return None if best is None else best[1:]
-
-    def _yields(self, goal, xy) -> bool:
-        """Has a teammate nearer to this robot's frontier `goal` in a straight line announced
-        a goal there (it took this robot's goal in a trade)?"""
-        return any(m.goal is not None and m.task == "frontier" and
-                   math.dist(m.goal, goal) < self.nav.blacklist_radius and
-                   math.dist(m.position, goal) < math.dist(xy, goal)
-                   for m in self.teammates.values())
 
     def _look_plan(self, grid: OccupancyGrid, xy, tree, now) -> Plan | None:
         """The nearest reachable free cell that no camera of the team has looked at, in a patch

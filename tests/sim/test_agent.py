@@ -640,38 +640,3 @@ def test_a_robot_that_gave_up_for_want_of_progress_holds_no_frontier_until_it_mo
     assert state["goal"] == (2.5, 2.5)
     (_, state, _), = agent.outbox(10.0, (0.5, 1.5, 0.0))[:1]      # back where it gave up
     assert state["goal"] == (2.5, 2.5)
-
-
-def test_choosing_alone_a_robot_trades_goals_with_a_busy_teammate_whose_way_crosses_its_own():
-    """Choosing on its own, a robot takes the one frontier its busy teammates do not hold,
-    though that lies behind a teammate coming the other way: the two meet nose to nose in a
-    corridor. When it is nearer to the teammate's goal, and the two trips are shorter
-    swapped, it takes the teammate's goal instead; the teammate, hearing of it, gives that
-    goal up and chooses again, taking the one left."""
-    from sim.agent import Plan
-
-    grid = _room_with((slice(40, 58), slice(2, 12)))       # west, round (0.35, 2.45)
-    grid.data[40:58, 48:58] = -1                            # east, round (2.65, 2.45)
-    east = (2.65, 1.95)                                    # on the east frontier
-
-    def state(position, goal):
-        return {"id": 1, "position": position, "battery": 1.0, "link": 1.0,
-                "resources": {"lidar": True, "camera": True}, "goal": goal,
-                "task": "frontier", "retired": False}
-
-    robot = _agent([], collab=True)
-    robot.nav = NavConfig(held_radius=1.0)
-    robot.team_grid = lambda: grid
-    robot.on_message(1, "state", state((0.8, 1.0), east), 0.0)   # west of it, going east
-    robot.decide(1.0, (2.2, 1.0, 0.0))
-    assert robot.plan.kind == "frontier" and robot.plan.goal == east
-
-    mate = _agent([], collab=True)                          # the teammate (as robot 1)
-    mate.nav = NavConfig(held_radius=1.0)
-    mate.team_grid = lambda: grid
-    mate.plan = Plan("frontier", east, np.array([[0.8, 1.0], east]))
-    mate.decide(1.0, (0.8, 1.0, 0.0))
-    assert mate.plan.goal == east                           # its own, kept
-    mate.on_message(1, "state", state((2.2, 1.0), east), 1.2)
-    mate.decide(1.2, (0.8, 1.0, 0.0))
-    assert mate.plan.kind == "frontier" and mate.plan.goal[0] < 1.0
