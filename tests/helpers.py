@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 from sim.scene import Scene
@@ -30,3 +31,8 @@ def write_yaml(path: Path, data) -> Path:
 
 def house_dict() -> dict:
     return yaml.safe_load(HOUSE.read_text())
+
+
+def wall(x: float, y0: float = -0.3, y1: float = 0.3) -> list[tuple[float, float]]:
+    """A 2D scan, in a robot's base frame, of a wall across its way at x from y0 to y1."""
+    return [(x, y) for y in np.linspace(y0, y1, 25)]

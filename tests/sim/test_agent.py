@@ -1,4 +1,5 @@
-"""One robot's driving guard: no command may bring its body closer to what its 2D LiDAR sees."""
+"""One robot's software: how it steers past what its guard forbids, what it maps and tells,
+and the goals it chooses."""
 
 import math
 
@@ -9,6 +10,7 @@ from allocation import CostWeights
 from digitize.trajectory import PoseHistory
 from sim.agent import Agent, NavConfig, Teammate
 from sim.config import SimConfig
+from tests.helpers import wall
 
 
 def _agent(scan, *, moved=0.0, collab=False):
@@ -20,62 +22,8 @@ def _agent(scan, *, moved=0.0, collab=False):
     agent = Agent(0, start=(0.0, 0.0, 0.0), sim=SimConfig(), nav=NavConfig(), fidelity="fast",
                   collab=collab, strategy="greedy", weights=CostWeights(), access_point=(0, 0),
                   energy_per_m=0.002, motion=motion)
-    agent._take_scan(np.asarray(scan, float).reshape(-1, 2), 0.0)
+    agent.guard.take_scan(np.asarray(scan, float).reshape(-1, 2), 0.0)
     return agent
-
-
-def _wall(x, y0=-0.3, y1=0.3):
-    return [(x, y) for y in np.linspace(y0, y1, 25)]
-
-
-def test_a_wall_ahead_stops_driving_and_turning_but_not_backing_away():
-    agent = _agent(_wall(0.2))            # 4 cm beyond the body's front
-    assert not agent._safe(1.0, 0.3, 0.0)
-    assert not agent._safe(1.0, 0.0, 1.5)  # a corner would swing into it
-    assert agent._safe(1.0, -0.1, 0.0)
-
-
-def test_what_is_out_of_the_way_does_not_stop_the_robot():
-    agent = _agent(_wall(0.6) + [(-0.25, 0.0), (0.0, 0.4)])
-    assert agent._safe(1.0, 0.3, 0.0)
-    assert agent._safe(1.0, 0.0, 1.5)
-    assert agent._safe(1.0, 0.3, 0.8)
-    assert agent._safe(1.0, -0.1, 0.0)
-    assert not _agent([(-0.2, 0.0)])._safe(1.0, -0.1, 0.0)  # it may not back into things
-
-
-def test_a_turn_is_checked_along_its_arc():
-    agent = _agent([(0.2, 0.16)])           # ahead and to the left, clear of the straight strip
-    assert agent._safe(1.0, 0.3, 0.0)
-    assert not agent._safe(1.0, 0.3, 1.5)   # the body would sweep into it turning left
-    assert agent._safe(1.0, 0.3, -1.5)
-
-
-@pytest.mark.parametrize("moved, safe", [(0.0, True), (0.1, False)])
-def test_the_scan_is_moved_on_by_the_robots_own_motion(moved, safe):
-    # 0.35 m ahead when scanned; after driving 0.1 m it is 0.25 m ahead, too close to go on.
-    assert _agent(_wall(0.35), moved=moved)._safe(1.0, 0.3, 0.0) is safe
-
-
-@pytest.mark.parametrize("before, mate_at, mobile", [
-    (0.35, (0.5, 0.0), True),     # a teammate standing still: it may set off at any moment
-    (0.45, (0.5, 0.0), True),     # a teammate coming on
-    (0.45, (3.0, 0.0), False),    # no teammate near it: taken as still
-    (0.35, None, False),          # alone: a face standing still
-    (0.45, None, True),           # alone, it knows no teammate: whatever comes on may be one
-    (0.30, None, False),          # alone, behind what was seen there: come into view past an
-])                                # edge (or going away), not coming on
-def test_what_may_be_a_robot_is_kept_farther_from(before, mate_at, mobile):
-    # A face 0.35 m ahead; 0.36 s before, the scan saw `before` there. Were it a wall, driving
-    # on at full speed would be safe (10 cm left after the checked 0.3 s); a robot, coming on or
-    # standing still (it may set off), could close that gap too, so then only backing away is.
-    agent = _agent(_wall(before, -0.1, 0.1), collab=mate_at is not None)
-    if mate_at is not None:
-        agent.teammates[1] = Teammate(1, 0.0, mate_at, 1.0, 1.0, {"camera": True}, None)
-    agent._take_scan(np.asarray(_wall(0.35, -0.1, 0.1)), 0.36)
-    assert bool(agent._scan_mobile.all()) is mobile
-    assert agent._safe(0.36, 0.3, 0.0) is not mobile
-    assert agent._safe(0.36, -0.1, 0.0)
 
 
 def _sweep_of_wall(start: float, rate: float, x: float = 0.5):
@@ -110,27 +58,10 @@ def test_a_robot_turning_before_a_wall_does_not_take_it_for_a_robot():
                   energy_per_m=0.002, motion=motion)
     for start in (0.0, 0.36):
         agent.on_sweep(_sweep_of_wall(start, rate))
-    near = np.einsum("ij,ij->i", agent._scan_base, agent._scan_base) < agent._moving_reach ** 2
+    scan = agent.guard._scan_base
+    near = np.einsum("ij,ij->i", scan, scan) < agent.guard._moving_reach ** 2
     assert near.sum() > 100                    # the wall is in the moving test's reach
-    assert not agent._scan_mobile.any()
-
-
-def test_a_robot_alone_keeps_farther_from_what_it_saw_moving_for_a_while_after_it_stops():
-    """Robots alone know nothing of each other. Two that faced each other, each standing
-    still, took each other for a wall, and both set off at once into each other. What came on
-    and then stopped is kept as far from for `moved_memory_s` after it was last seen moving:
-    it may set off again."""
-    agent = _agent(_wall(0.45, -0.1, 0.1))
-    face = np.asarray(_wall(0.35, -0.1, 0.1))
-    agent._take_scan(face, 0.36)                       # came on 0.1 m, then stood still
-    memory = agent.nav.moved_memory_s
-    # It is seen moving until no scan `moving_s` before has it elsewhere (by 0.66 s).
-    for t in np.arange(0.46, 0.36 + memory + 0.8, 0.1):
-        agent.motion.append(t, (0.0, 0.0, 0.0))
-        agent._take_scan(face, t)
-        if t < 0.36 + memory or t > 0.66 + memory:
-            assert agent._safe(t, 0.3, 0.0) is bool(t > 0.66 + memory), t
-        assert agent._safe(t, -0.1, 0.0)
+    assert not agent.guard._scan_mobile.any()
 
 
 def _room_with(unknown):
@@ -164,7 +95,7 @@ def test_a_robot_held_back_gives_way_after_its_turn(robot, gives_way_after):
     robots in each other's way, one moves first."""
     from sim.agent import Plan
 
-    agent = _agent(_wall(0.2))
+    agent = _agent(wall(0.2))
     agent.id = robot
     agent.plan = Plan("frontier", (1.0, 0.0), np.array([[0.0, 0.0], [0.5, 0.0], [1.0, 0.0]]))
     t0 = 1.0
@@ -185,11 +116,11 @@ def test_a_robot_along_a_wall_creeps_out_on_an_arc_to_turn():
     agent.plan = Plan("frontier", (-1.0, -0.5), np.array([[0.0, 0.0], [-0.1, -0.3],
                                                           [-0.4, -0.4], [-1.0, -0.5]]))
     assert agent.command(1.0, (0.0, 0.0, 0.0)) == (0.0, 0.0)        # blocked
-    assert not agent._safe(1.0, -0.1, 0.0)
+    assert not agent.guard.safe(1.0, -0.1, 0.0)
     assert agent.command(2.05, (0.0, 0.0, 0.0)) == (0.0, 0.0)       # it cannot back off
     agent._wedged = True      # it has given a goal up twice where it stands
     v, w = agent.command(3.1, (0.0, 0.0, 0.0))                      # after yield_s
-    assert v > 0 and w <= 0 and agent._safe(3.1, v, w)
+    assert v > 0 and w <= 0 and agent.guard.safe(3.1, v, w)
     assert agent.command(3.5, (0.0, 0.0, 0.0)) == (v, w)            # for a second
     # Had the path bent back gently, ahead of it, it would have driven on at once.
     agent = _agent([(x, 0.131 + (x + 0.1575) / 12) for x in np.linspace(-0.6, 0.6, 121)])
@@ -253,7 +184,7 @@ def test_a_robot_beside_a_door_jamb_drives_on_past_it_before_turning():
 
     agent = _agent([(0.145, 0.14)])
     agent.plan = Plan("frontier", (1.0, 0.3), np.array([[0.0, 0.0], [0.3, 0.08], [1.0, 0.3]]))
-    assert not agent._safe(1.0, 0.0, 0.5) and not agent._safe(1.0, 0.15, 0.5)
+    assert not agent.guard.safe(1.0, 0.0, 0.5) and not agent.guard.safe(1.0, 0.15, 0.5)
     v, w = agent.command(1.0, (0.0, 0.0, 0.0))
     assert v > 0 and w == 0
     # Getting on, it is not held back: no backing off to give way after yield_s (it backed
@@ -295,25 +226,9 @@ def test_held_back_by_a_jamb_the_path_bends_round_it_follows_the_path_closely():
     agent.plan = Plan("frontier", tuple(bend[-1]), np.concatenate([first, bend]))
     # Pure pursuit's point 0.35 m on is dead ahead, and straight on is into the jamb.
     ahead = next(p for p in agent.plan.path if math.hypot(*p) >= agent.nav.lookahead)
-    assert abs(math.atan2(ahead[1], ahead[0])) < 0.1 and not agent._safe(1.0, 0.15, 0.0)
+    assert abs(math.atan2(ahead[1], ahead[0])) < 0.1 and not agent.guard.safe(1.0, 0.15, 0.0)
     v, w = agent.command(1.0, (0.0, 0.0, 0.0))
-    assert v == 0 and w < -1.0 and agent._safe(1.0, v, w)
-
-
-def test_a_teammate_seen_is_not_let_inside_the_lidars_minimum_range():
-    """A teammate's side 5 cm from the body's side is clear of the 2.5 cm gap, but driving on
-    would bring it within 0.15 m of the LiDAR, which then no longer sees it, and a turn on
-    the spot would swing the body into its corner. (A robot crept past a teammate so, and
-    turned into it.) Moving away from it and turning away stay allowed; a wall there (no
-    teammate near) is still seen where a turning corner would meet it, and is let closer."""
-    side = [(x, 0.155) for x in np.linspace(0.0, 0.2, 9)]
-    agent = _agent(side, collab=True)
-    agent.teammates[1] = Teammate(1, 0.0, (0.05, 0.26), 1.0, 1.0, {"camera": True}, None)
-    agent._take_scan(np.asarray(side), 0.0)
-    assert not agent._safe(1.0, 0.1, 0.0)
-    assert agent._safe(1.0, -0.1, 0.0) and agent._safe(1.0, 0.0, -1.5)
-    wall = _agent(side, collab=True)
-    assert wall._safe(1.0, 0.1, 0.0)
+    assert v == 0 and w < -1.0 and agent.guard.safe(1.0, v, w)
 
 
 def test_news_of_a_victim_a_teammate_will_reach_leaves_a_robots_frontier_goal_as_it_is():
@@ -340,40 +255,6 @@ def test_news_of_a_victim_a_teammate_will_reach_leaves_a_robots_frontier_goal_as
     assert agent.plan.kind == "victim"
 
 
-def test_a_robot_alone_still_guards_a_teammate_it_has_come_too_near_to_see():
-    """A teammate's corner seen 0.2 m ahead and 0.13 m to the left, standing still; 0.15 m
-    on, it is beside the body's side inside the LiDAR's minimum range, and the new scan does
-    not have it. A robot alone knows no teammate: without the points it saw before, it would
-    turn left on the spot into it (robots alone turned so into a teammate standing still).
-    Turning away and backing off stay allowed, and the memory lasts `blind_memory_s`."""
-    corner = [(0.2, 0.13)]
-    agent = _agent(corner, moved=0.15)
-    far = _wall(1.5)
-    agent._take_scan(np.asarray(far), 1.0)
-    assert not agent._safe(1.0, 0.0, 1.5)
-    assert agent._safe(1.0, 0.0, -1.5) and agent._safe(1.0, -0.1, 0.0)
-    for t, guarded in ((2.9, True), (3.1, False)):     # seen at 0 s
-        agent.motion.append(t, (0.15, 0.0, 0.0))
-        agent._take_scan(np.asarray(far), t)
-        assert agent._safe(t, 0.0, 1.5) is not guarded
-
-
-def test_readings_under_the_lidars_minimum_range_do_not_hold_a_robot_beside_a_face():
-    """A face 15.1 cm to the left of the LiDAR, along the body: its range noise puts some
-    readings under the 15 cm minimum range, every scan. Taken for points come too near to
-    be seen (and so perhaps a robot), renewed by each scan, they forbade driving on past
-    them for good (a robot stood so beside a cabinet for six minutes). Dropped, the robot
-    drives on along the face, and the face still guards the turn into it."""
-    face = [(x, 0.151) for x in np.linspace(-0.3, 0.3, 49)]
-    noisy = [(0.02, 0.147), (0.03, 0.146)]               # 14.8 and 14.9 cm: under the minimum
-    agent = _agent(face + noisy)
-    for t in np.arange(0.2, 4.01, 0.2):                   # standing still, scan after scan
-        agent.motion.append(t, (0.0, 0.0, 0.0))
-        agent._take_scan(np.asarray(face + noisy), t)
-    assert agent._safe(t, 0.1, 0.0) and agent._safe(t, 0.3, 0.0)
-    assert not agent._safe(t, 0.0, 1.5)                    # a corner would swing into it
-
-
 def test_a_robot_wedged_by_a_jamb_with_its_path_behind_it_backs_round():
     """In the default house's kitchen door, facing 45 degrees off the way it must go, the
     jamb by the front-left corner: every turn on the spot swings a corner into it, straight
@@ -397,13 +278,13 @@ def test_a_robot_wedged_by_a_jamb_with_its_path_behind_it_backs_round():
     agent = _agent(jamb + (0.08, 0.0), moved=0.08)
     agent.plan = Plan("frontier", (4.5, 1.6),
                       body([(5.65, 1.86), (5.63, 1.62), (5.3, 1.5), (4.5, 1.6)]))
-    assert not agent._safe(1.0, 0.0, -1.5) and not agent._safe(1.0, 0.0, 1.5)
+    assert not agent.guard.safe(1.0, 0.0, -1.5) and not agent.guard.safe(1.0, 0.0, 1.5)
     v, w = agent.command(1.0, (0.0, 0.0, 0.0))
     assert v < 0 and w < 0            # backing, and turning right, towards the path
-    assert agent._safe(1.0, v, w)
+    assert agent.guard.safe(1.0, v, w)
 
 
-def test_a_victim_is_left_to_the_teammate_nearer_to_it_by_path_not_through_a_wall():
+def test_a_victim_is_left_to_the_teammate_nearer_to_it_by_path_not_through_awall():
     """A wall between this robot and a victim 1.1 m away: its way there goes round the wall's
     end, 3 m; a teammate 1.6 m away has a straight way. The teammate goes. (A robot nearer in
     a straight line kept its frontier goal, and the teammates left the victim to it: a victim
@@ -452,56 +333,6 @@ def test_a_victim_known_but_out_of_reach_is_gone_for_once_the_map_opens_the_way(
     agent.team_grid = lambda: _room_beside(door=True)
     agent.decide(5.0, (0.8, 1.0, 0.0))
     assert agent.plan.kind == "victim"
-
-
-def _random_near_scan(agent, rng, *, most: int, robot_share: float) -> None:
-    """Give `agent` 1 to `most` scan points within reach of its body, a fifth of them a
-    teammate on the move and a further `robot_share` some robot."""
-    n = int(rng.integers(1, most + 1))
-    r, a = rng.uniform(0.1, 0.45, n), rng.uniform(-math.pi, math.pi, n)
-    moving = rng.random(n) < 0.2
-    agent._scan_close = (np.stack([r * np.cos(a), r * np.sin(a)], axis=1), moving,
-                         moving | (rng.random(n) < robot_share))
-    agent._near_cache = (None, None, None)
-
-
-def test_the_guards_quick_test_passes_only_moves_its_full_check_passes():
-    # Random points about the body (some a teammate on the move, some a robot), random moves:
-    # wherever the quick test says clear, the full check of the body's corners agrees.
-    rng = np.random.default_rng(0)
-    agent = _agent([(1.0, 0.0)])
-    quick = stopped = 0
-    for _ in range(3000):
-        _random_near_scan(agent, rng, most=5, robot_share=0.2)
-        now, v = rng.uniform(0.0, 0.3), rng.uniform(-0.3, 0.3)
-        w = 0.0 if rng.random() < 0.2 else rng.uniform(-1.5, 1.5)
-        agent._scan_near(now)
-        clear = agent._surely_clear(now, v)
-        agent._surely_clear = lambda *_: False
-        safe = agent._safe(now, v, w)
-        del agent._surely_clear
-        assert safe or not clear
-        quick += clear
-        stopped += not safe
-    assert quick > 300 and stopped > 300   # both sides of the guard were put to the test
-
-
-def test_a_blocked_robots_moves_checked_together_as_each_alone():
-    # A blocked robot checks up to eight moves at once (`_first_safe`): the first it allows
-    # is the first that `_safe` allows checked one by one, scan and moves random.
-    rng = np.random.default_rng(1)
-    agent = _agent([(1.0, 0.0)])
-    picked = set()
-    for _ in range(1500):
-        _random_near_scan(agent, rng, most=7, robot_share=0.3)
-        now = rng.uniform(0.0, 0.3)
-        moves = [(float(rng.choice([0.0, rng.uniform(-0.3, 0.3)])),
-                  float(rng.choice([0.0, rng.uniform(-1.5, 1.5)])))
-                 for _ in range(int(rng.integers(1, 9)))]
-        alone = next((k for k, move in enumerate(moves) if agent._safe(now, *move)), None)
-        assert agent._first_safe(now, moves) == alone
-        picked.add(alone if alone is None or alone < 2 else 2)
-    assert picked == {None, 0, 1, 2}   # none allowed, the first, and one further on
 
 
 @pytest.mark.parametrize("gap, planned_again", [(0.12, True), (0.45, False)])
