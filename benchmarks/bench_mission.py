@@ -10,7 +10,7 @@ mission that did not reach every victim counts as the slowest in its case's medi
 per-situation ratios, over the same situations, each speedup with a 95 % bootstrap interval
 (situations resampled: how far another set of situations could move it). Against each, the
 bound from ground truth: how soon a team (and one robot) that knew where the victims lie could
-reach them all at full speed (`sim.mission.fastest_possible`), so the speedup over one robot
+reach them all at full speed (`sim.evaluation.fastest_possible`), so the speedup over one robot
 that any team could show.
 
 Speed: full fidelity with 3 robots on the default house (until every victim is reached, and
@@ -105,7 +105,8 @@ def bounds(job: tuple) -> dict:
     job: (kind, seed[, victims])."""
     kind, seed, victims = (*job, None)[:3]
     from sim.config import SimConfig
-    from sim.mission import fastest_possible, start_poses
+    from sim.evaluation import fastest_possible
+    from sim.mission import start_poses
 
     scene, robot = _scene(kind, seed, victims), SimConfig().robot
     starts = start_poses(scene, 3, radius=robot.radius, seed=seed)
