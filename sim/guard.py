@@ -136,12 +136,10 @@ class DrivingGuard:
         p, stamp = self._scan_base, self._scan_stamp
         moving = np.zeros(len(p), bool)
         older = [(t, q) for t, q in self._scans if stamp - t >= self.nav.moving_s]
-        if (self.collab and not self._mates) or not older:
+        if not older:
             return moving
-        if self.collab:
-            near = np.flatnonzero(near_mate)   # all within the moving test's reach
-        else:
-            near = close
+        # Hearing no teammate (alone, or out of range), any near point may be one.
+        near = np.flatnonzero(near_mate) if self.collab and self._mates else close
         if not len(near):
             return moving
         t, q = older[-1]

@@ -54,19 +54,20 @@ def test_the_scan_is_moved_on_by_the_robots_own_motion(moved, safe):
     assert _guard(wall(0.35), moved=moved).safe(1.0, 0.3, 0.0) is safe
 
 
-@pytest.mark.parametrize("before, mate_at, mobile", [
-    (0.35, (0.5, 0.0), True),     # a teammate standing still: it may set off at any moment
-    (0.45, (0.5, 0.0), True),     # a teammate coming on
-    (0.45, (3.0, 0.0), False),    # no teammate near it: taken as still
-    (0.35, None, False),          # alone: a face standing still
-    (0.45, None, True),           # alone, it knows no teammate: whatever comes on may be one
-    (0.30, None, False),          # alone, behind what was seen there: come into view past an
-])                                # edge (or going away), not coming on
-def test_what_may_be_a_robot_is_kept_farther_from(before, mate_at, mobile):
+@pytest.mark.parametrize("before, collab, mate_at, mobile", [
+    (0.35, True, (0.5, 0.0), True),   # a teammate standing still: it may set off at any moment
+    (0.45, True, (0.5, 0.0), True),   # a teammate coming on
+    (0.45, True, (3.0, 0.0), False),  # no teammate near it: taken as still
+    (0.45, True, None, True),         # hearing no teammate (out of range): as a robot alone
+    (0.35, False, None, False),       # alone: a face standing still
+    (0.45, False, None, True),        # alone, it knows no teammate: whatever comes on may be one
+    (0.30, False, None, False),       # alone, behind what was seen there: come into view past
+])                                    # an edge (or going away), not coming on
+def test_what_may_be_a_robot_is_kept_farther_from(before, collab, mate_at, mobile):
     # A face 0.35 m ahead; 0.36 s before, the scan saw `before` there. Were it a wall, driving
     # on at full speed would be safe (10 cm left after the checked 0.3 s); a robot, coming on or
     # standing still (it may set off), could close that gap too, so then only backing away is.
-    guard = _guard(wall(before, -0.1, 0.1), collab=mate_at is not None)
+    guard = _guard(wall(before, -0.1, 0.1), collab=collab)
     mates = [] if mate_at is None else [mate_at]
     guard.take_scan(np.asarray(wall(0.35, -0.1, 0.1)), 0.36, mates=mates)
     assert bool(guard._scan_mobile.all()) is mobile

@@ -10,7 +10,7 @@ import pytest
 
 from digitize.grid import OccupancyGrid
 from digitize.pcd import read_pcd
-from sim.config import BatteryConfig, SimConfig
+from sim.config import BatteryConfig, RadioConfig, SimConfig
 from sim.errors import ConfigError, SceneError
 from sim.mission import (
     PHASES,
@@ -162,6 +162,25 @@ def test_robots_alone_share_nothing(house, tmp_path):
     assert s["messages"]["sent"] == 0
     assert s["collab"] is False and s["ended_because"] == "all_victims_reached"
     assert s["robot_contacts"] == 0
+
+
+def test_a_collaborating_team_that_hears_nothing_drives_as_robots_alone(house, tmp_path):
+    """Out of radio range, collaboration falls back to what each robot knows: with a radio
+    too weak for any message, the team drives step for step as three robots alone. (Their
+    driving guard, hearing of no teammate, took no point for one that might come on; such
+    teams were 1.3x slower than robots alone, and one touched a teammate.)"""
+    deaf = SimConfig(radio=RadioConfig(tx_power_dbm=-60.0))
+    runs = []
+    for collab, sim in ((True, deaf), (False, SimConfig())):
+        out = tmp_path / str(collab)
+        s = run_mission(scene=house, sim=sim, out=out,
+                        mission=MissionConfig(robots=3, collab=collab, fidelity="fast", seed=0,
+                                              max_minutes=15 / 60)).summary
+        runs.append((s, [(out / f"trajectory_{k}_gt.tum").read_text() for k in range(3)]))
+    (team, team_paths), (alone, alone_paths) = runs
+    assert team["messages"]["sent"] > 0 and team["messages"]["delivered"] == 0
+    assert team_paths == alone_paths
+    assert [v["time_s"] for v in team["victims"]] == [v["time_s"] for v in alone["victims"]]
 
 
 def test_robots_set_off_as_soon_as_they_have_sensed_something(house, tmp_path):
