@@ -28,10 +28,13 @@ alone and a team that loses a robot at 20 s, on COUNT generated houses, each cas
 over one robot on the same houses. With --victims FIRST COUNT: one robot, 3 collaborating and
 3 alone on COUNT generated houses, each with every number of victims in --victim-counts
 (2 and 4 unless given), for the team's lead as the victims grow in number, and the bound's.
+With --radio SEEDS: 3 collaborating robots with the radios' transmit power at each of
+--tx-powers, down to none getting through, against 3 alone, on SEEDS situations of each kind.
 
     python benchmarks/bench_mission.py [--seeds 10] [--workers 2] [--no-speed | --speed-only]
                                        [--full N] [--sweep FIRST COUNT] [--teams FIRST COUNT]
                                        [--victims FIRST COUNT [--victim-counts N ...]]
+                                       [--radio SEEDS [--tx-powers DBM ...]]
 """
 
 from __future__ import annotations
@@ -73,11 +76,13 @@ def _scene(kind: str, seed: int, victims: int | None = None):
 
 
 def run_one(job: tuple) -> dict:
-    """One mission. job: (kind, seed, case, explore_all, fidelity[, minutes[, victims]])."""
+    """One mission. job: (kind, seed, case, explore_all, fidelity[, minutes[, victims[,
+    tx_dbm]]]); tx_dbm, the radios' transmit power (default: `RadioConfig`'s)."""
     kind, seed, case, explore_all, fidelity = job[:5]
     minutes = job[5] if len(job) > 5 else 30
     victims = job[6] if len(job) > 6 else None
-    from sim.config import SimConfig
+    tx_dbm = job[7] if len(job) > 7 else None
+    from sim.config import RadioConfig, SimConfig
     from sim.mission import Failure, MissionConfig, run_mission
 
     robots, collab, strategy, blind, lost = TEAMS[case] if case in TEAMS else (*CASES[case], ())
@@ -86,10 +91,13 @@ def run_one(job: tuple) -> dict:
     mission = MissionConfig(robots=robots, collab=collab, strategy=strategy, fidelity=fidelity,
                             seed=seed, max_minutes=minutes, explore_all=explore_all,
                             failures=failures)
+    sim = SimConfig() if tx_dbm is None else SimConfig(radio=RadioConfig(tx_power_dbm=tx_dbm))
     with tempfile.TemporaryDirectory() as out:
-        s = run_mission(scene=_scene(kind, seed, victims), mission=mission, sim=SimConfig(),
+        s = run_mission(scene=_scene(kind, seed, victims), mission=mission, sim=sim,
                         out=out).summary
     return {"kind": kind, "seed": seed, "case": case, "explore_all": explore_all,
+            "tx_dbm": tx_dbm, "sent": s["messages"]["sent"],
+            "delivered": s["messages"]["delivered"],
             "victims": len(s["victims"]),
             "max_duration_s": s["max_duration_s"], "t90_s": s["t90_s"],
             "coverage": s["coverage"], "overlap_rate": s["overlap_rate"],
@@ -359,6 +367,35 @@ def teams(first: int, count: int, workers: int) -> None:
     print()
 
 
+def radio(seeds: int, powers: list[float], workers: int) -> None:
+    """3 collaborating robots with the radios' transmit power at each of `powers` (dBm), and 3
+    alone, on `seeds` situations of each kind (fast fidelity, until every victim is reached):
+    how the team's lead falls as fewer messages get through, down to none, where it should
+    drive as three robots alone."""
+    situations = [(kind, seed) for kind in ("house", "generated") for seed in range(seeds)]
+    jobs = [(kind, seed, "3 alone", False, "fast", 30) for kind, seed in situations] + \
+        [(kind, seed, "3 collab", False, "fast", 30, None, tx)
+         for tx in powers for kind, seed in situations]
+    rows, wall = run_all(jobs, workers)
+    print(f"Radio: {len(rows)} missions in {wall:.0f} s with {workers} workers (fast fidelity, "
+          f"{len(situations)} situations: default house and generated houses 0-{seeds - 1})")
+    print(f"{'case':<24} {'delivered':>10} {'all victims':>11} {'median max duration':>20} "
+          f"{'over 3 alone':>13} {'same as alone':>14} {'contacts':>9}")
+    alone = rows[:len(situations)]
+    for k, tx in enumerate([None, *powers]):
+        mine = alone if tx is None else rows[len(situations) * k:len(situations) * (k + 1)]
+        sent = sum(r["sent"] for r in mine)
+        share = f"{sum(r['delivered'] for r in mine) / sent:.1%}" if sent else "-"
+        case = "3 alone" if tx is None else f"3 collab, {tx:g} dBm"
+        same = sum(r["max_duration_s"] == a["max_duration_s"] for r, a in zip(mine, alone,
+                                                                                strict=True))
+        print(f"{case:<24} {share:>10} {sum(r['all_reached'] for r in mine):>5}/{len(mine):<5} "
+              f"{median_or_slower([r['max_duration_s'] for r in mine]):>18.1f} s "
+              f"{_lead(alone, mine):>13} {same:>8}/{len(mine):<5} "
+              f"{sum(r['contacts'] for r in mine):>9}")
+    print()
+
+
 VICTIM_CASES = ("1 robot", "3 collab", "3 alone")
 
 
@@ -452,6 +489,13 @@ def main() -> None:
                         "victims in --victim-counts")
     parser.add_argument("--victim-counts", type=_count, nargs="+", default=[2, 4],
                         metavar="N", help="for --victims (default: 2 4)")
+    parser.add_argument("--radio", type=_count, default=0, metavar="SEEDS",
+                        help="also run 3 collaborating robots with weaker radios (--tx-powers) "
+                        "and 3 alone on SEEDS situations of each kind")
+    parser.add_argument("--tx-powers", type=float, nargs="+",
+                        default=[20.0, 0.0, -10.0, -20.0, -30.0, -40.0, -60.0], metavar="DBM",
+                        help="for --radio (default: 20, RadioConfig's, then 0 -10 -20 -30 -40, "
+                        "and -60, at which no message gets through)")
     args = parser.parse_args()
     if not args.no_speed:
         speed()
@@ -463,6 +507,8 @@ def main() -> None:
         teams(*args.teams, args.workers)
     if args.victims:
         victim_counts(*args.victims, args.victim_counts, args.workers)
+    if args.radio:
+        radio(args.radio, args.tx_powers, args.workers)
     if not args.speed_only and args.seeds > 0:
         quality(args.seeds, args.workers)
 
