@@ -128,11 +128,11 @@ class DrivingGuard:
 
     def _mates_moving(self, near_mate: np.ndarray, close: np.ndarray) -> np.ndarray:
         """(N,) bool: the newest scan's points, near the body, that may be a teammate on the
-        move: near where a teammate last said it was (`near_mate`; for a robot alone, which
-        does not know where the others are, any of `close`, the indices within the moving
-        test's reach), where the scan `moving_s` before saw free space (`_seen_through`; both
-        in the body's frame at the newest scan). A wall, or a teammate standing still, was
-        there before."""
+        move: near where a teammate last said it was (`near_mate`; for a robot alone, or one
+        that hears no teammate, which does not know where the others are, any of `close`, the
+        indices within the moving test's reach), where the scan `moving_s` before saw free
+        space (`_seen_through`; both in the body's frame at the newest scan). A wall, or a
+        teammate standing still, was there before."""
         p, stamp = self._scan_base, self._scan_stamp
         moving = np.zeros(len(p), bool)
         older = [(t, q) for t, q in self._scans if stamp - t >= self.nav.moving_s]
