@@ -167,8 +167,9 @@ def test_robots_alone_share_nothing(house, tmp_path):
 def test_a_collaborating_team_that_hears_nothing_drives_as_robots_alone(house, tmp_path):
     """Out of radio range, collaboration falls back to what each robot knows: with a radio
     too weak for any message, the team drives step for step as three robots alone. (Their
-    driving guard, hearing of no teammate, took no point for one that might come on; such
-    teams were 1.3x slower than robots alone, and one touched a teammate.)"""
+    driving guard, hearing of no teammate, took no point for one that might come on: on the
+    benchmark's 40 such a team took 67.5 s at the median against three alone's 57.8 s, and
+    touched a teammate twice.)"""
     deaf = SimConfig(radio=RadioConfig(tx_power_dbm=-60.0))
     runs = []
     for collab, sim in ((True, deaf), (False, SimConfig())):
