@@ -31,7 +31,7 @@ from digitize.odometry import LidarOdometry, deskew
 from digitize.trajectory import PoseHistory, planar_matrix
 from sim.camera import Detection, Sight
 from sim.config import SimConfig
-from sim.guard import DrivingGuard
+from sim.guard import DrivingGuard, nearest_dist2
 
 log = logging.getLogger(__name__)
 
@@ -268,7 +268,8 @@ class Agent:
         T = self.T_world_odom @ T_odom_base
         x = points[:, 0] * T[0, 0] + points[:, 1] * T[0, 1] + T[0, 3]
         y = points[:, 0] * T[1, 0] + points[:, 1] * T[1, 1] + T[1, 3]
-        keep = self._teammate_dist2(x, y) > (self.sim.robot.radius + 0.05) ** 2
+        mates = [m.position for m in self.teammates.values()]
+        keep = nearest_dist2(x, y, mates) > (self.sim.robot.radius + 0.05) ** 2
         if keep.all():
             return points
         rows = np.flatnonzero(keep)
@@ -276,14 +277,6 @@ class Agent:
         frame.intensity, frame.sensor = frame.intensity[rows], frame.sensor[rows]
         frame.origin = np.take(frame.origin, rows, axis=0)
         return np.take(points, rows, axis=0)
-
-    def _teammate_dist2(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """(N,) the squared distance from each world point to where the nearest teammate
-        last said it was (inf with none)."""
-        dist2 = np.full(len(x), np.inf)
-        for m in self.teammates.values():
-            dist2 = np.minimum(dist2, (x - m.position[0]) ** 2 + (y - m.position[1]) ** 2)
-        return dist2
 
     def pose(self, now: float) -> tuple[float, float, float]:
         """World (x, y, yaw) at `now`: the last mapped pose moved on by dead reckoning."""

@@ -123,7 +123,8 @@ class DrivingGuard:
         x, y, yaw = self._where(stamp)
         c, s = math.cos(yaw), math.sin(yaw)
         px, py = points[close, 0], points[close, 1]
-        dist[close] = np.sqrt(self._mate_dist2(x + c * px - s * py, y + s * px + c * py))
+        dist[close] = np.sqrt(nearest_dist2(x + c * px - s * py, y + s * px + c * py,
+                                            self._mates))
         return dist
 
     def _mates_moving(self, near_mate: np.ndarray, close: np.ndarray) -> np.ndarray:
@@ -287,10 +288,12 @@ class DrivingGuard:
             blocked |= closer.reshape(len(moves), -1).any(axis=1)
         return (~blocked).tolist()
 
-    def _mate_dist2(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """(N,) the squared distance from each world point to where the nearest teammate
-        last said it was (inf with none)."""
-        dist2 = np.full(len(x), np.inf)
-        for mx, my in self._mates:
-            dist2 = np.minimum(dist2, (x - mx) ** 2 + (y - my) ** 2)
-        return dist2
+
+def nearest_dist2(x: np.ndarray, y: np.ndarray,
+                  positions: Sequence[tuple[float, float]]) -> np.ndarray:
+    """(N,) the squared distance from each world point (x, y) to the nearest of `positions`
+    (where teammates last said they were; inf with none)."""
+    dist2 = np.full(len(x), np.inf)
+    for px, py in positions:
+        dist2 = np.minimum(dist2, (x - px) ** 2 + (y - py) ** 2)
+    return dist2
