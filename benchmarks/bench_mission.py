@@ -372,6 +372,7 @@ def radio(seeds: int, powers: list[float], workers: int) -> None:
     alone, on `seeds` situations of each kind (fast fidelity, until every victim is reached):
     how the team's lead falls as fewer messages get through, down to none, where it should
     drive as three robots alone."""
+    powers = list(dict.fromkeys(powers))   # each once: its rows are found by their power
     situations = [(kind, seed) for kind in ("house", "generated") for seed in range(seeds)]
     jobs = [(kind, seed, "3 alone", False, "fast", 30) for kind, seed in situations] + \
         [(kind, seed, "3 collab", False, "fast", 30, None, tx)
@@ -381,9 +382,9 @@ def radio(seeds: int, powers: list[float], workers: int) -> None:
           f"{len(situations)} situations: default house and generated houses 0-{seeds - 1})")
     print(f"{'case':<24} {'delivered':>10} {'all victims':>11} {'median max duration':>20} "
           f"{'over 3 alone':>13} {'same as alone':>14} {'contacts':>9}")
-    alone = rows[:len(situations)]
-    for k, tx in enumerate([None, *powers]):
-        mine = alone if tx is None else rows[len(situations) * k:len(situations) * (k + 1)]
+    alone = [r for r in rows if r["tx_dbm"] is None]
+    for tx in [None, *powers]:
+        mine = [r for r in rows if r["tx_dbm"] == tx]
         sent = sum(r["sent"] for r in mine)
         share = f"{sum(r['delivered'] for r in mine) / sent:.1%}" if sent else "-"
         case = "3 alone" if tx is None else f"3 collab, {tx:g} dBm"
