@@ -30,11 +30,15 @@ over one robot on the same houses. With --victims FIRST COUNT: one robot, 3 coll
 (2 and 4 unless given), for the team's lead as the victims grow in number, and the bound's.
 With --radio SEEDS: 3 collaborating robots with the radios' transmit power at each of
 --tx-powers, down to none getting through, against 3 alone, on SEEDS situations of each kind.
+With --sizes FIRST COUNT: one robot, 3 collaborating and 3 alone on COUNT generated houses,
+each at every size of --house-sizes (12x9, 18x12 and 24x15 m unless given), for the team's
+lead as the area to search grows, and the bound's.
 
     python benchmarks/bench_mission.py [--seeds 10] [--workers 2] [--no-speed | --speed-only]
                                        [--full N] [--sweep FIRST COUNT] [--teams FIRST COUNT]
                                        [--victims FIRST COUNT [--victim-counts N ...]]
                                        [--radio SEEDS [--tx-powers DBM ...]]
+                                       [--sizes FIRST COUNT [--house-sizes WxD ...]]
 """
 
 from __future__ import annotations
@@ -67,21 +71,27 @@ TEAMS = {"1 robot": (*CASES["1 robot"], ()), "2 collab": (2, True, "greedy", (),
 HOUSE = Path(__file__).resolve().parents[1] / "data" / "scenes" / "house.yaml"
 
 
-def _scene(kind: str, seed: int, victims: int | None = None):
-    """The default house, or generated house `seed` (with `victims` victims: default 2)."""
+def _scene(kind: str, seed: int, victims: int | None = None,
+           size: tuple[float, float] | None = None):
+    """The default house, or generated house `seed` (with `victims` victims, default 2, and
+    `size` (width, depth) in metres, default the generator's, about 12 x 9)."""
     from sim.scene import generate_house, load_scene
     if kind == "house":
         return load_scene(HOUSE)
-    return generate_house(seed) if victims is None else generate_house(seed, victims=victims)
+    width, depth = size if size is not None else (None, None)
+    return generate_house(seed, victims=2 if victims is None else victims, width=width,
+                          depth=depth)
 
 
 def run_one(job: tuple) -> dict:
     """One mission. job: (kind, seed, case, explore_all, fidelity[, minutes[, victims[,
-    tx_dbm]]]); tx_dbm, the radios' transmit power (default: `RadioConfig`'s)."""
+    tx_dbm[, size]]]]); tx_dbm, the radios' transmit power (default: `RadioConfig`'s); size,
+    a generated house's (width, depth)."""
     kind, seed, case, explore_all, fidelity = job[:5]
     minutes = job[5] if len(job) > 5 else 30
     victims = job[6] if len(job) > 6 else None
     tx_dbm = job[7] if len(job) > 7 else None
+    size = job[8] if len(job) > 8 else None
     from sim.config import RadioConfig, SimConfig
     from sim.mission import Failure, MissionConfig, run_mission
 
@@ -93,10 +103,10 @@ def run_one(job: tuple) -> dict:
                             failures=failures)
     sim = SimConfig() if tx_dbm is None else SimConfig(radio=RadioConfig(tx_power_dbm=tx_dbm))
     with tempfile.TemporaryDirectory() as out:
-        s = run_mission(scene=_scene(kind, seed, victims), mission=mission, sim=sim,
+        s = run_mission(scene=_scene(kind, seed, victims, size), mission=mission, sim=sim,
                         out=out).summary
     return {"kind": kind, "seed": seed, "case": case, "explore_all": explore_all,
-            "tx_dbm": tx_dbm, "sent": s["messages"]["sent"],
+            "tx_dbm": tx_dbm, "size": size, "sent": s["messages"]["sent"],
             "delivered": s["messages"]["delivered"],
             "victims": len(s["victims"]),
             "max_duration_s": s["max_duration_s"], "t90_s": s["t90_s"],
@@ -110,17 +120,17 @@ def run_one(job: tuple) -> dict:
 
 def bounds(job: tuple) -> dict:
     """Ground truth's fastest possible times for one situation: 3 robots and 1 robot.
-    job: (kind, seed[, victims])."""
-    kind, seed, victims = (*job, None)[:3]
+    job: (kind, seed[, victims[, size]])."""
+    kind, seed, victims, size = (*job, None, None)[:4]
     from sim.config import SimConfig
     from sim.evaluation import fastest_possible
     from sim.mission import start_poses
 
-    scene, robot = _scene(kind, seed, victims), SimConfig().robot
+    scene, robot = _scene(kind, seed, victims, size), SimConfig().robot
     starts = start_poses(scene, 3, radius=robot.radius, seed=seed)
     team, one = fastest_possible(scene, starts, radius=robot.radius, speed=robot.max_speed)
-    return {"kind": kind, "seed": seed, "victims": len(scene.victims), "team": team,
-            "one": one}
+    return {"kind": kind, "seed": seed, "victims": len(scene.victims), "size": size,
+            "team": team, "one": one}
 
 
 def median(values):
@@ -415,40 +425,64 @@ def victim_counts(first: int, count: int, counts: list[int], workers: int) -> No
     on `count` generated houses from seed `first` on, each house once with each number of
     victims in `counts` (`generate_house(seed, victims=n)`; a house with no room for them is
     left out, and said): how the team's lead moves with the victims, against the bound."""
+    groups = [(str(n), [(seed, n, None) for seed in range(first, first + count)])
+              for n in counts]
+    _lead_table(f"Victims on generated houses {first}-{first + count - 1}", "victims", groups,
+                workers)
+
+
+def house_sizes(first: int, count: int, sizes: list[tuple[float, float]],
+                workers: int) -> None:
+    """One robot, 3 collaborating and 3 alone (fast fidelity, until every victim is reached)
+    on `count` generated houses from seed `first` on, each house once at each (width, depth)
+    of `sizes` (`generate_house(seed, width=, depth=)`: its rooms drawn as at its own size,
+    each larger): how the team's lead moves with the area to search, against the bound."""
+    groups = [(f"{w:g} x {d:g}", [(seed, None, (w, d)) for seed in range(first, first + count)])
+              for w, d in sizes]
+    _lead_table(f"House sizes, generated houses {first}-{first + count - 1}", "size (m)",
+                groups, workers)
+
+
+def _lead_table(title: str, label: str, groups: list[tuple[str, list[tuple]]],
+                workers: int) -> None:
+    """VICTIM_CASES on each group's houses ((seed, victims, size) of generated houses; one a
+    house cannot be built for is left out, and said): all victims reached, the medians, the
+    team's lead over one robot and over three alone, and the bound's lead over one robot
+    (its time against the ground truth's fastest possible team)."""
     from sim.errors import SceneError
 
     places, left_out = [], []
-    for n in counts:
-        for seed in range(first, first + count):
+    for name, houses in groups:
+        for seed, n, size in houses:
             try:
-                _scene("generated", seed, n)
+                _scene("generated", seed, n, size)
             except SceneError:
-                left_out.append((seed, n))
+                left_out.append((name, seed))
                 continue
-            places.append((seed, n))
-    jobs = [("generated", seed, case, False, "fast", 30, n)
-            for seed, n in places for case in VICTIM_CASES]
+            places.append((name, seed, n, size))
+    jobs = [("generated", seed, case, False, "fast", 30, n, None, size)
+            for _, seed, n, size in places for case in VICTIM_CASES]
     rows, wall = run_all(jobs, workers)
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        best = {(b["seed"], b["victims"]): b
-                for b in pool.map(bounds, [("generated", seed, n) for seed, n in places])}
-    print(f"Victims on generated houses {first}-{first + count - 1}: {len(rows)} missions in "
-          f"{wall:.0f} s with {workers} workers (fast fidelity); left out, no room for the "
-          f"victims (house, victims): {left_out or 'none'}")
-    print(f"{'victims':>7} {'houses':>6} {'all victims: 1, team, alone':>28} "
+        best = list(pool.map(bounds, [("generated", seed, n, size)
+                                      for _, seed, n, size in places]))
+    print(f"{title}: {len(rows)} missions in {wall:.0f} s with {workers} workers (fast "
+          f"fidelity); left out, no room ({label}, house): {left_out or 'none'}")
+    print(f"{label:>9} {'houses':>6} {'all victims: 1, team, alone':>28} "
           f"{'median: 1 robot':>16} {'team':>7} {'alone':>7} {'team over 1':>12} "
           f"{'team over alone':>16} {'bound over 1':>13} {'contacts':>9}")
-    for n in counts:
-        mine = {(r["seed"], r["case"]): r for r in rows if r["victims"] == n}
-        seeds = sorted({seed for seed, _ in mine})
-        if not seeds:
+    cases = len(VICTIM_CASES)
+    for name, _ in groups:
+        at = [k for k, place in enumerate(places) if place[0] == name]
+        if not at:
             continue
-        by = {c: [mine[seed, c] for seed in seeds] for c in VICTIM_CASES}
+        by = {c: [rows[k * cases + i] for k in at] for i, c in enumerate(VICTIM_CASES)}
         times = {c: [r["max_duration_s"] for r in by[c]] for c in VICTIM_CASES}
-        room = [r["max_duration_s"] / best[r["seed"], n]["team"] for r in by["1 robot"]
+        room = [r["max_duration_s"] / best[k]["team"]
+                for k, r in zip(at, by["1 robot"], strict=True)
                 if r["all_reached"]]
         reached = ", ".join(str(sum(r["all_reached"] for r in by[c])) for c in VICTIM_CASES)
-        print(f"{n:>7} {len(seeds):>6} {reached:>28} "
+        print(f"{name:>9} {len(at):>6} {reached:>28} "
               f"{median_or_slower(times['1 robot']):>14.1f} s "
               f"{median_or_slower(times['3 collab']):>5.1f} s "
               f"{median_or_slower(times['3 alone']):>5.1f} s "
@@ -466,6 +500,17 @@ def _count(text: str) -> int:
     if value < 0:
         raise argparse.ArgumentTypeError(f"must be 0 or more, got {value}")
     return value
+
+
+def _size(text: str) -> tuple[float, float]:
+    """WIDTHxDEPTH in metres, as `generate_house` takes them (each at least 6)."""
+    try:
+        width, depth = (float(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not WIDTHxDEPTH in metres: {text!r}") from None
+    if not (math.isfinite(width) and math.isfinite(depth) and width >= 6 and depth >= 6):
+        raise argparse.ArgumentTypeError(f"width and depth must be at least 6 m, got {text!r}")
+    return width, depth
 
 
 def main() -> None:
@@ -493,6 +538,13 @@ def main() -> None:
     parser.add_argument("--radio", type=_count, default=0, metavar="SEEDS",
                         help="also run 3 collaborating robots with weaker radios (--tx-powers) "
                         "and 3 alone on SEEDS situations of each kind")
+    parser.add_argument("--sizes", type=_count, nargs=2, metavar=("FIRST", "COUNT"),
+                        help="one robot, 3 collab and 3 alone on COUNT generated houses at "
+                        "each of --house-sizes")
+    parser.add_argument("--house-sizes", type=_size, nargs="+",
+                        default=[(12.0, 9.0), (18.0, 12.0), (24.0, 15.0)], metavar="WxD",
+                        help="for --sizes (default: 12x9, about the generator's own, 18x12 "
+                        "and 24x15)")
     parser.add_argument("--tx-powers", type=float, nargs="+",
                         default=[20.0, 0.0, -10.0, -20.0, -30.0, -40.0, -60.0], metavar="DBM",
                         help="for --radio (default: 20, RadioConfig's, then 0 -10 -20 -30 -40, "
@@ -510,6 +562,8 @@ def main() -> None:
         victim_counts(*args.victims, args.victim_counts, args.workers)
     if args.radio:
         radio(args.radio, args.tx_powers, args.workers)
+    if args.sizes:
+        house_sizes(*args.sizes, args.house_sizes, args.workers)
     if not args.speed_only and args.seeds > 0:
         quality(args.seeds, args.workers)
 
