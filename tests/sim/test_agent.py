@@ -471,3 +471,47 @@ def test_a_robot_that_gave_up_for_want_of_progress_holds_no_frontier_until_it_mo
     assert state["goal"] == (2.5, 2.5)
     (_, state, _), = agent.outbox(10.0, (0.5, 1.5, 0.0))[:1]      # back where it gave up
     assert state["goal"] == (2.5, 2.5)
+
+
+def test_a_robot_tells_its_teammates_the_frontier_goals_it_reached_with_every_map():
+    """Reached, a frontier goal whose unknown cells could not be seen from it is left; its
+    teammates, with the same sensors, could not see them from there either. The whole list
+    goes out with each map, so that a copy lost is sent again with the next."""
+    from sim.agent import Plan
+
+    agent = _agent([], collab=True)
+    _mapped(agent, 90)
+    for kind, goal in (("frontier", (1.0, 0.5)), ("look", (0.5, 1.0))):
+        agent.plan = Plan(kind, goal, np.array([[0.0, 0.0], goal]))
+        assert agent._arrived(np.array(goal), 1.0)
+    sent = [(kind, p) for kind, p, _ in agent.outbox(2.0, (0.0, 0.0, 0.0))]
+    assert ("been", [(1.0, 0.5)]) in sent and [k for k, _ in sent].index("map") >= 0
+    assert agent.outbox(2.5, (0.0, 0.0, 0.0))[1:] == []     # no map due: nor the list
+    assert ("been", [(1.0, 0.5)]) in [(k, p) for k, p, _ in agent.outbox(4.1, (0, 0, 0))]
+
+
+@pytest.mark.parametrize("told", [False, True])
+def test_a_frontier_goal_a_teammate_has_reached_is_not_gone_to_again(told):
+    """Two unknown patches, one nearer this robot. A teammate that has been to the near one's
+    goal, and says so, could not see into it from there: this robot goes to the far one. (In
+    a 24 m x 15 m generated house, house 8, a robot drove across the house to two frontier
+    goals a teammate had reached 100 s before.)"""
+    grid = _room_with((slice(2, 12), slice(28, 40)))            # near (1.7, 0.35)
+    grid.data[46:56, 4:14] = -1                                 # far, near (0.45, 2.55)
+
+    def chosen(been):
+        agent = _agent([], collab=True)
+        agent.team_grid = lambda: grid
+        agent.on_message(1, "state", {"id": 1, "position": (2.6, 2.6), "battery": 1.0,
+                                      "link": 1.0, "resources": {"lidar": True, "camera": True},
+                                      "goal": None, "task": None, "retired": False}, 0.0)
+        if been:
+            agent.on_message(1, "been", been, 0.5)
+        agent.decide(1.0, (1.6, 1.2, 0.0))
+        assert agent.plan.kind == "frontier"
+        return agent.plan.goal
+
+    near = chosen([])
+    assert near[1] < 1.0
+    goal = chosen([near] if told else [])
+    assert (goal[1] > 2.0) is told
