@@ -138,7 +138,6 @@ class Teammate:
     task: str | None = None   # its plan's kind: "victim" or "home" leaves no frontier to it
     grid: OccupancyGrid | None = None
     viewed: OccupancyGrid | None = None   # free where its camera has looked
-    been: list[tuple[float, float]] = field(default_factory=list)   # its frontier goals reached
 
 
 @dataclass
@@ -218,7 +217,6 @@ class Agent:
         self.status = Status()
         self.blacklist: list[tuple[float, float]] = []   # given up; cleared on progress
         self.visited: list[tuple[float, float]] = []     # frontier goals reached
-        self.been: list[tuple[float, float]] = []        # of them, reached (told teammates)
         self._given_up: list[tuple[float, float]] = []
         self._next_replan = 0.0
         self._progress = (0.0, math.inf)   # (time, path left) at the last progress to the goal
@@ -383,8 +381,6 @@ class Agent:
                 self._last_map, self._map_known = now, known
                 grid = self.mapper.grid.to_grid().cropped()
                 out.append(("map", grid, grid.data.size + 32))
-                if self.been:   # the whole list, with every map: a copy lost is sent again
-                    out.append(("been", list(self.been), 16 * len(self.been) + 16))
                 if self._viewed_dirty:
                     self._viewed_dirty = False
                     viewed = self.viewed.to_grid().cropped()
@@ -414,8 +410,6 @@ class Agent:
             self.teammates[src].grid = payload
         elif kind == "viewed" and src in self.teammates:
             self.teammates[src].viewed = payload
-        elif kind == "been" and src in self.teammates:
-            self.teammates[src].been = payload
         elif kind == "victims":
             for position, weight, seen_at, seen_by, reached, reached_by in payload:
                 track = self._track_near(position)
@@ -569,10 +563,8 @@ class Agent:
             return True   # made way: no progress on the search, nothing learnt about goals
         else:
             # Been there: whatever is still unknown (or unlooked-at) there cannot be seen
-            # from it, by this robot or a teammate (the same sensors): they are told.
+            # from it.
             self.visited.append(tuple(plan.goal))
-            if plan.kind == "frontier":
-                self.been.append(tuple(plan.goal))
         # Progress resumed: goals given up earlier may be reachable now.
         self.blacklist.clear()
         return True
@@ -714,13 +706,12 @@ class Agent:
                                    min_size=self.nav.frontier_min_cells,
                                    sensor_range=self.nav.sensor_range)
         held = [m.goal for m in self.teammates.values() if m.goal is not None]
-        been = [b for m in self.teammates.values() for b in m.been]
         reachable = []
         for f in frontiers:
             if f.value < self.nav.frontier_min_gain:
                 continue
             if any(math.dist(f.goal, b) < self.nav.blacklist_radius
-                   for b in (*self.blacklist, *self.visited, *been)):
+                   for b in (*self.blacklist, *self.visited)):
                 continue
             if any(math.dist(f.goal, g) < self.nav.held_radius for g in held):
                 continue
