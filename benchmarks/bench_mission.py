@@ -106,7 +106,7 @@ def run_one(job: tuple) -> dict:
         s = run_mission(scene=_scene(kind, seed, victims, size), mission=mission, sim=sim,
                         out=out).summary
     return {"kind": kind, "seed": seed, "case": case, "explore_all": explore_all,
-            "tx_dbm": tx_dbm, "size": size, "sent": s["messages"]["sent"],
+            "tx_dbm": tx_dbm, "sent": s["messages"]["sent"],
             "delivered": s["messages"]["delivered"],
             "victims": len(s["victims"]),
             "max_duration_s": s["max_duration_s"], "t90_s": s["t90_s"],
@@ -129,8 +129,8 @@ def bounds(job: tuple) -> dict:
     scene, robot = _scene(kind, seed, victims, size), SimConfig().robot
     starts = start_poses(scene, 3, radius=robot.radius, seed=seed)
     team, one = fastest_possible(scene, starts, radius=robot.radius, speed=robot.max_speed)
-    return {"kind": kind, "seed": seed, "victims": len(scene.victims), "size": size,
-            "team": team, "one": one}
+    return {"kind": kind, "seed": seed, "victims": len(scene.victims), "team": team,
+            "one": one}
 
 
 def median(values):
@@ -538,17 +538,17 @@ def main() -> None:
     parser.add_argument("--radio", type=_count, default=0, metavar="SEEDS",
                         help="also run 3 collaborating robots with weaker radios (--tx-powers) "
                         "and 3 alone on SEEDS situations of each kind")
-    parser.add_argument("--sizes", type=_count, nargs=2, metavar=("FIRST", "COUNT"),
-                        help="one robot, 3 collab and 3 alone on COUNT generated houses at "
-                        "each of --house-sizes")
-    parser.add_argument("--house-sizes", type=_size, nargs="+",
-                        default=[(12.0, 9.0), (18.0, 12.0), (24.0, 15.0)], metavar="WxD",
-                        help="for --sizes (default: 12x9, about the generator's own, 18x12 "
-                        "and 24x15)")
     parser.add_argument("--tx-powers", type=float, nargs="+",
                         default=[20.0, 0.0, -10.0, -20.0, -30.0, -40.0, -60.0], metavar="DBM",
                         help="for --radio (default: 20, RadioConfig's, then 0 -10 -20 -30 -40, "
                         "and -60, at which no message gets through)")
+    parser.add_argument("--sizes", type=_count, nargs=2, metavar=("FIRST", "COUNT"),
+                        help="also run 1 robot, 3 collaborating and 3 alone on COUNT generated "
+                        "houses from seed FIRST on, each at every size of --house-sizes")
+    parser.add_argument("--house-sizes", type=_size, nargs="+",
+                        default=[(12.0, 9.0), (18.0, 12.0), (24.0, 15.0)], metavar="WxD",
+                        help="for --sizes (default: 12x9, about the generator's own, 18x12 "
+                        "and 24x15)")
     args = parser.parse_args()
     if not args.no_speed:
         speed()
