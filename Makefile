@@ -9,8 +9,9 @@ OUT ?= out/demo
 
 venv: $(STAMP)
 
+# system-deps.sh checks the venv's interpreter, if there is one already, else $(PYTHON).
 $(STAMP): pyproject.toml scripts/system-deps.sh
-	PYTHON=$(PYTHON) bash scripts/system-deps.sh
+	PYTHON="$$(test -x $(BIN)/python && echo $(BIN)/python || echo $(PYTHON))" bash scripts/system-deps.sh
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q -e '.[dev]'
