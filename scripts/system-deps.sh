@@ -25,10 +25,13 @@ fi
 # No such interpreter: making the venv will say so.
 version=none headers=1 prefix=none
 if command -v "$python" >/dev/null 2>&1; then
-    read -r version headers prefix < <("$python" -c 'import os, sys, sysconfig
+    if ! read -r version headers prefix < <("$python" -c 'import os, sys, sysconfig
 print(f"{sys.version_info[0]}.{sys.version_info[1]}",
       int(os.path.exists(os.path.join(sysconfig.get_paths()["include"], "Python.h"))),
-      sys.base_prefix)')
+      sys.base_prefix)'); then
+        echo "system-deps: $python did not say its version (is it a Python 3?)" >&2
+        exit 1
+    fi
 fi
 if [ "$version" != none ] && "$python" -c 'import sys; sys.exit(sys.version_info < (3, 12))'; then
     if ! command -v c++ >/dev/null 2>&1 && ! command -v g++ >/dev/null 2>&1; then

@@ -21,10 +21,11 @@ needs_libusb = pytest.mark.skipif(ctypes.util.find_library("usb-1.0") is None,
                                   reason="libusb-1.0 is not installed here")
 
 
-def run(tmp_path, *, version="3.13", headers=True, prefix="/usr", compiler=False):
+def run(tmp_path, *, version="3.13", headers=True, prefix="/usr", compiler=False,
+        broken=False):
     """The script with a PATH of bash, uname, id, cat and grep only (and a stand-in g++ with
     `compiler`), and PYTHON a stand-in for a Python `version` (with its headers or not,
-    installed under `prefix`)."""
+    installed under `prefix`; `broken`, one that fails whatever it is asked)."""
     bin_dir = tmp_path / "bin"
     bin_dir.mkdir(exist_ok=True)
     for tool in ("bash", "uname", "id", "cat", "grep"):
@@ -41,7 +42,7 @@ case "$2" in
     *sysconfig*) echo "{version} {int(headers)} {prefix}" ;;
     *) exit {int((major, minor) < (3, 12))} ;;
 esac
-""")
+""" if not broken else "#!/bin/sh\nexit 3\n")
     python.chmod(0o755)
     return subprocess.run([shutil.which("bash"), str(SCRIPT)], capture_output=True, text=True,
                           env={"PATH": str(bin_dir), "PYTHON": str(python)})
@@ -81,3 +82,10 @@ def test_libusb_is_found_without_sbin_on_the_path_every_time(tmp_path):
     for _ in range(20):
         result = run(tmp_path, version="3.11")
         assert (result.returncode, result.stderr) == (0, "")
+
+
+def test_an_interpreter_that_does_not_answer_is_named(tmp_path):
+    result = run(tmp_path, broken=True)
+    assert result.returncode == 1
+    assert result.stderr.strip() == (f"system-deps: {tmp_path / 'python'} did not say its "
+                                     "version (is it a Python 3?)")
