@@ -21,19 +21,20 @@ libraries=$(PATH=$PATH:/sbin:/usr/sbin ldconfig -p 2>/dev/null || true)
 if [[ $libraries != *libusb-1.0.so.0* ]]; then
     missing+=(libusb-1.0-0)
 fi
-# "3.13 1 /usr": its version, whether its headers are there, and where it is installed.
-# No such interpreter: making the venv will say so.
-version=none headers=1 prefix=none
+# "3.13 1 1 /usr": its version, whether pip builds PyBullet for it (3.12 and newer), whether
+# its headers are there, and where it is installed. No such interpreter: making the venv will
+# say so.
+version=none builds=0 headers=1 prefix=none
 if command -v "$python" >/dev/null 2>&1; then
-    if ! read -r version headers prefix < <("$python" -c 'import os, sys, sysconfig
-print(f"{sys.version_info[0]}.{sys.version_info[1]}",
+    if ! read -r version builds headers prefix < <("$python" -c 'import os, sys, sysconfig
+print(f"{sys.version_info[0]}.{sys.version_info[1]}", int(sys.version_info >= (3, 12)),
       int(os.path.exists(os.path.join(sysconfig.get_paths()["include"], "Python.h"))),
       sys.base_prefix)'); then
         echo "system-deps: $python did not say its version (is it a Python 3?)" >&2
         exit 1
     fi
 fi
-if [ "$version" != none ] && "$python" -c 'import sys; sys.exit(sys.version_info < (3, 12))'; then
+if [ "$builds" = "1" ]; then
     if ! command -v c++ >/dev/null 2>&1 && ! command -v g++ >/dev/null 2>&1; then
         missing+=(g++)
     fi

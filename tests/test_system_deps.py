@@ -1,7 +1,7 @@
 """scripts/system-deps.sh, which `make venv` runs first: what it asks the system for, and when.
 
 Each run has a PATH of its own, without apt-get, so the script says what to install instead of
-installing it; the interpreter is a stand-in that answers the script's two questions.
+installing it; the interpreter is a stand-in that answers the script's question.
 """
 
 import ctypes.util
@@ -35,14 +35,10 @@ def run(tmp_path, *, version="3.13", headers=True, prefix="/usr", compiler=False
     if compiler:
         (bin_dir / "g++").write_text("#!/bin/sh\n")
         (bin_dir / "g++").chmod(0o755)
-    major, minor = (int(v) for v in version.split("."))
+    builds = int(tuple(int(v) for v in version.split(".")) >= (3, 12))
     python = tmp_path / "python"
-    python.write_text(f"""#!{shutil.which("bash")}
-case "$2" in
-    *sysconfig*) echo "{version} {int(headers)} {prefix}" ;;
-    *) exit {int((major, minor) < (3, 12))} ;;
-esac
-""" if not broken else "#!/bin/sh\nexit 3\n")
+    python.write_text(f'#!/bin/sh\necho "{version} {builds} {int(headers)} {prefix}"\n'
+                      if not broken else "#!/bin/sh\nexit 3\n")
     python.chmod(0o755)
     return subprocess.run([shutil.which("bash"), str(SCRIPT)], capture_output=True, text=True,
                           env={"PATH": str(bin_dir), "PYTHON": str(python)})
