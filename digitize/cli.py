@@ -40,6 +40,18 @@ def _bad_input_is_one_line():
         raise typer.Exit(EXIT_BAD_INPUT) from None
 
 
+@contextlib.contextmanager
+def _scene_named(scene):
+    """A scene problem found only once the robots stand in the world (two start poses whose
+    bodies touch) still names the scene file."""
+    from sim.errors import SceneError
+
+    try:
+        yield
+    except SceneError as exc:
+        raise SceneError(f"{scene or 'generated house'}: {exc}") from None
+
+
 @app.callback()
 def _root(verbose: bool = typer.Option(False, "--verbose", "-v", help="log what happens")):
     logging.basicConfig(level=logging.INFO if verbose else logging.WARNING,
@@ -243,7 +255,7 @@ def mission(
 
             server = _start_viewer(host, port)
             watch = LiveView(server, robots)
-        with _mission_progress() as progress:
+        with _scene_named(scene), _mission_progress() as progress:
             result = run_mission(scene=the_scene, mission=plan, sim=cfg, out=out,
                                  progress=progress, mcap=mcap, watch=watch,
                                  sources={"scene": str(scene)})
@@ -322,7 +334,7 @@ def cases(
         jobs = plan(experiments=experiments, trials=trials, strategies=chosen,
                     max_robots=max_robots)
         situation = Situation(scene=the_scene, fidelity=fidelity, max_minutes=max_minutes)
-        with _count_progress("missions") as progress:
+        with _scene_named(the_scene), _count_progress("missions") as progress:
             rows = run_sweep(jobs, situation, out, workers=workers, use_ray=ray is not None,
                              ray_address=None if ray in (None, "local") else ray,
                              progress=progress)
@@ -367,7 +379,7 @@ def tune_weights(
         base = 100 * SEEDS_PER_EXPERIMENT
         train_seeds = list(range(base, base + train))
         test_seeds = list(range(base + 500, base + 500 + test))
-        with _count_progress("missions") as progress:
+        with _scene_named(the_scene), _count_progress("missions") as progress:
             result = tune(situation=Situation(scene=the_scene, fidelity=fidelity,
                                               uneven=uneven),
                           train_seeds=train_seeds, test_seeds=test_seeds, particles=particles,

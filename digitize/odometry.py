@@ -38,7 +38,7 @@ log = logging.getLogger(__name__)
 
 
 class OdometryConfig(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     voxel_size: float = Field(0.1, gt=0, description="KISS-ICP map voxel, m")
     max_points_per_voxel: int = Field(5, gt=0, description="KISS-ICP's default is 20: four "
                                       "times the points per correspondence search, and no "

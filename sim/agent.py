@@ -41,7 +41,7 @@ Fidelity = Literal["full", "fast"]
 class NavConfig(BaseModel):
     """How a robot explores: replanning, path following, safety and victims."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     replan_s: float = Field(2.0, gt=0, description="re-check the goal this often")
     inflate: float = Field(0.22, ge=0, description="paths keep this far from obstacles, m")
     inflate_tight: float = Field(0.14, ge=0, description="when nothing is reachable so, paths "

@@ -16,7 +16,9 @@ from sim.yamlio import load_model
 
 
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    # Finite numbers only: a NaN mount or an infinite speed passed every bound (NaN compares
+    # false, inf > 0) and the run went on with sensors that saw nothing.
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
 class RobotConfig(_Section):

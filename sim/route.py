@@ -26,7 +26,7 @@ _TRACKING = 0.03       # m: clearance kept on top of the robot's half width alon
 
 
 class Route(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
     speed: float = Field(0.25, gt=0, description="m/s")
     waypoints: list[tuple[float, float]] = Field(min_length=2)
 

@@ -30,8 +30,13 @@ _VICTIM_PARTS = ((-0.425, 0.85, 0.32, 0.16),   # legs
 VICTIM_LENGTH, VICTIM_WIDTH = 1.7, 0.5
 
 
+# Every number in a scene must be finite: a NaN yaw or an infinite wall end would otherwise
+# pass the checks (NaN compares false) and fail deep inside the rasterizer.
+_STRICT = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
 class Furniture(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = _STRICT
     center: tuple[float, float]
     size: tuple[float, float, float]
     yaw: float = 0.0
@@ -45,7 +50,7 @@ class Furniture(BaseModel):
 
 
 class Victim(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = _STRICT
     position: tuple[float, float]
     yaw: float = 0.0
 
@@ -53,7 +58,7 @@ class Victim(BaseModel):
 class Scene(BaseModel):
     """A house: units m/rad, z up, world origin at a corner. Doorways are gaps between walls."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = _STRICT
     name: str = Field(min_length=1)
     wall_height: float = Field(gt=0)
     wall_thickness: float = Field(gt=0)

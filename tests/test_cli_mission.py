@@ -58,4 +58,19 @@ def test_a_scene_without_victims_is_an_error_with_a_hint(tmp_path):
                        .model_dump(mode="json"))
     run = mustaksheef("mission", "--scene", scene, "--out", tmp_path / "out")
     assert run.returncode == 2
+    assert run.stderr.startswith(f"mustaksheef: {scene}: ")
     assert "no victims" in run.stderr and "--explore-all" in run.stderr
+
+
+def test_robots_starting_on_top_of_each_other_are_refused_naming_the_file(tmp_path):
+    # Each start pose is free on its own; only the world, with both bodies in it, sees them
+    # touch. The answer still names the scene file.
+    scene = write_yaml(tmp_path / "twins.yaml", box_room(
+        robots=[(1.0, 1.0, 0.0), (1.1, 1.0, 0.0)],
+        victims=[Victim(position=(2.5, 2.0), yaw=0.0)]).model_dump(mode="json"))
+    out = tmp_path / "out"
+    run = mustaksheef("mission", "--scene", scene, "--out", out, "--fidelity", "fast")
+    assert run.returncode == 2, run.stderr
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"mustaksheef: {scene}: robots[1]"), lines
+    assert not out.exists() or not any(out.iterdir())

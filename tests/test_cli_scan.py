@@ -1,6 +1,7 @@
 """`mustaksheef scan` end to end, in a small room with a short route."""
 
 import json
+import math
 import subprocess
 import sys
 
@@ -121,6 +122,12 @@ def test_bad_input_is_one_line_exit_2_and_no_files(tmp_path, room):
     fast = write_yaml(tmp_path / "fast.yaml", {"speed": 2.0, "waypoints": ROUTE["waypoints"]})
     _fails_cleanly(mustaksheef("scan", "--scene", scene, "--route", fast, "--out", out),
                    "speed")
+    endless = write_yaml(tmp_path / "endless.yaml", {"waypoints": [[1.0, 1.5], [math.inf, 1.5]]})
+    _fails_cleanly(mustaksheef("scan", "--scene", scene, "--route", endless, "--out", out),
+                   "endless.yaml", "waypoints[1][0]", "finite number")
+    blind = write_yaml(tmp_path / "blind.yaml", {"lidar_2d": {"mount": [0, 0, math.nan]}})
+    _fails_cleanly(mustaksheef("scan", "--scene", scene, "--route", route, "--out", out,
+                               "--config", blind), "blind.yaml", "lidar_2d.mount[2]", "finite")
     _fails_cleanly(mustaksheef("scan", "--scene", scene, "--route", route, "--out", out,
                                "--raycast", "magic"), "--raycast")
     _fails_cleanly(mustaksheef("scan", "--scene", scene, "--route", route, "--nope", 1), "--nope")

@@ -98,6 +98,10 @@ def _error_for(tmp_path, data) -> str:
     (lambda d: d.update(robots=[[4.0, 2.5, 0]]), "robots[0]: start pose"),
     (lambda d: d.update(access_point=[-5, 1]), "access_point"),
     (lambda d: d.update(rooms=3), "rooms"),
+    # Not a number, or no end: NaN passes every bound and broke the rasterizer.
+    (lambda d: d["victims"][1].update(yaw=math.nan), "victims[1].yaw: Input should be a finite"),
+    (lambda d: d["walls"][3].__setitem__(1, math.inf), "walls[3][1]: Input should be a finite"),
+    (lambda d: d["furniture"][0].update(center=[math.nan, 1]), "furniture[0].center[0]"),
 ])
 def test_every_scene_error_names_the_field(tmp_path, change, field):
     data = house_dict()
