@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -109,10 +110,23 @@ class OccupancyGrid:
         meta = Path(meta)
         try:
             info = yaml.safe_load(meta.read_text())
+        except yaml.YAMLError as exc:   # its own message spans lines
+            mark = getattr(exc, "problem_mark", None)
+            where = f"line {mark.line + 1}: " if mark is not None else ""
+            raise MapFileError(f"{meta}: {where}invalid YAML: "
+                               f"{getattr(exc, 'problem', None) or exc}") from None
+        except OSError as exc:
+            raise MapFileError(f"{meta}: cannot read: {exc.strerror}") from None
+        try:
             image = cv2.imread(str(meta.parent / info["image"]), cv2.IMREAD_GRAYSCALE)
             resolution, origin = float(info["resolution"]), info["origin"]
-        except (OSError, yaml.YAMLError, KeyError, TypeError, ValueError) as exc:
+            x0, y0 = float(origin[0]), float(origin[1])
+        except (KeyError, TypeError, ValueError, IndexError) as exc:
             raise MapFileError(f"{meta}: not a readable map ({exc})") from None
+        if not (math.isfinite(resolution) and resolution > 0):
+            raise MapFileError(f"{meta}: resolution: {resolution:g} is not a positive number")
+        if not (math.isfinite(x0) and math.isfinite(y0)):
+            raise MapFileError(f"{meta}: origin: ({x0:g}, {y0:g}) is not a finite position")
         if image is None:
             raise MapFileError(f"{meta}: image {info['image']!r} cannot be read")
         p = (255 - np.flipud(image).astype(np.float64)) / 255  # occupancy probability
@@ -121,7 +135,7 @@ class OccupancyGrid:
         data = np.full(image.shape, UNKNOWN, np.int8)
         data[p > float(info.get("occupied_thresh", 0.65))] = OCCUPIED
         data[p < float(info.get("free_thresh", _FREE_THRESH))] = FREE
-        return cls(data, resolution, (float(origin[0]), float(origin[1])))
+        return cls(data, resolution, (x0, y0))
 
 
 class LogOddsGrid:

@@ -202,3 +202,38 @@ def test_rays_from_one_origin_trace_as_rays_from_many_do():
     assert np.array_equal(a.at(xy), b.at(xy))
     assert (a.data == FREE).sum() > 1000 and (a.data == OCCUPIED).sum() > 100
     assert (b.data != UNKNOWN).sum() == (a.data != UNKNOWN).sum()
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("resolution", ".nan", "resolution: nan is not a positive number"),
+    ("resolution", "0", "resolution: 0 is not a positive number"),
+    ("origin", "[.inf, 0, 0]", r"origin: \(inf, 0\) is not a finite position"),
+    ("origin", "[1.0]", "not a readable map"),
+])
+def test_a_map_with_a_bad_resolution_or_origin_is_refused_naming_the_field(tmp_path, field,
+                                                                            value, message):
+    # NaN had been read as the grid's resolution and failed later as "points hold NaN".
+    from digitize.errors import MapFileError
+    from digitize.grid import FREE, OccupancyGrid
+
+    OccupancyGrid(np.full((4, 5), FREE, np.int8), 0.05, (0.0, 0.0)).save(tmp_path)
+    meta = tmp_path / "map.yaml"
+    info = yaml.safe_load(meta.read_text())
+    info[field] = yaml.safe_load(value)
+    meta.write_text(yaml.safe_dump(info))
+    with pytest.raises(MapFileError, match=f"map.yaml: {message}"):
+        OccupancyGrid.load(meta)
+
+
+def test_a_map_file_that_is_not_yaml_is_one_line_naming_its_line(tmp_path):
+    from digitize.errors import MapFileError
+    from digitize.grid import OccupancyGrid
+
+    meta = tmp_path / "map.yaml"
+    meta.write_text("image: map.pgm\nresolution: [0.05\n")
+    with pytest.raises(MapFileError) as error:
+        OccupancyGrid.load(meta)
+    assert "map.yaml: line 3: invalid YAML" in str(error.value), error.value
+    assert "\n" not in str(error.value)
+    with pytest.raises(MapFileError, match="missing.yaml: cannot read"):
+        OccupancyGrid.load(tmp_path / "missing.yaml")
