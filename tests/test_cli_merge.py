@@ -131,7 +131,7 @@ def test_bad_input_is_one_line_and_exit_2(maps, tmp_path):
         ((files["a"], tmp_path / "broken.pcd"), "broken.pcd"),
         ((files["a"],), "at least two"),
         ((files["a"], tmp_path / "missing.pcd"), "cannot read"),
-        ((files["a"], tmp_path / "missing.yaml"), "not a readable map"),
+        ((files["a"], tmp_path / "missing.yaml"), "missing.yaml: cannot read"),
     ]
     for args, needle in cases:
         _fails_cleanly(mustaksheef("merge", *args, "-o", out), needle)
