@@ -117,9 +117,11 @@ def merge_maps(maps: list[RobotMap], *, initial: list[np.ndarray | None] | None 
     if len(maps) < 2:
         raise MergeError("merging needs at least two maps")
     names = names or [f"map {k}" for k in range(len(maps))]
+    if len(names) != len(maps):
+        raise MergeError(f"names has {len(names)} entries for {len(maps)} maps")
+    if initial is not None:
+        initial = _checked_poses(initial, len(maps))
     prepared = [_prepare(k, names[k], m, cfg) for k, m in enumerate(maps)]
-    if initial is not None and len(initial) != len(maps):
-        raise MergeError(f"initial has {len(initial)} poses for {len(maps)} maps")
     pairs = []
     for i in range(len(maps)):
         for j in range(i + 1, len(maps)):
@@ -129,6 +131,19 @@ def merge_maps(maps: list[RobotMap], *, initial: list[np.ndarray | None] | None 
             pairs.append(_pair(prepared[i], prepared[j], guess, cfg))
     transforms = _spanning_tree(len(maps), pairs)
     return _assemble(maps, prepared, transforms, pairs)
+
+
+def _checked_poses(initial, count: int) -> list[np.ndarray | None]:
+    if len(initial) != count:
+        raise MergeError(f"initial has {len(initial)} poses for {count} maps")
+    out = []
+    for k, T in enumerate(initial):
+        T = None if T is None else np.asarray(T, dtype=np.float64)
+        if T is not None and (T.shape != (4, 4) or not np.isfinite(T).all()):
+            raise MergeError(f"initial[{k}]: expected a finite (4, 4) pose or None, got "
+                             f"shape {T.shape}" + ("" if T.shape != (4, 4) else " with NaN/inf"))
+        out.append(T)
+    return out
 
 
 @dataclass
@@ -151,6 +166,12 @@ def _prepare(k: int, name: str, m: RobotMap, cfg: MergeConfig) -> _Prepared:
         raise MergeError(f"{name}: points must be (N, 3), got {p.shape}")
     if not np.isfinite(p).all():
         raise MergeError(f"{name}: points hold NaN or inf values")
+    if m.intensity is not None and np.shape(m.intensity) != (len(p),):
+        raise MergeError(f"{name}: intensity must be ({len(p)},), one per point, got "
+                         f"{np.shape(m.intensity)}")
+    if m.grid is not None and not isinstance(m.grid, OccupancyGrid):
+        raise MergeError(f"{name}: grid must be an OccupancyGrid (digitize.grid), got "
+                         f"{type(m.grid).__name__}")
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p))
     thin = np.asarray(cloud.voxel_down_sample(cfg.voxel).points)
     # A cloud no thicker than a voxel is a 2D LiDAR's map (a slice at the sensor's height,

@@ -179,6 +179,18 @@ def test_bad_maps_are_refused():
         merge_maps([good, RobotMap(np.zeros((1, 3), np.float32))])
     with pytest.raises(MergeError, match=r"\(N, 3\)"):
         merge_maps([good, RobotMap(np.zeros((10, 2), np.float32))])
+    # Each of these had gone through: a short intensity to a merged cloud whose fields no
+    # longer matched its points, the others to an AttributeError, IndexError or ValueError.
+    with pytest.raises(MergeError, match=r"map 1: intensity must be \(5000,\)"):
+        merge_maps([good, RobotMap(good.points, intensity=np.zeros(5))])
+    with pytest.raises(MergeError, match="map 0: grid must be an OccupancyGrid"):
+        merge_maps([RobotMap(good.points, grid=np.zeros((10, 10))), good])
+    with pytest.raises(MergeError, match="names has 1 entries for 2 maps"):
+        merge_maps([good, good], names=["a"])
+    with pytest.raises(MergeError, match=r"initial\[0\]: expected a finite \(4, 4\) pose"):
+        merge_maps([good, good], initial=[np.eye(3), np.eye(4)])
+    with pytest.raises(MergeError, match=r"initial\[1\]: .* with NaN/inf"):
+        merge_maps([good, good], initial=[np.eye(4), np.full((4, 4), np.nan)])
 
 
 def test_grids_combine_in_log_odds_not_by_maximum():
