@@ -14,6 +14,7 @@ import numpy as np
 from sim.config import RobotConfig
 from sim.errors import SceneError, check_seed
 from sim.scene import (
+    MAX_SIDE,
     VICTIM_LENGTH,
     VICTIM_WIDTH,
     Furniture,
@@ -44,8 +45,9 @@ def generate_house(seed: int, *, width: float | None = None, depth: float | None
     radius = robot_radius if robot_radius is not None else RobotConfig().radius
     W = float(width if width is not None else rng.uniform(10.5, 13.5))
     D = float(depth if depth is not None else rng.uniform(8.0, 10.0))
-    if W < 6 or D < 6:
-        raise SceneError("generate_house: width and depth must be at least 6 m")
+    if not (6 <= W <= MAX_SIDE and 6 <= D <= MAX_SIDE):   # False for NaN too
+        raise SceneError(f"generate_house: width and depth must be 6-{MAX_SIDE:g} m, got "
+                         f"{W:g} x {D:g}")
     t = wall_thickness
 
     # 1. A corridor across the house and the rooms on each side of it.

@@ -28,6 +28,9 @@ _VICTIM_PARTS = ((-0.425, 0.85, 0.32, 0.16),   # legs
                  (0.30, 0.60, 0.45, 0.22),     # torso
                  (0.71, 0.22, 0.20, 0.20))     # head
 VICTIM_LENGTH, VICTIM_WIDTH = 1.7, 0.5
+# The largest house, m a side. Its ground truth is a 5 cm grid (4000 x 4000 cells at this size);
+# a scene written in millimetres by mistake would otherwise take minutes and gigabytes to check.
+MAX_SIDE = 200.0
 
 
 # Every number in a scene must be finite: a NaN yaw or an infinite wall end would otherwise
@@ -79,6 +82,9 @@ class Scene(BaseModel):
     @model_validator(mode="after")
     def _inside(self):
         (x0, y0), (x1, y1) = self.bounds()
+        if max(x1 - x0, y1 - y0) > MAX_SIDE:
+            raise ValueError(f"the walls span {x1 - x0:g} x {y1 - y0:g} m, more than "
+                             f"{MAX_SIDE:g} m a side (a scene is in metres)")
         def inside(p):
             return x0 <= p[0] <= x1 and y0 <= p[1] <= y1
         if not inside(self.access_point):

@@ -34,8 +34,13 @@ def test_same_seed_same_house_other_seed_other_house():
 
 
 def test_impossible_requests_are_refused():
-    with pytest.raises(SceneError):
+    with pytest.raises(SceneError, match="width and depth must be 6-200 m, got 3 x 3"):
         generate_house(0, width=3, depth=3)
+    # NaN had raised numpy's OverflowError; 1000 m ran for more than ten minutes in 6 GB.
+    with pytest.raises(SceneError, match="got nan x 9"):
+        generate_house(0, width=float("nan"), depth=9)
+    with pytest.raises(SceneError, match="got 12 x 1000"):
+        generate_house(0, width=12, depth=1000)
     with pytest.raises(SceneError):
         generate_house(0, robots=0)
     with pytest.raises(SceneError, match="seed must be a whole number >= 0, got -1"):

@@ -102,6 +102,9 @@ def _error_for(tmp_path, data) -> str:
     (lambda d: d["victims"][1].update(yaw=math.nan), "victims[1].yaw: Input should be a finite"),
     (lambda d: d["walls"][3].__setitem__(1, math.inf), "walls[3][1]: Input should be a finite"),
     (lambda d: d["furniture"][0].update(center=[math.nan, 1]), "furniture[0].center[0]"),
+    # A house written in millimetres: its ground truth alone would take gigabytes.
+    (lambda d: d.update(walls=[[c * 1000 for c in w] for w in d["walls"]]),
+     "(top level): the walls span 12000 x 9000 m, more than 200 m a side (a scene is in metres)"),
 ])
 def test_every_scene_error_names_the_field(tmp_path, change, field):
     data = house_dict()
