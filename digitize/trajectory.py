@@ -77,9 +77,19 @@ def read_tum(path: str | os.PathLike) -> Trajectory:
         if len(parts) != 8:
             raise TrajectoryError(f"{path}: line {number}: expected 8 values, got {len(parts)}")
         try:
-            rows.append([float(p) for p in parts])
+            row = [float(p) for p in parts]
         except ValueError:
             raise TrajectoryError(f"{path}: line {number}: not a number") from None
+        # Poses are looked up by time (metrics associate stamps by binary search), so a
+        # stamp going back, like a NaN or a quaternion of zero length, is refused here.
+        if not all(math.isfinite(v) for v in row):
+            raise TrajectoryError(f"{path}: line {number}: NaN or infinite value")
+        if math.hypot(*row[4:8]) < 1e-9:
+            raise TrajectoryError(f"{path}: line {number}: quaternion of zero length")
+        if rows and row[0] < rows[-1][0]:
+            raise TrajectoryError(f"{path}: line {number}: time {row[0]:g} s is before the "
+                                  f"line before's {rows[-1][0]:g} s")
+        rows.append(row)
     table = np.array(rows, dtype=np.float64).reshape(-1, 8)
     poses = np.tile(np.eye(4), (len(table), 1, 1))
     if len(table):

@@ -82,6 +82,23 @@ def test_tum_round_trip(tmp_path):
     assert len(first) == 8 and float(first[-1]) == pytest.approx(1.0)  # qw of the identity
 
 
+@pytest.mark.parametrize("lines, message", [
+    (["0 1 2 3 0 0 0 1", "1 nan 2 3 0 0 0 1"], "line 2: NaN or infinite value"),
+    (["0 1 2 3 0 0 0 0"], "line 1: quaternion of zero length"),   # scipy's ValueError before
+    (["1 0 0 0 0 0 0 1", "# a comment", "0.5 0 0 0 0 0 0 1"],
+     "line 3: time 0.5 s is before the line before's 1 s"),
+    (["0 1 2"], "line 1: expected 8 values, got 3"),
+])
+def test_a_tum_file_that_cannot_be_a_trajectory_is_refused_naming_the_line(tmp_path, lines,
+                                                                            message):
+    # Each of the first three was read, and an ATE against it came out wrong or raised.
+    from digitize.trajectory import TrajectoryError
+
+    (tmp_path / "t.tum").write_text("\n".join(lines) + "\n")
+    with pytest.raises(TrajectoryError, match=f"t.tum: {message}"):
+        read_tum(tmp_path / "t.tum")
+
+
 def test_map_scores_on_a_box():
     mesh = trimesh.creation.box(extents=(2, 2, 2))
     on_surface, _ = trimesh.sample.sample_surface(mesh, 20000, seed=1)
