@@ -340,20 +340,32 @@ class BagReader:
         topics = {t for t in ("/tf", "/tf_static") if t in self.topics}
         if self.odom_topic is not None:
             topics.add(self.odom_topic)
+        # A pose that is no rigid motion (NaN, or the all-zero quaternion a node publishes
+        # before it is initialized) is skipped, as a sweep's NaN points are, and counted.
+        skipped = dict.fromkeys(topics, 0)
         for topic, msg in self._messages(topics):
             if topic != self.odom_topic:
                 for tf in msg.transforms:
-                    edge = tf.transform
-                    self._tree.add(tf.header.frame_id, tf.child_frame_id,
-                                   _rigid(edge.rotation, edge.translation))
+                    edge = _rigid(tf.transform.rotation, tf.transform.translation)
+                    if edge is None:
+                        skipped[topic] += 1
+                    else:
+                        self._tree.add(tf.header.frame_id, tf.child_frame_id, edge)
                 continue
             t = _seconds(msg.header.stamp)
             if t <= previous:
                 continue  # out of order or repeated stamps: the history must increase
-            previous = t
             T = _rigid(msg.pose.pose.orientation, msg.pose.pose.position)
+            if T is None:
+                skipped[topic] += 1
+                continue
+            previous = t
             history.append(t, (T[0, 3], T[1, 3], math.atan2(T[1, 0], T[0, 0])))
             frames = (msg.header.frame_id, msg.child_frame_id)
+        for topic, count in skipped.items():
+            if count:
+                log.warning("%s: %s: skipped %d poses with NaN or infinite values or a "
+                            "zero quaternion", self.path, topic, count)
         if self.odom_topic is not None and len(history) < 2:
             raise BagError(f"{self.path}: --odom-topic {self.odom_topic}: fewer than two "
                            "messages")
@@ -444,14 +456,18 @@ def _seconds(stamp) -> float:
     return stamp.sec + stamp.nanosec * 1e-9
 
 
-def _rigid(rotation, translation) -> np.ndarray:
-    """(4, 4) from a geometry_msgs quaternion and point or vector."""
+def _rigid(rotation, translation) -> np.ndarray | None:
+    """(4, 4) from a geometry_msgs quaternion and point or vector; None when they are not a
+    rigid motion (a value not finite, a quaternion of zero length)."""
     from scipy.spatial.transform import Rotation
 
-    q, p = rotation, translation
+    q = np.array([rotation.x, rotation.y, rotation.z, rotation.w], dtype=np.float64)
+    p = np.array([translation.x, translation.y, translation.z], dtype=np.float64)
+    if not (np.isfinite(q).all() and np.isfinite(p).all()) or np.linalg.norm(q) < 1e-9:
+        return None
     T = np.eye(4)
-    T[:3, :3] = Rotation.from_quat([q.x, q.y, q.z, q.w]).as_matrix()
-    T[:3, 3] = p.x, p.y, p.z
+    T[:3, :3] = Rotation.from_quat(q).as_matrix()
+    T[:3, 3] = p
     return T
 
 

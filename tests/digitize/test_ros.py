@@ -151,6 +151,46 @@ def test_scan_from_the_bag_gives_the_simulator_paths_map(recorded, tmp_path):
         ((a.data == OCCUPIED).sum(), (a.data == FREE).sum()), rel=0.05)
 
 
+def test_poses_that_are_no_rigid_motion_are_skipped_with_a_warning(recorded, tmp_path, caplog):
+    # A node that publishes before it is initialized sends the all-zero quaternion; scipy
+    # raised on it, and a NaN position ended in numpy's "negative dimensions".
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store, bad = get_typestore(Stores.ROS2_HUMBLE), tmp_path / "bad"
+    with AnyReader([recorded.out / "run.mcap"]) as reader, \
+            Writer(bad, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        connections, counts = {}, {"/robot_0/wheel_odom": 0, "/tf": 0}
+        for connection, ns, raw in reader.messages():
+            topic = connection.topic
+            if topic not in connections:
+                connections[topic] = writer.add_connection(topic, connection.msgtype,
+                                                           typestore=store)
+            if topic in counts:
+                counts[topic] += 1
+                msg = reader.deserialize(raw, connection.msgtype)
+                if topic == "/tf":
+                    if counts[topic] == 3:
+                        rotation = msg.transforms[0].transform.rotation
+                        rotation.x = rotation.y = rotation.z = rotation.w = 0.0
+                elif counts[topic] == 5:
+                    rotation = msg.pose.pose.orientation
+                    rotation.x = rotation.y = rotation.z = rotation.w = 0.0
+                elif counts[topic] == 9:
+                    msg.pose.pose.position.x = float("nan")
+                raw = store.serialize_cdr(msg, connection.msgtype)
+            writer.write(connections[topic], ns, raw)
+    with caplog.at_level("WARNING", logger="digitize.ros"):
+        result = scan_bag(bag=bad / "bad.mcap", points_topic="/robot_0/points",
+                          odom_topic="/robot_0/wheel_odom", out=tmp_path / "out")
+    said = " ".join(r.getMessage() for r in caplog.records)
+    assert "/robot_0/wheel_odom: skipped 2 poses" in said and "/tf: skipped 1 poses" in said
+    assert result.frames == recorded.frames_3d
+    sim_est, bag_est = (read_tum(p / "trajectory_est.tum") for p in (recorded.out,
+                                                                     tmp_path / "out"))
+    assert np.abs(sim_est.poses[:, :3, 3] - bag_est.poses[:, :3, 3]).max() < 0.02
+
+
 def test_a_sqlite3_bag_reads_like_the_mcap(recorded, tmp_path):
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
