@@ -328,7 +328,7 @@ def cases(
         from sim.errors import ConfigError
 
         the_scene = _sweep_scene(fidelity, scene, generated, workers)
-        if max_minutes <= 0:
+        if not max_minutes > 0:   # NaN too
             raise ConfigError("--max-minutes must be above 0")
         chosen = [s.strip() for s in strategies.split(",") if s.strip()]
         jobs = plan(experiments=experiments, trials=trials, strategies=chosen,

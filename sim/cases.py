@@ -90,8 +90,10 @@ def plan(*, experiments: int, trials: int, strategies: Iterable[str] = ("greedy"
     for s in strategies:
         if s not in STRATEGIES:
             raise ConfigError(f"--strategies: {s!r} is not one of {', '.join(STRATEGIES)}")
-    if max_robots < 1:
-        raise ConfigError("--max-robots must be at least 1")
+    from sim.world import MAX_ROBOTS
+
+    if not 1 <= max_robots <= MAX_ROBOTS:   # found before any mission runs, not at robot 31
+        raise ConfigError(f"--max-robots must be 1-{MAX_ROBOTS}")
     teams = [(robots, collab, strategies[0]) for robots, collab in CASES.values()]
     teams += [(n, True, s) for s in strategies for n in range(1, max_robots + 1)]
     jobs, seen = [], set()

@@ -52,6 +52,9 @@ def test_every_case_runs_on_the_same_situation_and_experiments_do_not_share_seed
     assert {j.case for j in more if j.strategy == "utility"} == {""}
     with pytest.raises(ConfigError, match="--strategies: 'best' is not one of"):
         plan(experiments=1, trials=1, strategies=["best"])
+    # 31 robots had been found only when the sweep reached them, missions later.
+    with pytest.raises(ConfigError, match="--max-robots must be 1-30"):
+        plan(experiments=1, trials=1, max_robots=31)
 
 
 def test_victims_are_placed_by_the_seed_in_open_reachable_floor():
@@ -163,7 +166,8 @@ def test_the_cases_command_answers_bad_input_in_one_line(tmp_path, room):
     for args, expected in [(["--strategies", "best"], "--strategies: 'best'"),
                            (["--scene", room, "--generated"], "exclude each other"),
                            (["--trials", "0"], "at least 1"),
-                           (["--fidelity", "medium"], "--fidelity")]:
+                           (["--fidelity", "medium"], "--fidelity"),
+                           (["--max-minutes", "nan"], "--max-minutes must be above 0")]:
         run = mustaksheef("cases", "--out", tmp_path / "out", *args)
         assert run.returncode == 2, (args, run.stderr)
         lines = run.stderr.strip().splitlines()
