@@ -308,6 +308,7 @@ class BagReader:
                 raise BagError(f"{self.path}: {flag} {topic} is {self.topics[topic]}, "
                                f"not {kind}")
         self._tree = _TransformTree()
+        self._untimed = False   # warned of scans without timing
 
     def describe(self) -> str:
         return ", ".join(f"{t} ({k})" for t, k in sorted(self.topics.items()))
@@ -382,13 +383,30 @@ class BagReader:
         mounts: dict[str, np.ndarray] = {}
         topics = {t for t in (self.points_topic, self.scan_topic) if t is not None}
         pending: BagSweep | None = None   # a cloud waits for the next to know its period
-        period_3d = None
+        held = None   # so does a scan without timing (scan_time and time_increment 0)
+        period_3d = period_2d = last_scan = None
         for topic, msg in self._messages(topics):
             sensor_frame = msg.header.frame_id
             if sensor_frame not in mounts:
                 mounts[sensor_frame] = self._mount(base_frame, sensor_frame)
             if topic == self.scan_topic:
-                yield _scan_sweep(msg, mounts[sensor_frame])
+                stamp = _seconds(msg.header.stamp)
+                if last_scan is not None and stamp > last_scan:
+                    gap = stamp - last_scan
+                    period_2d = gap if period_2d is None or gap < 3 * period_2d else period_2d
+                last_scan = stamp
+                if held is not None:
+                    yield _scan_sweep(held, mounts[held.header.frame_id], period_2d)
+                    held = None
+                untimed = msg.scan_time <= 0 and msg.time_increment <= 0
+                if untimed and not self._untimed:
+                    self._untimed = True
+                    log.warning("%s: %s: scans carry no timing; each one's turn is taken to "
+                                "last the gap between scans", self.path, topic)
+                if untimed and period_2d is None:
+                    held = msg
+                else:
+                    yield _scan_sweep(msg, mounts[sensor_frame], period_2d)
                 continue
             cloud = _cloud_sweep(msg, mounts[sensor_frame], self.path)
             if pending is not None:
@@ -397,6 +415,8 @@ class BagReader:
                 pending.period = max(period_3d, pending.period)
                 yield pending
             pending = cloud
+        if held is not None:
+            yield _scan_sweep(held, mounts[held.header.frame_id], period_2d)
         if pending is not None:
             pending.period = max(period_3d or 0.0, pending.period)
             yield pending
@@ -471,13 +491,21 @@ def _rigid(rotation, translation) -> np.ndarray | None:
     return T
 
 
-def _scan_sweep(msg, T_robot_sensor: np.ndarray) -> BagSweep:
+def _scan_sweep(msg, T_robot_sensor: np.ndarray, gap: float | None = None) -> BagSweep:
+    """LaserScan to points and their times. Without time_increment, a rotating scanner is
+    taken to turn a full circle in scan_time (or, without that too, in `gap`, the time since
+    the scan before): each beam |angle_increment| / 2 pi of it after the one before."""
     ranges = np.asarray(msg.ranges, dtype=np.float64)
     n = len(ranges)
     angles = msg.angle_min + msg.angle_increment * np.arange(n)
     stamp = _seconds(msg.header.stamp)
-    period = msg.scan_time if msg.scan_time > 0 else msg.time_increment * n
-    times = stamp + msg.time_increment * np.arange(n)
+    increment = msg.time_increment
+    period = msg.scan_time if msg.scan_time > 0 else increment * n
+    if period <= 0 and gap is not None:
+        period = gap
+    if increment <= 0 < period:
+        increment = period * abs(msg.angle_increment) / (2 * math.pi)
+    times = stamp + increment * np.arange(n)
     keep = np.isfinite(ranges) & (ranges >= msg.range_min) & (ranges <= msg.range_max) & \
         (ranges > 0)
     intensity = np.asarray(msg.intensities, dtype=np.float32)

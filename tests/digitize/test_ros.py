@@ -151,37 +151,44 @@ def test_scan_from_the_bag_gives_the_simulator_paths_map(recorded, tmp_path):
         ((a.data == OCCUPIED).sum(), (a.data == FREE).sum()), rel=0.05)
 
 
-def test_poses_that_are_no_rigid_motion_are_skipped_with_a_warning(recorded, tmp_path, caplog):
-    # A node that publishes before it is initialized sends the all-zero quaternion; scipy
-    # raised on it, and a NaN position ended in numpy's "negative dimensions".
+def _copy_bag(source, folder, change):
+    """The bag at `source` written again to `folder` (MCAP), each message passed through
+    change(topic, index on its topic, msg), which may alter it in place."""
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
 
-    store, bad = get_typestore(Stores.ROS2_HUMBLE), tmp_path / "bad"
-    with AnyReader([recorded.out / "run.mcap"]) as reader, \
-            Writer(bad, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
-        connections, counts = {}, {"/robot_0/wheel_odom": 0, "/tf": 0}
+    store, counts = get_typestore(Stores.ROS2_HUMBLE), {}
+    with AnyReader([source]) as reader, \
+            Writer(folder, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        connections = {}
         for connection, ns, raw in reader.messages():
             topic = connection.topic
             if topic not in connections:
                 connections[topic] = writer.add_connection(topic, connection.msgtype,
                                                            typestore=store)
-            if topic in counts:
-                counts[topic] += 1
-                msg = reader.deserialize(raw, connection.msgtype)
-                if topic == "/tf":
-                    if counts[topic] == 3:
-                        rotation = msg.transforms[0].transform.rotation
-                        rotation.x = rotation.y = rotation.z = rotation.w = 0.0
-                elif counts[topic] == 5:
-                    rotation = msg.pose.pose.orientation
-                    rotation.x = rotation.y = rotation.z = rotation.w = 0.0
-                elif counts[topic] == 9:
-                    msg.pose.pose.position.x = float("nan")
-                raw = store.serialize_cdr(msg, connection.msgtype)
-            writer.write(connections[topic], ns, raw)
+            counts[topic] = counts.get(topic, 0) + 1
+            msg = reader.deserialize(raw, connection.msgtype)
+            change(topic, counts[topic], msg)
+            writer.write(connections[topic], ns, store.serialize_cdr(msg, connection.msgtype))
+    return folder / f"{folder.name}.mcap"
+
+
+def test_poses_that_are_no_rigid_motion_are_skipped_with_a_warning(recorded, tmp_path, caplog):
+    # A node that publishes before it is initialized sends the all-zero quaternion; scipy
+    # raised on it, and a NaN position ended in numpy's "negative dimensions".
+    def spoil(topic, k, msg):
+        if topic == "/tf" and k == 3:
+            rotation = msg.transforms[0].transform.rotation
+            rotation.x = rotation.y = rotation.z = rotation.w = 0.0
+        elif topic == "/robot_0/wheel_odom" and k == 5:
+            rotation = msg.pose.pose.orientation
+            rotation.x = rotation.y = rotation.z = rotation.w = 0.0
+        elif topic == "/robot_0/wheel_odom" and k == 9:
+            msg.pose.pose.position.x = float("nan")
+
+    bad = _copy_bag(recorded.out / "run.mcap", tmp_path / "bad", spoil)
     with caplog.at_level("WARNING", logger="digitize.ros"):
-        result = scan_bag(bag=bad / "bad.mcap", points_topic="/robot_0/points",
+        result = scan_bag(bag=bad, points_topic="/robot_0/points",
                           odom_topic="/robot_0/wheel_odom", out=tmp_path / "out")
     said = " ".join(r.getMessage() for r in caplog.records)
     assert "/robot_0/wheel_odom: skipped 2 poses" in said and "/tf: skipped 1 poses" in said
@@ -189,6 +196,27 @@ def test_poses_that_are_no_rigid_motion_are_skipped_with_a_warning(recorded, tmp
     sim_est, bag_est = (read_tum(p / "trajectory_est.tum") for p in (recorded.out,
                                                                      tmp_path / "out"))
     assert np.abs(sim_est.poses[:, :3, 3] - bag_est.poses[:, :3, 3]).max() < 0.02
+
+
+def test_scans_without_timing_take_their_period_from_the_gap_between_them(recorded, tmp_path,
+                                                                         caplog):
+    # Some drivers send scan_time and time_increment 0. Every beam was then at the scan's
+    # stamp, undeskewed: on this route the 2D map's path was 3.3 cm off the truth (RMS),
+    # against 1.2 cm with the timing.
+    def untime(topic, k, msg):
+        if topic == "/robot_0/scan":
+            msg.scan_time = msg.time_increment = 0.0
+
+    untimed = _copy_bag(recorded.out / "run.mcap", tmp_path / "untimed", untime)
+    runs = {}
+    for name, bag in (("timed", recorded.out / "run.mcap"), ("untimed", untimed)):
+        with caplog.at_level("WARNING", logger="digitize.ros"):
+            scan_bag(bag=bag, points_topic=None, scan_topic="/robot_0/scan",
+                     odom_topic="/robot_0/wheel_odom", out=tmp_path / name)
+        runs[name] = read_tum(tmp_path / name / "trajectory_est.tum")
+    assert sum("scans carry no timing" in r.getMessage() for r in caplog.records) == 1
+    assert np.allclose(runs["timed"].stamps, runs["untimed"].stamps)
+    assert np.abs(runs["timed"].poses - runs["untimed"].poses).max() < 1e-4
 
 
 def test_a_sqlite3_bag_reads_like_the_mcap(recorded, tmp_path):
