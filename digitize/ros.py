@@ -517,10 +517,32 @@ def _scan_sweep(msg, T_robot_sensor: np.ndarray, gap: float | None = None) -> Ba
                     intensity[keep], T_robot_sensor, msg.header.frame_id)
 
 
+def _absolute_times(raw: np.ndarray, stamp: float, path: Path) -> np.ndarray:
+    """Per-point absolute times in whichever unit puts them within a second of the cloud's
+    stamp (drivers write seconds or nanoseconds, some microseconds); else all at the stamp."""
+    if not len(raw):
+        return raw
+    middle = float(np.median(raw))
+    for scale in (1.0, 1e-3, 1e-6, 1e-9):
+        if abs(middle * scale - stamp) < 1.0:
+            return raw * scale
+    if path not in _UNREAD_TIMES:   # once a bag
+        _UNREAD_TIMES.add(path)
+        log.warning("%s: a cloud's timestamp field (median %g) is no time near its stamp "
+                    "(%.3f s) in s, ms, us or ns; its points are taken at the stamp", path,
+                    middle, stamp)
+    return np.full(len(raw), stamp)
+
+
+_UNREAD_TIMES: set[Path] = set()
+
+
 def _cloud_sweep(msg, T_robot_sensor: np.ndarray, path: Path) -> BagSweep:
     """PointCloud2 to points, intensity and per-point times. Time fields understood: `time`
     (float, seconds from header.stamp; Velodyne), `t` (uint32 ns from header.stamp; Ouster),
-    `timestamp` (float64, absolute seconds). Without one, every point is at header.stamp."""
+    `offset_time` (uint32 ns from header.stamp; Livox), `timestamp` (absolute, in seconds,
+    milli-, micro- or nanoseconds, whichever puts it at header.stamp; Hesai, Livox). Without
+    one, every point is at header.stamp."""
     order = ">" if msg.is_bigendian else "<"
     names, formats, offsets = [], [], []
     for f in msg.fields:
@@ -542,8 +564,10 @@ def _cloud_sweep(msg, T_robot_sensor: np.ndarray, path: Path) -> BagSweep:
         times = stamp + cloud["time"].astype(np.float64)
     elif "t" in names:
         times = stamp + cloud["t"].astype(np.float64) * 1e-9
+    elif "offset_time" in names:
+        times = stamp + cloud["offset_time"].astype(np.float64) * 1e-9
     elif "timestamp" in names:
-        times = cloud["timestamp"].astype(np.float64)
+        times = _absolute_times(cloud["timestamp"].astype(np.float64), stamp, path)
     else:
         times = np.full(len(cloud), stamp)
     intensity = cloud["intensity"].astype(np.float32) if "intensity" in names else \

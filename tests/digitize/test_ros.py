@@ -219,6 +219,42 @@ def test_scans_without_timing_take_their_period_from_the_gap_between_them(record
     assert np.abs(runs["timed"].poses - runs["untimed"].poses).max() < 1e-4
 
 
+@pytest.mark.parametrize("field", ["timestamp ns", "timestamp us", "offset_time"])
+def test_per_point_times_of_other_drivers_give_the_same_scan(recorded, tmp_path, field):
+    # Livox writes absolute nanoseconds (or microseconds) in `timestamp`, or nanoseconds from
+    # the stamp in `offset_time`; read as absolute seconds, they had put every point 1e9 s
+    # away from its frame.
+    name = field.split()[0]
+    kind = {"timestamp": ("<f8", 8), "offset_time": ("<u4", 6)}[name]
+
+    def retime(topic, k, msg):
+        if topic != "/robot_0/points":
+            return
+        old = cloud_array(msg)
+        new = np.empty(len(old), [("x", "<f4"), ("y", "<f4"), ("z", "<f4"),
+                                  ("intensity", "<f4"), (name, kind[0])])
+        for f in ("x", "y", "z", "intensity"):
+            new[f] = old[f]
+        new[name] = {"timestamp ns": (stamp(msg) + old["time"].astype(np.float64)) * 1e9,
+                     "timestamp us": (stamp(msg) + old["time"].astype(np.float64)) * 1e6,
+                     "offset_time": np.rint(old["time"].astype(np.float64) * 1e9)}[field]
+        point_field = type(msg.fields[0])
+        msg.fields = [point_field(name=f, offset=new.dtype.fields[f][1],
+                                  datatype=kind[1] if f == name else 7, count=1)
+                      for f in new.dtype.names]
+        msg.point_step, msg.row_step = new.dtype.itemsize, new.dtype.itemsize * len(new)
+        msg.height, msg.width, msg.data = 1, len(new), new.view(np.uint8)
+
+    bag = _copy_bag(recorded.out / "run.mcap", tmp_path / "retimed", retime)
+    runs = {}
+    for label, path in (("time", recorded.out / "run.mcap"), (field, bag)):
+        scan_bag(bag=path, points_topic="/robot_0/points", odom_topic="/robot_0/wheel_odom",
+                 out=tmp_path / label.replace(" ", "_"))
+        runs[label] = read_tum(tmp_path / label.replace(" ", "_") / "trajectory_est.tum")
+    # (The times agree to 1e-6 s; ICP on the last bits of them moves a pose by up to 0.6 mm.)
+    assert np.abs(runs["time"].poses - runs[field].poses).max() < 0.002
+
+
 def test_a_sqlite3_bag_reads_like_the_mcap(recorded, tmp_path):
     from rosbags.rosbag2 import StoragePlugin, Writer
     from rosbags.typesys import Stores, get_typestore
