@@ -398,7 +398,7 @@ class BagReader:
                 if held is not None:
                     yield _scan_sweep(held, mounts[held.header.frame_id], period_2d)
                     held = None
-                untimed = msg.scan_time <= 0 and msg.time_increment <= 0
+                untimed = msg.scan_time <= 0 and msg.time_increment == 0
                 if untimed and not self._untimed:
                     self._untimed = True
                     log.warning("%s: %s: scans carry no timing; each one's turn is taken to "
@@ -500,10 +500,10 @@ def _scan_sweep(msg, T_robot_sensor: np.ndarray, gap: float | None = None) -> Ba
     angles = msg.angle_min + msg.angle_increment * np.arange(n)
     stamp = _seconds(msg.header.stamp)
     increment = msg.time_increment
-    period = msg.scan_time if msg.scan_time > 0 else increment * n
+    period = msg.scan_time if msg.scan_time > 0 else abs(increment) * n
     if period <= 0 and gap is not None:
         period = gap
-    if increment <= 0 < period:
+    if increment == 0 and period > 0:   # a negative one (a scanner turning back) stands
         increment = period * abs(msg.angle_increment) / (2 * math.pi)
     times = stamp + increment * np.arange(n)
     keep = np.isfinite(ranges) & (ranges >= msg.range_min) & (ranges <= msg.range_max) & \
