@@ -34,7 +34,7 @@ from digitize.trajectory import (
     write_tum,
 )
 from sim.config import SimConfig
-from sim.errors import check_seed
+from sim.errors import RouteError, check_seed
 from sim.lidar import LidarFrame
 from sim.route import Route, RouteFollower, check_route
 from sim.run import simulate
@@ -72,7 +72,8 @@ def run_scan(*, scene: Scene, route: Route, config: SimConfig, out: str | Path, 
     sources: where the scene and route came from, recorded in config.yaml.
     """
     seed = check_seed(seed)
-    check_route(route, scene, config.robot)
+    name = (sources or {}).get("route", "route")
+    check_route(route, scene, config.robot, name=name)
     out = ensure_output_dir(out)
     odometry = odometry or OdometryConfig()
     frames_tmp = temporary_dir_for(out / "frames") if frames else None
@@ -80,7 +81,7 @@ def run_scan(*, scene: Scene, route: Route, config: SimConfig, out: str | Path, 
         recorder = _recorder(out, config) if mcap else contextlib.nullcontext()
         with recorder as rec:
             result = _scan(scene, route, config, odometry, seed, pose, out, frames_tmp, rec,
-                           progress)
+                           progress, name)
         if rec is not None:
             result.files.append(out / "run.mcap")
         if frames_tmp is not None:
@@ -129,7 +130,7 @@ def _recorder(out: Path, config: SimConfig):
 
 
 def _scan(scene, route, config: SimConfig, odometry: OdometryConfig, seed, pose: PoseSource,
-          out: Path, frames_dir, rec, progress) -> ScanResult:
+          out: Path, frames_dir, rec, progress, name: str) -> ScanResult:
     wall_start = time.perf_counter()
     start = route.start_pose()
     # The odometry frame starts at the route's start pose, which the user gave.
@@ -166,6 +167,10 @@ def _scan(scene, route, config: SimConfig, odometry: OdometryConfig, seed, pose:
                    progress=None if progress is None else (lambda t: progress(t, expected)))
     for combined in assembler.flush():
         integrate(combined, run.wheel, run.truth)
+    if not len(mapper.trajectory()):
+        raise RouteError(f"{name}: {route.length():.2f} m at {route.speed:g} m/s ended after "
+                         f"{run.sim_time_s:.2f} s, before a 3D sweep "
+                         f"({1 / config.lidar_3d.rate_hz:g} s) was complete: nothing to map")
     if rec is not None:
         rec.odometry_history(0, run.wheel)
         rec.grid(run.sim_time_s, mapper.grid.to_grid())

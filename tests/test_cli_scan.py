@@ -118,7 +118,7 @@ def test_bad_input_is_one_line_exit_2_and_no_files(tmp_path, room):
                    "bad.yaml", "wall_height")
     inside = write_yaml(tmp_path / "inside.yaml", {"waypoints": [[1.0, 1.5], [0.0, 1.5]]})
     _fails_cleanly(mustaksheef("scan", "--scene", scene, "--route", inside, "--out", out),
-                   "waypoints[1]", "inside an obstacle")
+                   "inside.yaml: waypoints[1]", "inside an obstacle")
     fast = write_yaml(tmp_path / "fast.yaml", {"speed": 2.0, "waypoints": ROUTE["waypoints"]})
     _fails_cleanly(mustaksheef("scan", "--scene", scene, "--route", fast, "--out", out),
                    "speed")
@@ -134,6 +134,12 @@ def test_bad_input_is_one_line_exit_2_and_no_files(tmp_path, room):
     _fails_cleanly(mustaksheef("scan", "--scene", scene, "--route", route, "--out", out,
                                "--seed", -1), "--seed")
     assert not out.exists()
+    # A route over before one 3D sweep is complete had crashed in the metrics, after
+    # writing an empty cloud.
+    short = write_yaml(tmp_path / "short.yaml", {"waypoints": [[1.0, 1.5], [1.01, 1.5]]})
+    _fails_cleanly(mustaksheef("scan", "--scene", scene, "--route", short, "--out",
+                               tmp_path / "short"), "short.yaml", "nothing to map")
+    assert not any((tmp_path / "short").iterdir())
     blocker = tmp_path / "a_file"
     blocker.write_text("")
     _fails_cleanly(mustaksheef("scan", "--scene", scene, "--route", route, "--out",
