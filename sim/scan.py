@@ -167,7 +167,7 @@ def _scan(scene, route, config: SimConfig, odometry: OdometryConfig, seed, pose:
                    progress=None if progress is None else (lambda t: progress(t, expected)))
     for combined in assembler.flush():
         integrate(combined, run.wheel, run.truth)
-    if not len(mapper.trajectory()):
+    if not pose_step.frames:   # each frame mapped went through it
         raise RouteError(f"{name}: {route.length():.2f} m at {route.speed:g} m/s ended after "
                          f"{run.sim_time_s:.2f} s, before a 3D sweep "
                          f"({1 / config.lidar_3d.rate_hz:g} s) was complete: nothing to map")
