@@ -514,7 +514,7 @@ def _load_poses(path: Path, count: int) -> list:
     """poses.yaml: a list with one entry per input: [x, y, yaw], a 4x4 matrix, or null."""
     from digitize.merge import MergeError
     from digitize.trajectory import planar_matrix
-    from sim.yamlio import load_yaml
+    from digitize.yamlio import load_yaml
 
     raw = load_yaml(path, MergeError)
     poses = raw.get("poses") if isinstance(raw, dict) else raw

@@ -12,6 +12,7 @@ import yaml
 
 from digitize.atomic import atomic_open, write_text
 from digitize.errors import MapFileError
+from digitize.yamlio import load_yaml
 
 UNKNOWN, FREE, OCCUPIED = -1, 0, 100
 # nav2 map_server's trinary image values.
@@ -108,15 +109,7 @@ class OccupancyGrid:
         import cv2
 
         meta = Path(meta)
-        try:
-            info = yaml.safe_load(meta.read_text())
-        except yaml.YAMLError as exc:   # its own message spans lines
-            mark = getattr(exc, "problem_mark", None)
-            where = f"line {mark.line + 1}: " if mark is not None else ""
-            raise MapFileError(f"{meta}: {where}invalid YAML: "
-                               f"{getattr(exc, 'problem', None) or exc}") from None
-        except OSError as exc:
-            raise MapFileError(f"{meta}: cannot read: {exc.strerror}") from None
+        info = load_yaml(meta, MapFileError)
         try:
             image = cv2.imread(str(meta.parent / info["image"]), cv2.IMREAD_GRAYSCALE)
             resolution, origin = float(info["resolution"]), info["origin"]

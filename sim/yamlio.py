@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import os
-from pathlib import Path
 from typing import TypeVar
 
 import pydantic
-import yaml
 
 from digitize.errors import MustaksheefError
+from digitize.yamlio import load_yaml
 
 M = TypeVar("M", bound=pydantic.BaseModel)
 
@@ -27,21 +26,6 @@ def describe(exc: pydantic.ValidationError) -> str:
     err = exc.errors()[0]
     msg = err["msg"].removeprefix("Value error, ")
     return f"{field_path(err['loc'])}: {msg}"
-
-
-def load_yaml(path: str | os.PathLike, error: type[MustaksheefError]) -> object:
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as exc:
-        raise error(f"{path}: cannot read: {exc.strerror}") from None
-    try:
-        return yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}: " if mark is not None else ""
-        problem = getattr(exc, "problem", None) or "not valid YAML"
-        raise error(f"{path}: {where}invalid YAML: {problem}") from None
 
 
 def load_model(path: str | os.PathLike, model: type[M], error: type[MustaksheefError]) -> M:
