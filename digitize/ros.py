@@ -308,7 +308,13 @@ class BagReader:
                 raise BagError(f"{self.path}: {flag} {topic} is {self.topics[topic]}, "
                                f"not {kind}")
         self._tree = _TransformTree()
-        self._untimed = False   # warned of scans without timing
+        self._warned: set[str] = set()
+
+    def _warn_once(self, what: str, message: str, *args) -> None:
+        """One warning per bag for each kind of input it reads around (`what`)."""
+        if what not in self._warned:
+            self._warned.add(what)
+            log.warning("%s: " + message, self.path, *args)
 
     def describe(self) -> str:
         return ", ".join(f"{t} ({k})" for t, k in sorted(self.topics.items()))
@@ -399,16 +405,15 @@ class BagReader:
                     yield _scan_sweep(held, mounts[held.header.frame_id], period_2d)
                     held = None
                 untimed = msg.scan_time <= 0 and msg.time_increment == 0
-                if untimed and not self._untimed:
-                    self._untimed = True
-                    log.warning("%s: %s: scans carry no timing; each one's turn is taken to "
-                                "last the gap between scans", self.path, topic)
+                if untimed:
+                    self._warn_once("untimed scans", "%s: scans carry no timing; each one's "
+                                    "turn is taken to last the gap between scans", topic)
                 if untimed and period_2d is None:
                     held = msg
                 else:
                     yield _scan_sweep(msg, mounts[sensor_frame], period_2d)
                 continue
-            cloud = _cloud_sweep(msg, mounts[sensor_frame], self.path)
+            cloud = _cloud_sweep(msg, mounts[sensor_frame], self.path, self._warn_once)
             if pending is not None:
                 gap = cloud.stamp - pending.stamp
                 period_3d = gap if period_3d is None or gap < 3 * period_3d else period_3d
@@ -517,7 +522,7 @@ def _scan_sweep(msg, T_robot_sensor: np.ndarray, gap: float | None = None) -> Ba
                     intensity[keep], T_robot_sensor, msg.header.frame_id)
 
 
-def _absolute_times(raw: np.ndarray, stamp: float, path: Path) -> np.ndarray:
+def _absolute_times(raw: np.ndarray, stamp: float, warn) -> np.ndarray:
     """Per-point absolute times in whichever unit puts them within a second of the cloud's
     stamp (drivers write seconds or nanoseconds, some microseconds); else all at the stamp."""
     if not len(raw):
@@ -526,18 +531,12 @@ def _absolute_times(raw: np.ndarray, stamp: float, path: Path) -> np.ndarray:
     for scale in (1.0, 1e-3, 1e-6, 1e-9):
         if abs(middle * scale - stamp) < 1.0:
             return raw * scale
-    if path not in _UNREAD_TIMES:   # once a bag
-        _UNREAD_TIMES.add(path)
-        log.warning("%s: a cloud's timestamp field (median %g) is no time near its stamp "
-                    "(%.3f s) in s, ms, us or ns; its points are taken at the stamp", path,
-                    middle, stamp)
+    warn("timestamps", "a cloud's timestamp field (median %g) is no time near its stamp "
+         "(%.3f s) in s, ms, us or ns; its points are taken at the stamp", middle, stamp)
     return np.full(len(raw), stamp)
 
 
-_UNREAD_TIMES: set[Path] = set()
-
-
-def _cloud_sweep(msg, T_robot_sensor: np.ndarray, path: Path) -> BagSweep:
+def _cloud_sweep(msg, T_robot_sensor: np.ndarray, path: Path, warn) -> BagSweep:
     """PointCloud2 to points, intensity and per-point times. Time fields understood: `time`
     (float, seconds from header.stamp; Velodyne), `t` (uint32 ns from header.stamp; Ouster),
     `offset_time` (uint32 ns from header.stamp; Livox), `timestamp` (absolute, in seconds,
@@ -567,7 +566,7 @@ def _cloud_sweep(msg, T_robot_sensor: np.ndarray, path: Path) -> BagSweep:
     elif "offset_time" in names:
         times = stamp + cloud["offset_time"].astype(np.float64) * 1e-9
     elif "timestamp" in names:
-        times = _absolute_times(cloud["timestamp"].astype(np.float64), stamp, path)
+        times = _absolute_times(cloud["timestamp"].astype(np.float64), stamp, warn)
     else:
         times = np.full(len(cloud), stamp)
     intensity = cloud["intensity"].astype(np.float32) if "intensity" in names else \
