@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from scipy import ndimage
 
 from sim.config import RobotConfig
 from sim.errors import SceneError, check_seed
@@ -18,6 +19,7 @@ from sim.scene import (
     VICTIM_LENGTH,
     VICTIM_WIDTH,
     Furniture,
+    Reachability,
     Scene,
     Victim,
     clearance,
@@ -196,14 +198,20 @@ def _reachable(scene: Scene, radius: float) -> bool:
     return reachability(truth_grid(scene), radius).ok
 
 
-def _victim_fits(scene: Scene, radius: float) -> bool:
+def _victim_fits(scene: Scene, radius: float, before: Reachability | None = None) -> bool:
+    """The victims stand clear, and leave every free cell as reachable as `before` (the
+    scene without them; None: every free cell)."""
     from sim.scene import check_layout
 
     try:
         check_layout(scene, robot_radius=radius)
     except SceneError:
         return False
-    return _reachable(scene, radius)
+    if before is None:
+        return _reachable(scene, radius)
+    after = reachability(truth_grid(scene), radius)
+    return after.components == before.components and \
+        not (after.unreachable & ~before.unreachable).any()
 
 
 def place_victims(scene: Scene, seed: int, *, count: int | None = None,
@@ -214,8 +222,14 @@ def place_victims(scene: Scene, seed: int, *, count: int | None = None,
     radius = robot_radius if robot_radius is not None else RobotConfig().radius
     rng = np.random.default_rng([check_seed(seed, "place_victims: seed", SceneError), 7])
     grid = truth_grid(scene.model_copy(update={"victims": []}))
+    before = reachability(grid, radius)
     xs, ys = grid.centers()
-    cells = np.argwhere(clearance(grid) >= _VICTIM_HALF[1] + 2 * radius + 0.1)
+    room = clearance(grid)
+    # On the largest stretch of floor the robot can turn in: a scene made from a map may hold
+    # pockets of free cells (a room seen through a closed door) that no robot gets to.
+    labels, pieces = ndimage.label(room >= radius, structure=np.ones((3, 3)))
+    largest = np.argmax(np.bincount(labels.ravel(), minlength=pieces + 1)[1:]) + 1
+    cells = np.argwhere((room >= _VICTIM_HALF[1] + 2 * radius + 0.1) & (labels == largest))
     starts = [tuple(p[:2]) for p in scene.robots]
     for _ in range(20):   # a first victim in the middle can leave no room: draw again
         placed, taken = scene.model_copy(update={"victims": []}), list(starts)
@@ -227,7 +241,7 @@ def place_victims(scene: Scene, seed: int, *, count: int | None = None,
                 continue
             v = Victim(position=xy, yaw=float(rng.uniform(-math.pi, math.pi)))
             candidate = placed.model_copy(update={"victims": [*placed.victims, v]})
-            if _victim_fits(candidate, radius):
+            if _victim_fits(candidate, radius, before):
                 placed = candidate
                 taken.append(xy)
         if len(placed.victims) == count:

@@ -10,12 +10,14 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 from scipy import ndimage
 
+from digitize.errors import MapFileError
 from digitize.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 from sim.errors import SceneError
 from sim.yamlio import load_model
@@ -38,18 +40,30 @@ MAX_SIDE = 200.0
 _STRICT = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
+def _every_size_positive(cls, size):
+    if min(size) <= 0:
+        raise ValueError("every size must be positive")
+    return size
+
+
 class Furniture(BaseModel):
     model_config = _STRICT
     center: tuple[float, float]
     size: tuple[float, float, float]
     yaw: float = 0.0
 
-    @field_validator("size")
-    @classmethod
-    def _positive(cls, v):
-        if min(v) <= 0:
-            raise ValueError("every size must be positive")
-        return v
+    _positive = field_validator("size")(_every_size_positive)
+
+
+class Block(BaseModel):
+    """A piece of wall as a rectangle of the floor plan, as high as the walls: what the cells
+    of an occupancy map that are not free become (`blocks_from_map`)."""
+    model_config = _STRICT
+    center: tuple[float, float]
+    size: tuple[float, float]
+    yaw: float = 0.0
+
+    _positive = field_validator("size")(_every_size_positive)
 
 
 class Victim(BaseModel):
@@ -59,13 +73,15 @@ class Victim(BaseModel):
 
 
 class Scene(BaseModel):
-    """A house: units m/rad, z up, world origin at a corner. Doorways are gaps between walls."""
+    """A house: units m/rad, z up, world origin at a corner. Doorways are gaps between walls.
+    Walls are segments of `wall_thickness`, blocks rectangles; a scene needs one or the other."""
 
     model_config = _STRICT
     name: str = Field(min_length=1)
     wall_height: float = Field(gt=0)
-    wall_thickness: float = Field(gt=0)
-    walls: list[tuple[float, float, float, float]] = Field(min_length=1)
+    wall_thickness: float = Field(0.1, gt=0)
+    walls: list[tuple[float, float, float, float]] = []
+    blocks: list[Block] = []
     furniture: list[Furniture] = []
     victims: list[Victim] = []
     access_point: tuple[float, float]
@@ -81,6 +97,8 @@ class Scene(BaseModel):
 
     @model_validator(mode="after")
     def _inside(self):
+        if not self.walls and not self.blocks:
+            raise ValueError("walls: a scene needs walls (or blocks, or a map)")
         (x0, y0), (x1, y1) = self.bounds()
         if max(x1 - x0, y1 - y0) > MAX_SIDE:
             raise ValueError(f"the walls span {x1 - x0:g} x {y1 - y0:g} m, more than "
@@ -98,9 +116,15 @@ class Scene(BaseModel):
         return self
 
     def bounds(self) -> tuple[tuple[float, float], tuple[float, float]]:
-        """((xmin, ymin), (xmax, ymax)) of the walls' centre lines."""
-        w = np.asarray(self.walls, dtype=np.float64)
-        xs, ys = w[:, [0, 2]], w[:, [1, 3]]
+        """((xmin, ymin), (xmax, ymax)) of the walls' centre lines and the blocks' corners."""
+        w = np.asarray(self.walls, dtype=np.float64).reshape(-1, 4)
+        xs, ys = [w[:, 0], w[:, 2]], [w[:, 1], w[:, 3]]
+        for b in self.blocks:
+            c, s = abs(math.cos(b.yaw)), abs(math.sin(b.yaw))
+            rx, ry = (c * b.size[0] + s * b.size[1]) / 2, (s * b.size[0] + c * b.size[1]) / 2
+            xs.append(np.array([b.center[0] - rx, b.center[0] + rx]))
+            ys.append(np.array([b.center[1] - ry, b.center[1] + ry]))
+        xs, ys = np.concatenate(xs), np.concatenate(ys)
         return (float(xs.min()), float(ys.min())), (float(xs.max()), float(ys.max()))
 
 
@@ -115,13 +139,68 @@ class Box:
 
 
 def load_scene(path: str | os.PathLike, *, robot_radius: float | None = None) -> Scene:
-    """Read and validate a scene file. Raises SceneError: 'file: field: what is wrong'."""
-    scene = load_model(path, Scene, SceneError)
+    """Read and validate a scene file. Raises SceneError: 'file: field: what is wrong'.
+
+    A scene may name a `map`, a nav2 map.yaml (relative to the scene file), in place of walls
+    or beside them: the map's cells that are not free become blocks (`blocks_from_map`)."""
+    scene = load_model(path, Scene, SceneError, prepare=lambda raw: _with_map(raw, Path(path)))
     try:
         check_layout(scene, robot_radius=robot_radius)
     except SceneError as exc:
         raise SceneError(f"{path}: {exc}") from None
     return scene
+
+
+def _with_map(raw: dict, path: Path) -> dict:
+    if "map" not in raw:
+        return raw
+    raw = dict(raw)
+    where = raw.pop("map")
+    if not isinstance(where, str):
+        raise SceneError(f"{path}: map: expected the path of a map.yaml, got {where!r}")
+    try:
+        grid = OccupancyGrid.load(path.parent / where)
+        made = blocks_from_map(grid)
+    except (MapFileError, SceneError) as exc:
+        raise SceneError(f"{path}: map: {exc}") from None
+    blocks = raw.get("blocks", [])
+    if isinstance(blocks, list):   # anything else is for validation to refuse
+        raw["blocks"] = [*blocks, *made]
+    return raw
+
+
+def blocks_from_map(grid: OccupancyGrid) -> list[Block]:
+    """An occupancy map's walls as blocks: every cell that is not free (occupied, or unknown:
+    a robot in the scene cannot drive where the map knows nothing), in rectangles of cells
+    (each row's runs, stacked while the rows below repeat them), around the free cells'
+    bounding box and one cell beyond, so that the map's edge is a wall too. Raises SceneError
+    when nothing is free or the map spans more than `MAX_SIDE`."""
+    free = grid.data == FREE
+    if not free.any():
+        raise SceneError("no free cells")
+    rows, cols = np.flatnonzero(free.any(axis=1)), np.flatnonzero(free.any(axis=0))
+    r0, c0 = rows[0], cols[0]
+    solid = np.pad(~free[r0:rows[-1] + 1, c0:cols[-1] + 1], 1, constant_values=True)
+    res = grid.resolution
+    if max(solid.shape) * res > MAX_SIDE:
+        raise SceneError(f"its free cells span {solid.shape[1] * res:g} x "
+                         f"{solid.shape[0] * res:g} m, more than {MAX_SIDE:g} m a side")
+    # Cell (r, c) of `solid` is cell (r0 - 1 + r, c0 - 1 + c) of the map.
+    x0 = grid.origin[0] + (c0 - 1) * res
+    y0 = grid.origin[1] + (r0 - 1) * res
+    blocks, open_since = [], {}                  # (first, end) column run -> its first row
+    edges = np.diff(np.pad(solid, ((0, 1), (1, 1))).astype(np.int8), axis=1)
+    for r in range(solid.shape[0] + 1):
+        starts, ends = np.flatnonzero(edges[r] == 1), np.flatnonzero(edges[r] == -1)
+        runs = set(zip(starts.tolist(), ends.tolist(), strict=True))
+        for run in [run for run in open_since if run not in runs]:
+            first = open_since.pop(run)
+            blocks.append(Block(center=(x0 + (run[0] + run[1]) / 2 * res,
+                                        y0 + (first + r) / 2 * res),
+                                size=((run[1] - run[0]) * res, (r - first) * res)))
+        for run in sorted(runs):
+            open_since.setdefault(run, r)
+    return blocks
 
 
 def generate_house(seed: int, **kwargs) -> Scene:
@@ -143,6 +222,8 @@ def scene_boxes(scene: Scene, *, include_floor: bool = True) -> list[Box]:
         # Each wall runs t/2 past its end points, so walls meeting at a corner close it.
         boxes.append(Box(((x1 + x2) / 2, (y1 + y2) / 2, h / 2), (length + t, t, h),
                          math.atan2(y2 - y1, x2 - x1), "wall"))
+    for b in scene.blocks:
+        boxes.append(Box((b.center[0], b.center[1], h / 2), (*b.size, h), b.yaw, "wall"))
     for f in scene.furniture:
         boxes.append(Box((f.center[0], f.center[1], f.size[2] / 2), f.size, f.yaw, "furniture"))
     for v in scene.victims:

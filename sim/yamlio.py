@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from typing import TypeVar
 
 import pydantic
@@ -28,10 +29,15 @@ def describe(exc: pydantic.ValidationError) -> str:
     return f"{field_path(err['loc'])}: {msg}"
 
 
-def load_model(path: str | os.PathLike, model: type[M], error: type[MustaksheefError]) -> M:
+def load_model(path: str | os.PathLike, model: type[M], error: type[MustaksheefError], *,
+               prepare: Callable[[dict], dict] | None = None) -> M:
+    """The file's mapping, through `prepare` if given (which raises `error` itself), as
+    `model`."""
     raw = load_yaml(path, error)
     if not isinstance(raw, dict):
         raise error(f"{path}: expected a mapping of fields, got {type(raw).__name__}")
+    if prepare is not None:
+        raw = prepare(raw)
     try:
         return model.model_validate(raw)
     except pydantic.ValidationError as exc:
