@@ -32,13 +32,16 @@ With --radio SEEDS: 3 collaborating robots with the radios' transmit power at ea
 --tx-powers, down to none getting through, against 3 alone, on SEEDS situations of each kind.
 With --sizes FIRST COUNT: one robot, 3 collaborating and 3 alone on COUNT generated houses,
 each at every size of --house-sizes (12x9, 18x12 and 24x15 m unless given), for the team's
-lead as the area to search grows, and the bound's.
+lead as the area to search grows, and the bound's. With --mapped SEEDS: the same three on the
+default house as drawn and as its robots mapped it (data/scenes/house_map.yaml), SEEDS seeds
+each: a scene made from an occupancy map against the house it was made of.
 
     python benchmarks/bench_mission.py [--seeds 10] [--workers 2] [--no-speed | --speed-only]
                                        [--full N] [--sweep FIRST COUNT] [--teams FIRST COUNT]
                                        [--victims FIRST COUNT [--victim-counts N ...]]
                                        [--radio SEEDS [--tx-powers DBM ...]]
                                        [--sizes FIRST COUNT [--house-sizes WxD ...]]
+                                       [--mapped SEEDS]
 """
 
 from __future__ import annotations
@@ -69,15 +72,19 @@ TEAMS = {"1 robot": (*CASES["1 robot"], ()), "2 collab": (2, True, "greedy", (),
          "3 collab explore_lite": (3, True, "explore_lite", (), ()),
          "3 alone": (*CASES["3 alone"], ()), "3 collab, 1 lost": (3, True, "greedy", (), (1,))}
 HOUSE = Path(__file__).resolve().parents[1] / "data" / "scenes" / "house.yaml"
+HOUSE_MAP = HOUSE.with_name("house_map.yaml")   # the default house as its robots mapped it
 
 
 def _scene(kind: str, seed: int, victims: int | None = None,
            size: tuple[float, float] | None = None):
-    """The default house, or generated house `seed` (with `victims` victims, default 2, and
-    `size` (width, depth) in metres, default the generator's, about 12 x 9)."""
+    """The default house (kind "house"), the default house as its robots mapped it ("mapped"),
+    or generated house `seed` (with `victims` victims, default 2, and `size` (width, depth) in
+    metres, default the generator's, about 12 x 9)."""
     from sim.scene import generate_house, load_scene
     if kind == "house":
         return load_scene(HOUSE)
+    if kind == "mapped":
+        return load_scene(HOUSE_MAP)
     width, depth = size if size is not None else (None, None)
     return generate_house(seed, victims=2 if victims is None else victims, width=width,
                           depth=depth)
@@ -425,7 +432,7 @@ def victim_counts(first: int, count: int, counts: list[int], workers: int) -> No
     on `count` generated houses from seed `first` on, each house once with each number of
     victims in `counts` (`generate_house(seed, victims=n)`; a house with no room for them is
     left out, and said): how the team's lead moves with the victims, against the bound."""
-    groups = [(str(n), [(seed, n, None) for seed in range(first, first + count)])
+    groups = [(str(n), [("generated", seed, n, None) for seed in range(first, first + count)])
               for n in counts]
     _lead_table(f"Victims on generated houses {first}-{first + count - 1}", "victims", groups,
                 workers)
@@ -437,35 +444,47 @@ def house_sizes(first: int, count: int, sizes: list[tuple[float, float]],
     on `count` generated houses from seed `first` on, each house once at each (width, depth)
     of `sizes` (`generate_house(seed, width=, depth=)`: its rooms drawn as at its own size,
     each larger): how the team's lead moves with the area to search, against the bound."""
-    groups = [(f"{w:g} x {d:g}", [(seed, None, (w, d)) for seed in range(first, first + count)])
+    groups = [(f"{w:g} x {d:g}", [("generated", seed, None, (w, d))
+                                  for seed in range(first, first + count)])
               for w, d in sizes]
     _lead_table(f"House sizes, generated houses {first}-{first + count - 1}", "size (m)",
                 groups, workers)
 
 
+def mapped(seeds: int, workers: int) -> None:
+    """One robot, 3 collaborating and 3 alone (fast fidelity, until every victim is reached)
+    on the default house as drawn (data/scenes/house.yaml) and as its robots mapped it
+    (data/scenes/house_map.yaml: the walls are a robot-made map's cells), `seeds` seeds each:
+    whether a scene made from a map searches as its house does."""
+    groups = [(name, [(kind, seed, None, None) for seed in range(seeds)])
+              for name, kind in (("drawn", "house"), ("mapped", "mapped"))]
+    _lead_table("The default house, drawn and as its robots mapped it", "house", groups,
+                workers)
+
+
 def _lead_table(title: str, label: str, groups: list[tuple[str, list[tuple]]],
                 workers: int) -> None:
-    """VICTIM_CASES on each group's houses ((seed, victims, size) of generated houses; one a
-    house cannot be built for is left out, and said): all victims reached, the medians, the
+    """VICTIM_CASES on each group's houses ((kind, seed, victims, size); a generated house
+    that cannot be built is left out, and said): all victims reached, the medians, the
     team's lead over one robot and over three alone, and the bound's lead over one robot
     (its time against the ground truth's fastest possible team)."""
     from sim.errors import SceneError
 
     places, left_out = [], []
     for name, houses in groups:
-        for seed, n, size in houses:
+        for kind, seed, n, size in houses:
             try:
-                _scene("generated", seed, n, size)
+                _scene(kind, seed, n, size)
             except SceneError:
                 left_out.append((name, seed))
                 continue
-            places.append((name, seed, n, size))
-    jobs = [("generated", seed, case, False, "fast", 30, n, None, size)
-            for _, seed, n, size in places for case in VICTIM_CASES]
+            places.append((name, kind, seed, n, size))
+    jobs = [(kind, seed, case, False, "fast", 30, n, None, size)
+            for _, kind, seed, n, size in places for case in VICTIM_CASES]
     rows, wall = run_all(jobs, workers)
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        best = list(pool.map(bounds, [("generated", seed, n, size)
-                                      for _, seed, n, size in places]))
+        best = list(pool.map(bounds, [(kind, seed, n, size)
+                                      for _, kind, seed, n, size in places]))
     print(f"{title}: {len(rows)} missions in {wall:.0f} s with {workers} workers (fast "
           f"fidelity); left out, no room ({label}, house): {left_out or 'none'}")
     print(f"{label:>9} {'houses':>6} {'all victims: 1, team, alone':>28} "
@@ -542,6 +561,9 @@ def main() -> None:
                         default=[20.0, 0.0, -10.0, -20.0, -30.0, -40.0, -60.0], metavar="DBM",
                         help="for --radio (default: 20, RadioConfig's, then 0 -10 -20 -30 -40, "
                         "and -60, at which no message gets through)")
+    parser.add_argument("--mapped", type=_count, default=0, metavar="SEEDS",
+                        help="also run 1 robot, 3 collaborating and 3 alone on the default "
+                        "house as drawn and as its robots mapped it, SEEDS seeds each")
     parser.add_argument("--sizes", type=_count, nargs=2, metavar=("FIRST", "COUNT"),
                         help="also run 1 robot, 3 collaborating and 3 alone on COUNT generated "
                         "houses from seed FIRST on, each at every size of --house-sizes")
@@ -562,6 +584,8 @@ def main() -> None:
         victim_counts(*args.victims, args.victim_counts, args.workers)
     if args.radio:
         radio(args.radio, args.tx_powers, args.workers)
+    if args.mapped:
+        mapped(args.mapped, args.workers)
     if args.sizes:
         house_sizes(*args.sizes, args.house_sizes, args.workers)
     if not args.speed_only and args.seeds > 0:
