@@ -74,3 +74,17 @@ def test_robots_starting_on_top_of_each_other_are_refused_naming_the_file(tmp_pa
     lines = run.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"mustaksheef: {scene}: robots[1]"), lines
     assert not out.exists() or not any(out.iterdir())
+
+
+def test_a_scene_whose_map_is_missing_is_refused_naming_both_files(tmp_path):
+    scene = write_yaml(tmp_path / "lab.yaml", {
+        "name": "lab", "map": "lab_map.yaml", "wall_height": 1.2,
+        "victims": [{"position": [2.0, 2.0]}], "access_point": [1.0, 1.0],
+        "robots": [[1.0, 1.0, 0.0]]})
+    out = tmp_path / "out"
+    run = mustaksheef("mission", "--scene", scene, "--out", out, "--fidelity", "fast")
+    assert run.returncode == 2, run.stderr
+    lines = run.stderr.strip().splitlines()
+    assert lines == [f"mustaksheef: {scene}: map: {tmp_path / 'lab_map.yaml'}: cannot read: "
+                     "No such file or directory"], lines
+    assert not out.exists() or not any(out.iterdir())
