@@ -52,6 +52,7 @@ def test_the_scene_and_pcd_example(tmp_path, monkeypatch):
     ns = _run(_block("generate_house"), tmp_path, monkeypatch, points=points,
               i=np.arange(100, dtype=np.float32))
     assert set(np.unique(ns["grid"].data)) == {-1, 0, 100}
+    assert ns["mapped"].walls == [] and len(ns["mapped"].blocks) > 100
     back = ns["read_pcd"]("cloud.pcd")
     assert np.array_equal(back.points, points) and len(back.fields["intensity"]) == 100
 
