@@ -228,7 +228,7 @@ def place_victims(scene: Scene, seed: int, *, count: int | None = None,
     # On the largest stretch of floor the robot can turn in: a scene made from a map may hold
     # pockets of free cells (a room seen through a closed door) that no robot gets to.
     labels, pieces = ndimage.label(room >= radius, structure=np.ones((3, 3)))
-    largest = np.argmax(np.bincount(labels.ravel(), minlength=pieces + 1)[1:]) + 1
+    largest = np.argmax(np.bincount(labels.ravel())[1:]) + 1 if pieces else -1
     cells = np.argwhere((room >= _VICTIM_HALF[1] + 2 * radius + 0.1) & (labels == largest))
     starts = [tuple(p[:2]) for p in scene.robots]
     for _ in range(20):   # a first victim in the middle can leave no room: draw again
