@@ -8,7 +8,7 @@ from digitize.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 from sim.errors import SceneError
 from sim.generator import place_victims
 from sim.mission import MissionConfig, run_mission
-from sim.scene import Box, blocks_from_map, load_scene, rasterize_boxes, truth_grid
+from sim.scene import Box, Scene, Victim, blocks_from_map, load_scene, rasterize_boxes, truth_grid
 from tests.helpers import HOUSE, REPO, box_room, write_yaml
 
 HOUSE_MAP = REPO / "data" / "scenes" / "house_map.yaml"
@@ -162,3 +162,12 @@ def test_the_default_house_as_its_robots_mapped_it_is_the_default_house():
     both = int((drawn.data[cells[inside, 0], cells[inside, 1]] == FREE).sum())
     assert both / len(rows) > 0.995                       # free in the map: free in the house
     assert both / (drawn.data == FREE).sum() > 0.9        # and most of the house's floor
+
+
+def test_a_scene_with_nowhere_to_turn_has_no_room_for_victims():
+    cell = Scene(name="cell", wall_height=1.2, walls=[(0, 0, 0.4, 0), (0.4, 0, 0.4, 0.4),
+                                                       (0.4, 0.4, 0, 0.4), (0, 0.4, 0, 0)],
+                 victims=[Victim(position=(0.2, 0.2))], access_point=(0.2, 0.2),
+                 robots=[(0.2, 0.2, 0.0)])
+    with pytest.raises(SceneError, match="no room for 1 victims"):
+        place_victims(cell, 0)
