@@ -33,8 +33,9 @@ With --radio SEEDS: 3 collaborating robots with the radios' transmit power at ea
 With --sizes FIRST COUNT: one robot, 3 collaborating and 3 alone on COUNT generated houses,
 each at every size of --house-sizes (12x9, 18x12 and 24x15 m unless given), for the team's
 lead as the area to search grows, and the bound's. With --mapped SEEDS: the same three on the
-default house as drawn and as its robots mapped it (data/scenes/house_map.yaml), SEEDS seeds
-each: a scene made from an occupancy map against the house it was made of.
+default house as drawn and as its robots mapped it (data/scenes/house_map.yaml), and on SEEDS
+generated houses and the scenes made of the maps three robots wrote exploring them, SEEDS
+seeds each: scenes made from occupancy maps against the houses they were made of.
 
     python benchmarks/bench_mission.py [--seeds 10] [--workers 2] [--no-speed | --speed-only]
                                        [--full N] [--sweep FIRST COUNT] [--teams FIRST COUNT]
@@ -78,13 +79,15 @@ HOUSE_MAP = HOUSE.with_name("house_map.yaml")   # the default house as its robot
 def _scene(kind: str, seed: int, victims: int | None = None,
            size: tuple[float, float] | None = None):
     """The default house (kind "house"), the default house as its robots mapped it ("mapped"),
-    or generated house `seed` (with `victims` victims, default 2, and `size` (width, depth) in
-    metres, default the generator's, about 12 x 9)."""
+    a scene file ("file:PATH"), or generated house `seed` (with `victims` victims, default 2,
+    and `size` (width, depth) in metres, default the generator's, about 12 x 9)."""
     from sim.scene import generate_house, load_scene
     if kind == "house":
         return load_scene(HOUSE)
     if kind == "mapped":
         return load_scene(HOUSE_MAP)
+    if kind.startswith("file:"):
+        return load_scene(kind.removeprefix("file:"))
     width, depth = size if size is not None else (None, None)
     return generate_house(seed, victims=2 if victims is None else victims, width=width,
                           depth=depth)
@@ -453,13 +456,42 @@ def house_sizes(first: int, count: int, sizes: list[tuple[float, float]],
 
 def mapped(seeds: int, workers: int) -> None:
     """One robot, 3 collaborating and 3 alone (fast fidelity, until every victim is reached)
-    on the default house as drawn (data/scenes/house.yaml) and as its robots mapped it
-    (data/scenes/house_map.yaml: the walls are a robot-made map's cells), `seeds` seeds each:
-    whether a scene made from a map searches as its house does."""
-    groups = [(name, [(kind, seed, None, None) for seed in range(seeds)])
-              for name, kind in (("drawn", "house"), ("mapped", "mapped"))]
-    _lead_table("The default house, drawn and as its robots mapped it", "house", groups,
-                workers)
+    on houses as drawn and as their robots mapped them, `seeds` seeds each: the default house
+    (data/scenes/house.yaml) and data/scenes/house_map.yaml, whose walls are a robot-made
+    map's cells; generated houses 0 to `seeds` - 1 and scenes made of the map.yaml that three
+    robots (fast fidelity) wrote exploring each without its victims, with the house's
+    victims and starts. Whether a scene made from a map searches as its house does."""
+    with tempfile.TemporaryDirectory() as folder:
+        start = time.perf_counter()
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            scenes = list(pool.map(_mapped_house, range(seeds), [folder] * seeds))
+        print(f"Generated houses 0-{seeds - 1} mapped by 3 robots exploring them in "
+              f"{time.perf_counter() - start:.0f} s with {workers} workers")
+        groups = [("house", [("house", seed, None, None) for seed in range(seeds)]),
+                  ("its map", [("mapped", seed, None, None) for seed in range(seeds)]),
+                  ("generated", [("generated", seed, None, None) for seed in range(seeds)]),
+                  ("their maps", [(f"file:{path}", seed, None, None)
+                                  for seed, path in enumerate(scenes)])]
+        _lead_table("Houses as drawn and as their robots mapped them", "scenes", groups,
+                    workers)
+
+
+def _mapped_house(seed: int, folder: str) -> str:
+    """Generated house `seed` as its robots mapped it: the scene file, in `folder`, of the map
+    three robots made exploring it without its victims, with the house's victims and starts."""
+    import yaml
+
+    from sim.mission import MissionConfig, run_mission
+    house = _scene("generated", seed)
+    out = Path(folder) / f"explore_{seed}"
+    run_mission(scene=house.model_copy(update={"victims": []}), out=out, mission=MissionConfig(
+        robots=3, fidelity="fast", explore_all=True, seed=seed))
+    scene = Path(folder) / f"mapped_{seed}.yaml"
+    scene.write_text(yaml.safe_dump({
+        "name": f"generated {seed}, mapped", "map": f"{out.name}/map.yaml",
+        "wall_height": house.wall_height, "victims": [v.model_dump() for v in house.victims],
+        "access_point": list(house.access_point), "robots": [list(r) for r in house.robots]}))
+    return str(scene)
 
 
 def _lead_table(title: str, label: str, groups: list[tuple[str, list[tuple]]],
@@ -487,7 +519,8 @@ def _lead_table(title: str, label: str, groups: list[tuple[str, list[tuple]]],
                                       for _, kind, seed, n, size in places]))
     print(f"{title}: {len(rows)} missions in {wall:.0f} s with {workers} workers (fast "
           f"fidelity); left out, no room ({label}, house): {left_out or 'none'}")
-    print(f"{label:>9} {'houses':>6} {'all victims: 1, team, alone':>28} "
+    width = max(9, len(label), *(len(name) for name, _ in groups))
+    print(f"{label:>{width}} {'houses':>6} {'all victims: 1, team, alone':>28} "
           f"{'median: 1 robot':>16} {'team':>7} {'alone':>7} {'team over 1':>12} "
           f"{'team over alone':>16} {'bound over 1':>13} {'contacts':>9}")
     cases = len(VICTIM_CASES)
@@ -501,7 +534,7 @@ def _lead_table(title: str, label: str, groups: list[tuple[str, list[tuple]]],
                 for k, r in zip(at, by["1 robot"], strict=True)
                 if r["all_reached"]]
         reached = ", ".join(str(sum(r["all_reached"] for r in by[c])) for c in VICTIM_CASES)
-        print(f"{name:>9} {len(at):>6} {reached:>28} "
+        print(f"{name:>{width}} {len(at):>6} {reached:>28} "
               f"{median_or_slower(times['1 robot']):>14.1f} s "
               f"{median_or_slower(times['3 collab']):>5.1f} s "
               f"{median_or_slower(times['3 alone']):>5.1f} s "
