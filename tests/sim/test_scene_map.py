@@ -3,6 +3,8 @@
 import numpy as np
 import pytest
 import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from digitize.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 from sim.errors import SceneError
@@ -36,6 +38,27 @@ def test_a_map_becomes_few_blocks_over_exactly_its_cells_that_are_not_free():
     around = np.zeros(grid.shape, bool)
     around[9:51, 9:71] = True
     assert np.array_equal(covered, around & (grid.data != FREE))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 2 ** 31), st.integers(3, 24), st.integers(3, 24))
+def test_blocks_cover_every_cell_that_is_not_free_once_and_no_free_one(seed, h, w):
+    # Any map, however speckled: the blocks, rasterized back, are the cells that are not free
+    # round the free ones (one cell beyond), each cell under exactly one block.
+    rng = np.random.default_rng(seed)
+    data = rng.choice(np.array([FREE, OCCUPIED, UNKNOWN], np.int8), size=(h, w),
+                      p=[0.6, 0.25, 0.15])
+    data[rng.integers(h), rng.integers(w)] = FREE
+    grid = OccupancyGrid(np.pad(data, 2, constant_values=UNKNOWN), 0.05, (-0.3, 0.7))
+    blocks = blocks_from_map(grid)
+    rows, cols = np.nonzero(grid.data == FREE)
+    around = np.zeros(grid.shape, bool)
+    around[rows.min() - 1:rows.max() + 2, cols.min() - 1:cols.max() + 2] = True
+    under = np.zeros(grid.shape, int)
+    for b in blocks:
+        box = Box((*b.center, 0.6), (*b.size, 1.2), b.yaw, "wall")
+        under += rasterize_boxes([box], grid.shape, grid.resolution, grid.origin)
+    assert np.array_equal(under, (around & (grid.data != FREE)).astype(int))
 
 
 def test_the_edge_of_a_map_is_a_wall():
