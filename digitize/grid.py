@@ -98,7 +98,9 @@ class OccupancyGrid:
             f.write(image.tobytes())
         write_text(meta, yaml.safe_dump({
             "image": pgm.name, "mode": "trinary", "resolution": float(self.resolution),
-            "origin": [float(self.origin[0]), float(self.origin[1]), 0.0], "negate": 0,
+            # Rounded to the nanometre: an origin summed from cells reads -0.5500000000000007.
+            "origin": [round(float(self.origin[0]), 9), round(float(self.origin[1]), 9), 0.0],
+            "negate": 0,
             "occupied_thresh": 0.65, "free_thresh": _FREE_THRESH}, sort_keys=False))
         return pgm, meta
 

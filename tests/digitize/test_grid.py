@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 import yaml
 
-from digitize.grid import FREE, OCCUPIED, UNKNOWN, LogOddsGrid
+from digitize.grid import FREE, OCCUPIED, UNKNOWN, LogOddsGrid, OccupancyGrid
 
 
 def _box_scan(grid, center=(2.0, 1.5), n=720, times=3):
@@ -108,6 +108,14 @@ def test_save_writes_a_nav2_map(tmp_path):
     # The image's top row is the map's top (largest y).
     assert np.array_equal(image[::-1] == 0, occ.data == OCCUPIED)
     assert np.array_equal(image[::-1] == 254, occ.data == FREE)
+
+
+def test_a_saved_map_origin_reads_as_written_by_hand(tmp_path):
+    # A grid's origin is summed from cells and carries the sum's last bits; its map.yaml (which
+    # a scene may name, and people read) does not.
+    origin = (-8.0 + 149 * 0.05, -0.05 * 8)            # -0.5499999999999998, -0.4
+    OccupancyGrid(np.full((4, 5), FREE, np.int8), 0.05, origin).save(tmp_path)
+    assert "origin:\n- -0.55\n- -0.4\n" in (tmp_path / "map.yaml").read_text()
 
 
 def test_a_saved_map_loads_back_cell_for_cell_with_unknown_kept_unknown(tmp_path):
