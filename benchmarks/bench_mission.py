@@ -496,10 +496,11 @@ def _mapped_house(seed: int, folder: str) -> str:
 
 def _lead_table(title: str, label: str, groups: list[tuple[str, list[tuple]]],
                 workers: int) -> None:
-    """VICTIM_CASES on each group's houses ((kind, seed, victims, size); a generated house
-    that cannot be built is left out, and said): all victims reached, the medians, the
-    team's lead over one robot and over three alone, and the bound's lead over one robot
-    (its time against the ground truth's fastest possible team)."""
+    """VICTIM_CASES on each group's houses ((kind, seed, victims, size); one whose scene
+    cannot be made, a generated house with no room for its victims, is left out, and said):
+    all victims reached, the medians, the team's lead over one robot and over three alone,
+    and the bound's lead over one robot (its time against the ground truth's fastest
+    possible team)."""
     from sim.errors import SceneError
 
     places, left_out = [], []
@@ -596,7 +597,8 @@ def main() -> None:
                         "and -60, at which no message gets through)")
     parser.add_argument("--mapped", type=_count, default=0, metavar="SEEDS",
                         help="also run 1 robot, 3 collaborating and 3 alone on the default "
-                        "house as drawn and as its robots mapped it, SEEDS seeds each")
+                        "house and on SEEDS generated houses, each as drawn and as its robots "
+                        "mapped it, SEEDS seeds each")
     parser.add_argument("--sizes", type=_count, nargs=2, metavar=("FIRST", "COUNT"),
                         help="also run 1 robot, 3 collaborating and 3 alone on COUNT generated "
                         "houses from seed FIRST on, each at every size of --house-sizes")
