@@ -87,7 +87,6 @@ def test_a_scene_made_from_a_map_has_the_map_free_space(tmp_path):
     cells = again.cell_of(np.column_stack([xs[cols], ys[rows]]))
     assert np.all(again.data[cells[:, 0], cells[:, 1]] == FREE)
     assert (again.data == FREE).sum() == len(rows)
-
     assert scene.walls == [] and all(b.size[0] > 0 for b in scene.blocks)
 
 
