@@ -152,6 +152,9 @@ def load_scene(path: str | os.PathLike, *, robot_radius: float | None = None) ->
 
 
 def _with_map(raw: dict, path: Path) -> dict:
+    if {"image", "resolution", "origin"} <= raw.keys() and "name" not in raw:
+        raise SceneError(f"{path}: a nav2 map, not a scene: name it in a scene file (map: "
+                         f"{path.name}) with the victims, access_point and robots")
     if "map" not in raw:
         return raw
     raw = dict(raw)

@@ -193,3 +193,11 @@ def test_a_scene_with_nowhere_to_turn_has_no_room_for_victims():
                  robots=[(0.2, 0.2, 0.0)])
     with pytest.raises(SceneError, match="no room for 1 victims"):
         place_victims(cell, 0)
+
+
+def test_a_map_given_where_a_scene_is_wanted_says_how_to_use_it():
+    with pytest.raises(SceneError) as info:
+        load_scene(REPO / "data" / "maps" / "house.yaml")
+    assert str(info.value).endswith("house.yaml: a nav2 map, not a scene: name it in a scene "
+                                    "file (map: house.yaml) with the victims, access_point and "
+                                    "robots")
