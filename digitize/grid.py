@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 import os
 from dataclasses import dataclass
@@ -16,6 +17,8 @@ from digitize.yamlio import load_yaml
 
 UNKNOWN, FREE, OCCUPIED = -1, 0, 100
 # nav2 map_server's trinary image values.
+log = logging.getLogger(__name__)
+
 _PGM_FREE, _PGM_OCCUPIED, _PGM_UNKNOWN = 254, 0, 205
 # Loaders take a cell as free when (255 - value) / 255 < free_thresh; unknown's 205 gives 0.196..,
 # so with nav2's default of 0.25 unknown space would load as free. ROS map_saver writes 0.196.
@@ -122,6 +125,9 @@ class OccupancyGrid:
             raise MapFileError(f"{meta}: resolution: {resolution:g} is not a positive number")
         if not (math.isfinite(x0) and math.isfinite(y0)):
             raise MapFileError(f"{meta}: origin: ({x0:g}, {y0:g}) is not a finite position")
+        yaw = origin[2] if len(origin) > 2 else 0.0
+        if yaw:   # as most of nav2 does; said, since the map then lies turned in its frame
+            log.warning("%s: origin yaw %s ignored: the map is read unrotated", meta, yaw)
         if image is None:
             raise MapFileError(f"{meta}: image {info['image']!r} cannot be read")
         p = (255 - np.flipud(image).astype(np.float64)) / 255  # occupancy probability

@@ -245,3 +245,12 @@ def test_a_map_file_that_is_not_yaml_is_one_line_naming_its_line(tmp_path):
     assert "\n" not in str(error.value)
     with pytest.raises(MapFileError, match="missing.yaml: cannot read"):
         OccupancyGrid.load(tmp_path / "missing.yaml")
+
+
+def test_a_map_turned_by_its_origin_yaw_is_read_unturned_and_says_so(tmp_path, caplog):
+    OccupancyGrid(np.full((4, 5), FREE, np.int8), 0.05, (0.0, 0.0)).save(tmp_path)
+    meta = tmp_path / "map.yaml"
+    meta.write_text(meta.read_text().replace("- 0.0\n- 0.0\n- 0.0", "- 0.0\n- 0.0\n- 0.5"))
+    with caplog.at_level("WARNING"):
+        grid = OccupancyGrid.load(meta)
+    assert grid.origin == (0.0, 0.0) and "origin yaw 0.5 ignored" in caplog.text
