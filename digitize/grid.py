@@ -15,10 +15,10 @@ from digitize.atomic import atomic_open, write_text
 from digitize.errors import MapFileError
 from digitize.yamlio import load_yaml
 
-UNKNOWN, FREE, OCCUPIED = -1, 0, 100
-# nav2 map_server's trinary image values.
 log = logging.getLogger(__name__)
 
+UNKNOWN, FREE, OCCUPIED = -1, 0, 100
+# nav2 map_server's trinary image values.
 _PGM_FREE, _PGM_OCCUPIED, _PGM_UNKNOWN = 254, 0, 205
 # Loaders take a cell as free when (255 - value) / 255 < free_thresh; unknown's 205 gives 0.196..,
 # so with nav2's default of 0.25 unknown space would load as free. ROS map_saver writes 0.196.
