@@ -120,8 +120,7 @@ class Scene(BaseModel):
         w = np.asarray(self.walls, dtype=np.float64).reshape(-1, 4)
         xs, ys = [w[:, 0], w[:, 2]], [w[:, 1], w[:, 3]]
         for b in self.blocks:
-            c, s = abs(math.cos(b.yaw)), abs(math.sin(b.yaw))
-            rx, ry = (c * b.size[0] + s * b.size[1]) / 2, (s * b.size[0] + c * b.size[1]) / 2
+            rx, ry = _half_reach(b.size, b.yaw)
             xs.append(np.array([b.center[0] - rx, b.center[0] + rx]))
             ys.append(np.array([b.center[1] - ry, b.center[1] + ry]))
         xs, ys = np.concatenate(xs), np.concatenate(ys)
@@ -262,6 +261,13 @@ def _box_transform(box: Box) -> np.ndarray:
     return T
 
 
+def _half_reach(size, yaw: float) -> tuple[float, float]:
+    """How far a rectangle of `size` (sx, sy, ...) turned by `yaw` reaches from its centre
+    along x and along y."""
+    c, s = abs(math.cos(yaw)), abs(math.sin(yaw))
+    return (c * size[0] + s * size[1]) / 2, (s * size[0] + c * size[1]) / 2
+
+
 def rasterize_boxes(boxes: list[Box], shape: tuple[int, int], resolution: float,
                     origin: tuple[float, float]) -> np.ndarray:
     """(H, W) bool: cells whose centre lies inside the footprint of any box."""
@@ -270,7 +276,7 @@ def rasterize_boxes(boxes: list[Box], shape: tuple[int, int], resolution: float,
     for box in boxes:
         c, s = math.cos(box.yaw), math.sin(box.yaw)
         hx, hy = box.extents[0] / 2, box.extents[1] / 2
-        reach = abs(c) * hx + abs(s) * hy, abs(s) * hx + abs(c) * hy
+        reach = _half_reach(box.extents, box.yaw)
         c0 = max(int((box.center[0] - reach[0] - origin[0]) / resolution) - 1, 0)
         c1 = min(int((box.center[0] + reach[0] - origin[0]) / resolution) + 2, w)
         r0 = max(int((box.center[1] - reach[1] - origin[1]) / resolution) - 1, 0)
