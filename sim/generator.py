@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import ndimage
 
 from sim.config import RobotConfig
 from sim.errors import SceneError, check_seed
@@ -224,12 +223,11 @@ def place_victims(scene: Scene, seed: int, *, count: int | None = None,
     grid = truth_grid(scene.model_copy(update={"victims": []}))
     before = reachability(grid, radius)
     xs, ys = grid.centers()
-    room = clearance(grid)
     # On the largest stretch of floor the robot can turn in: a scene made from a map may hold
     # pockets of free cells (a room seen through a closed door) that no robot gets to.
-    labels, pieces = ndimage.label(room >= radius, structure=np.ones((3, 3)))
-    largest = np.argmax(np.bincount(labels.ravel())[1:]) + 1 if pieces else -1
-    cells = np.argwhere((room >= _VICTIM_HALF[1] + 2 * radius + 0.1) & (labels == largest))
+    largest = np.argmax(np.bincount(before.pieces.ravel())[1:]) + 1 if before.components else -1
+    cells = np.argwhere((clearance(grid) >= _VICTIM_HALF[1] + 2 * radius + 0.1) &
+                        (before.pieces == largest))
     starts = [tuple(p[:2]) for p in scene.robots]
     for _ in range(20):   # a first victim in the middle can leave no room: draw again
         placed, taken = scene.model_copy(update={"victims": []}), list(starts)

@@ -323,6 +323,7 @@ class Reachability:
     components: int           # connected pieces of the space the robot can turn in
     unreachable_share: float  # share of free cells the robot cannot get near
     unreachable: np.ndarray   # (H, W) bool
+    pieces: np.ndarray        # (H, W) int: each cell's piece (1..components), 0 outside them
 
     @property
     def ok(self) -> bool:
@@ -337,13 +338,13 @@ def reachability(grid: OccupancyGrid, radius: float) -> Reachability:
     the robot's body gets into a corner).
     """
     cspace = clearance(grid) >= radius
-    _, components = ndimage.label(cspace, structure=np.ones((3, 3)))
+    pieces, components = ndimage.label(cspace, structure=np.ones((3, 3)))
     reach = radius * math.sqrt(2) + grid.resolution
     dist = ndimage.distance_transform_edt(~cspace) * grid.resolution
     free = grid.data == FREE
     unreachable = free & (dist > reach)
     share = float(unreachable.sum() / max(free.sum(), 1))
-    return Reachability(int(components), share, unreachable)
+    return Reachability(int(components), share, unreachable, pieces)
 
 
 def check_layout(scene: Scene, *, robot_radius: float | None = None) -> None:
