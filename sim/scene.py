@@ -151,6 +151,8 @@ def load_scene(path: str | os.PathLike, *, robot_radius: float | None = None) ->
 
 
 def _with_map(raw: dict, path: Path) -> dict:
+    """The scene file's mapping as `Scene` takes it, its `map` made blocks; a nav2 map.yaml
+    given in place of a scene file is told so."""
     if {"image", "resolution", "origin"} <= raw.keys() and "name" not in raw:
         raise SceneError(f"{path}: a nav2 map, not a scene: name it in a scene file (map: "
                          f"{path.name}) with the victims, access_point and robots")
