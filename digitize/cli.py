@@ -43,13 +43,16 @@ def _bad_input_is_one_line():
 @contextlib.contextmanager
 def _scene_named(scene):
     """A scene problem found only once the robots stand in the world (two start poses whose
-    bodies touch) still names the scene file."""
+    bodies touch) still names the scene file; one found reading it names it already."""
     from sim.errors import SceneError
 
+    name = scene or "generated house"
     try:
         yield
     except SceneError as exc:
-        raise SceneError(f"{scene or 'generated house'}: {exc}") from None
+        if str(exc).startswith(f"{name}: "):
+            raise
+        raise SceneError(f"{name}: {exc}") from None
 
 
 @app.callback()

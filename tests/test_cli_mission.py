@@ -88,3 +88,16 @@ def test_a_scene_whose_map_is_missing_is_refused_naming_both_files(tmp_path):
     assert lines == [f"mustaksheef: {scene}: map: {tmp_path / 'lab_map.yaml'}: cannot read: "
                      "No such file or directory"], lines
     assert not out.exists() or not any(out.iterdir())
+
+
+@pytest.mark.parametrize("command", [["cases", "--experiments", "1", "--trials", "1"],
+                                     ["tune-weights"]])
+def test_a_sweep_over_a_scene_that_cannot_be_read_names_the_file_once(tmp_path, command):
+    scene = write_yaml(tmp_path / "lab.yaml", {
+        "name": "lab", "map": "lab_map.yaml", "wall_height": 1.2,
+        "victims": [{"position": [2.0, 2.0]}], "access_point": [1.0, 1.0],
+        "robots": [[1.0, 1.0, 0.0]]})
+    run = mustaksheef(*command, "--scene", scene, "--out", tmp_path / "out")
+    assert run.returncode == 2, run.stderr
+    assert run.stderr.strip() == f"mustaksheef: {scene}: map: {tmp_path / 'lab_map.yaml'}: " \
+        "cannot read: No such file or directory"
