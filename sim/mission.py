@@ -32,13 +32,13 @@ from digitize.trajectory import PoseHistory, Trajectory, planar_matrix, poses_fr
 from sim.agent import Agent, Fidelity, NavConfig
 from sim.camera import Camera
 from sim.config import SimConfig
-from sim.errors import ConfigError, SceneError, check_seed
+from sim.errors import ConfigError, SceneError
 from sim.evaluation import Evaluator
 from sim.lidar import DualLidar
 from sim.radio import MessageBus, Radio
 from sim.raycast import make_caster
 from sim.robot import DiffDriveRobot, WheelOdometry
-from sim.scene import Scene, clearance, load_scene, truth_grid
+from sim.scene import Scene, load_scene, start_poses
 from sim.world import MAX_ROBOTS, World, connect
 
 log = logging.getLogger(__name__)
@@ -212,33 +212,6 @@ def _check(scene: Scene, mission: MissionConfig) -> None:
         if f.robot >= mission.robots:
             raise ConfigError(f"--fail {f.robot}@{f.at_s:g}: there is no robot_{f.robot} "
                               f"(robots are numbered 0-{mission.robots - 1})")
-
-
-def start_poses(scene: Scene, n: int, *, radius: float, seed: int
-                ) -> list[tuple[float, float, float]]:
-    """The scene's start poses, and for more robots, free places near them: at least 0.5 m
-    from every other start, with room to turn, nearest to the given ones first."""
-    seed = check_seed(seed)
-    given = [tuple(map(float, p)) for p in scene.robots[:n]]
-    if n <= len(given):
-        return given
-    grid = truth_grid(scene)
-    room = clearance(grid)
-    rows, cols = np.nonzero(room >= radius + 0.05)
-    xs, ys = grid.centers()
-    candidates = np.stack([xs[cols], ys[rows]], axis=1)
-    rng = np.random.default_rng([seed, 3])
-    candidates = candidates[rng.permutation(len(candidates))]  # ties broken by the seed
-    anchor = np.array([p[:2] for p in given])
-    order = np.argsort(np.min(np.linalg.norm(candidates[:, None] - anchor[None], axis=2),
-                              axis=1), kind="stable")
-    out = list(given)
-    for c in candidates[order]:
-        if all(math.dist(c, p[:2]) >= 0.5 for p in out):
-            out.append((float(c[0]), float(c[1]), given[len(out) % len(given)][2]))
-            if len(out) == n:
-                return out
-    raise SceneError(f"scene {scene.name!r}: no room for {n} robots to start")
 
 
 def _make_robot(k, world, start, scene, mission: MissionConfig, sim: SimConfig) -> _Robot:

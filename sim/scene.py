@@ -19,7 +19,7 @@ from scipy import ndimage
 
 from digitize.errors import MapFileError
 from digitize.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
-from sim.errors import SceneError
+from sim.errors import SceneError, check_seed
 from sim.yamlio import load_model
 
 Material = Literal["floor", "wall", "furniture", "victim"]
@@ -347,6 +347,53 @@ def reachability(grid: OccupancyGrid, radius: float) -> Reachability:
     unreachable = free & (dist > reach)
     share = float(unreachable.sum() / max(free.sum(), 1))
     return Reachability(int(components), share, unreachable, pieces)
+
+
+def start_poses(scene: Scene, n: int, *, radius: float, seed: int
+                ) -> list[tuple[float, float, float]]:
+    """The scene's start poses, and for more robots, free places near them: at least 0.5 m
+    from every other start, with room to turn, nearest to the given ones first, on the floor
+    the given ones can turn on (not behind a wall, on floor they cannot get to)."""
+    seed = check_seed(seed)
+    given = [tuple(map(float, p)) for p in scene.robots[:n]]
+    if n <= len(given):
+        return given
+    grid = truth_grid(scene)
+    room = clearance(grid)
+    rows, cols = np.nonzero(room >= radius + 0.05)
+    xs, ys = grid.centers()
+    candidates = np.stack([xs[cols], ys[rows]], axis=1)
+    rng = np.random.default_rng([seed, 3])
+    shuffle = rng.permutation(len(candidates))          # ties broken by the seed
+    candidates, rows, cols = candidates[shuffle], rows[shuffle], cols[shuffle]
+    pieces = reachability(grid, radius).pieces
+    theirs = _pieces_near(pieces, grid, [p[:2] for p in given], radius)
+    if theirs:
+        on = np.isin(pieces[rows, cols], list(theirs))
+        candidates = candidates[on]
+    anchor = np.array([p[:2] for p in given])
+    order = np.argsort(np.min(np.linalg.norm(candidates[:, None] - anchor[None], axis=2),
+                              axis=1), kind="stable")
+    out = list(given)
+    for c in candidates[order]:
+        if all(math.dist(c, p[:2]) >= 0.5 for p in out):
+            out.append((float(c[0]), float(c[1]), given[len(out) % len(given)][2]))
+            if len(out) == n:
+                return out
+    raise SceneError(f"scene {scene.name!r}: no room for {n} robots to start")
+
+
+def _pieces_near(pieces: np.ndarray, grid: OccupancyGrid, points, reach: float) -> set[int]:
+    """The labels of `pieces` (`Reachability.pieces`) within `reach` m of any of `points`."""
+    xs, ys = grid.centers()
+    out = set()
+    for x, y in points:
+        c0, c1 = np.searchsorted(xs, [x - reach, x + reach])
+        r0, r1 = np.searchsorted(ys, [y - reach, y + reach])
+        gx, gy = np.meshgrid(xs[c0:c1], ys[r0:r1])
+        patch = pieces[r0:r1, c0:c1][np.hypot(gx - x, gy - y) <= reach]
+        out.update(int(k) for k in np.unique(patch[patch > 0]))
+    return out
 
 
 def check_layout(scene: Scene, *, robot_radius: float | None = None) -> None:

@@ -20,7 +20,7 @@ from sim.mission import (
     start_poses,
 )
 from sim.picture import COLOURS
-from sim.scene import Victim, generate_house, load_scene, truth_grid
+from sim.scene import Scene, Victim, generate_house, load_scene, truth_grid
 from tests.helpers import HOUSE, box_room
 
 OUTPUTS = ["summary.json", "robot_0.pcd", "robot_1.pcd", "merged.pcd", "map.pgm", "map.yaml",
@@ -344,6 +344,17 @@ def test_extra_robots_start_in_free_space_near_the_given_starts(house):
             assert math.dist((x, y), other[:2]) >= 0.5
         assert min(math.dist((x, y), p[:2]) for p in house.robots) < 2.0
     assert start_poses(house, 6, radius=radius, seed=0) == starts
+
+
+def test_extra_robots_start_where_the_given_start_can_drive():
+    # Two rooms, the right one sealed off by a wall 0.4 m from the given start: the nearest
+    # free places lie behind that wall, where the robots could never leave.
+    scene = Scene(name="sealed", wall_height=1.0,
+                  walls=[(0, 0, 6, 0), (6, 0, 6, 3), (6, 3, 0, 3), (0, 3, 0, 0), (3, 0, 3, 3)],
+                  access_point=(1.0, 1.5), robots=[(2.6, 1.5, 0.0)])
+    starts = start_poses(scene, 8, radius=SimConfig().robot.radius, seed=0)
+    assert len(starts) == 8
+    assert all(x < 3.0 for x, _, _ in starts)
 
 
 @pytest.mark.slow
