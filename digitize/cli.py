@@ -270,6 +270,69 @@ def mission(
         _serve_until_interrupted(server)
 
 
+@app.command("scene")
+def make_scene(
+    out: Path = typer.Option(..., "--out", help="the scene file to write (YAML)"),
+    map_file: Path = typer.Option(None, "--map",
+                                  help="a nav2 map.yaml: its walls, victims placed, starts chosen"),
+    generated: bool = typer.Option(False, "--generated", help="a generated house for --seed"),
+    seed: int = typer.Option(0, "--seed", min=0, help="same seed, same scene"),
+    victims: int = typer.Option(2, "--victims", min=0, help="how many victims"),
+    robots: int = typer.Option(3, "--robots", min=1, help="how many start poses"),
+    start: str = typer.Option(None, "--start",
+                              help="with --map: robot 0's X,Y[,YAW] (default: the free floor "
+                                   "nearest the map's origin)"),
+    access_point: str = typer.Option(None, "--access-point",
+                                     help="with --map: X,Y (default: robot 0's start)"),
+    width: float = typer.Option(None, "--width", help="with --generated: m (default ~12)"),
+    depth: float = typer.Option(None, "--depth", help="with --generated: m (default ~9)"),
+    name: str = typer.Option(None, "--name", help="the scene's name"),
+    wall_height: float = typer.Option(1.2, "--wall-height", help="with --map: m"),
+):
+    """Write a scene file: a building's occupancy map with victims and starts, or a generated
+    house, to run with mission, scan and cases, and to edit."""
+    with _bad_input_is_one_line():
+        from sim.authoring import generated_scene, map_scene, write_scene
+        from sim.errors import ConfigError
+
+        if (map_file is None) == (not generated):
+            raise ConfigError("give one of --map MAP.yaml and --generated")
+        only = (("--start", start), ("--access-point", access_point)) if generated else \
+            (("--width", width), ("--depth", depth))
+        for flag, value in only:
+            if value is not None:
+                raise ConfigError(f"{flag} goes with {'--map' if generated else '--generated'}")
+        if not wall_height > 0:   # NaN too
+            raise ConfigError("--wall-height must be above 0")
+        if generated:
+            doc = generated_scene(seed, width=width, depth=depth, victims=victims,
+                                  robots=robots, name=name)
+        else:
+            doc = map_scene(map_file, out, victims=victims, robots=robots,
+                            start=_numbers("--start", start, (2, 3)),
+                            access_point=_numbers("--access-point", access_point, (2,)),
+                            seed=seed, name=name, wall_height=wall_height)
+        write_scene(out, doc, made_by="mustaksheef scene " + " ".join(sys.argv[2:]))
+    print(f"{out}: {doc['name']}, {len(doc['victims'])} victims, {len(doc['robots'])} start "
+          f"poses; run it with: mustaksheef mission --scene {out} --out DIR")
+
+
+def _numbers(flag: str, text: str | None, counts: tuple[int, ...]) -> tuple[float, ...] | None:
+    """`text` as comma-separated finite numbers, as many as one of `counts`; None for None."""
+    from sim.errors import ConfigError
+
+    if text is None:
+        return None
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) not in counts or not all(np.isfinite(values)):
+        shape = " or ".join(("X,Y", "X,Y,YAW")[n - 2] for n in counts)
+        raise ConfigError(f"{flag}: expected {shape} (finite numbers), got {text!r}")
+    return values
+
+
 @app.command()
 def view(
     run: Path = typer.Argument(..., help="a mission's or a scan's output folder"),

@@ -53,6 +53,8 @@ def test_the_scene_and_pcd_example(tmp_path, monkeypatch):
               i=np.arange(100, dtype=np.float32))
     assert set(np.unique(ns["grid"].data)) == {-1, 0, 100}
     assert ns["mapped"].walls == [] and len(ns["mapped"].blocks) > 100
+    lab = load_scene(tmp_path / "lab.yaml")
+    assert len(lab.victims) == 3 and lab.blocks == ns["mapped"].blocks
     back = ns["read_pcd"]("cloud.pcd")
     assert np.array_equal(back.points, points) and len(back.fields["intensity"]) == 100
 

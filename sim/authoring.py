@@ -1,0 +1,140 @@
+"""Scene files written for the user to run and edit: a building's occupancy map with victims
+placed and start poses chosen (`map_scene`), or a generated house (`generated_scene`).
+
+A map scene names its map (`map:`, relative to the scene file) rather than copying the walls,
+so the file stays a few lines long and the map stays the one source of the walls.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pydantic
+import yaml
+
+from digitize.atomic import write_text
+from digitize.grid import FREE, OccupancyGrid
+from sim.config import RobotConfig
+from sim.errors import SceneError
+from sim.scene import (
+    Scene,
+    blocks_from_map,
+    check_layout,
+    clearance,
+    generate_house,
+    reachability,
+    start_poses,
+    truth_grid,
+)
+from sim.yamlio import describe
+
+
+def map_scene(map_path: str | os.PathLike, out: str | os.PathLike, *, victims: int = 2,
+              robots: int = 3, start: tuple[float, ...] | None = None,
+              access_point: tuple[float, float] | None = None, seed: int = 0,
+              name: str | None = None, wall_height: float = 1.2,
+              robot_radius: float | None = None) -> dict:
+    """The mapping of a scene file to be written at `out` that names the nav2 map at
+    `map_path`, with `robots` start poses and `victims` victims (placed for `seed`).
+
+    Robot 0 starts at `start` (x, y[, yaw]), by default on the free floor nearest the map
+    frame's origin, where a mapping robot usually set out; the others beside it (the
+    mission's `start_poses`). All stand on the largest stretch of floor a robot can turn in,
+    as the victims do. The access point is `access_point`, by default robot 0's start.
+    Raises MapFileError for a map that cannot be read, SceneError for one with no room."""
+    from sim.generator import place_victims
+
+    radius = robot_radius if robot_radius is not None else RobotConfig().radius
+    map_path, out = Path(map_path), Path(out)
+    grid = OccupancyGrid.load(map_path)
+    try:
+        blocks = blocks_from_map(grid)
+    except SceneError as exc:
+        raise SceneError(f"{map_path}: {exc}") from None
+    (row, col), xs, ys = np.argwhere(grid.data == FREE)[0], *grid.centers()
+    anywhere = (float(xs[col]), float(ys[row]))
+    bare = _scene(name=name or map_path.stem, wall_height=wall_height, blocks=blocks,
+                  access_point=anywhere, robots=[(*anywhere, 0.0)])
+    floor = truth_grid(bare, include_victims=False)
+    pieces = reachability(floor, radius).pieces
+    sizes = np.bincount(pieces.ravel())
+    sizes[0] = 0
+    if sizes.max() == 0:
+        raise SceneError(f"{map_path}: no floor a robot of {radius:.2f} m radius can turn on")
+    largest = pieces == np.argmax(sizes)
+    first = _first_start(floor, largest, start, radius)
+    ap = tuple(access_point) if access_point is not None else first[:2]
+    try:
+        placed = _scene(**{**bare.model_dump(), "robots": [first], "access_point": ap})
+    except SceneError:
+        raise SceneError(f"access point ({ap[0]:g}, {ap[1]:g}): outside the map's walls"
+                         ) from None
+    placed = placed.model_copy(update={
+        "robots": start_poses(placed, robots, radius=radius, seed=seed)})
+    placed = place_victims(placed, seed, count=victims, robot_radius=radius)
+    check_layout(placed, robot_radius=radius)
+    return {"name": placed.name, "map": _relative(map_path, out.parent),
+            "wall_height": wall_height,
+            "victims": [{"position": _mm(v.position), "yaw": round(v.yaw, 4)}
+                        for v in placed.victims],
+            "access_point": _mm(placed.access_point),
+            "robots": [[*_mm(p[:2]), round(p[2], 4)] for p in placed.robots]}
+
+
+def generated_scene(seed: int, **kwargs) -> dict:
+    """The mapping of a scene file for `generate_house(seed, **kwargs)`, every field written
+    out (walls, furniture, victims), to read back as the same house."""
+    return generate_house(seed, **kwargs).model_dump(mode="json")
+
+
+def write_scene(path: str | os.PathLike, scene: dict, *, made_by: str = "") -> None:
+    """Write the scene mapping as YAML at `path` (a temporary name, then renamed), headed by
+    `made_by` (the command that made it) as a comment."""
+    head = f"# {made_by}\n" if made_by else ""
+    write_text(path, head + yaml.safe_dump(scene, sort_keys=False, default_flow_style=None,
+                                           width=100))
+
+
+def _scene(**fields) -> Scene:
+    try:
+        return Scene(**fields)
+    except pydantic.ValidationError as exc:
+        raise SceneError(describe(exc)) from None
+
+
+def _first_start(floor: OccupancyGrid, largest: np.ndarray, start, radius: float
+                 ) -> tuple[float, float, float]:
+    """Robot 0's start: `start` if a robot can turn there on the `largest` stretch of floor,
+    else a SceneError; None: the cell of that stretch, with room to spare, nearest (0, 0)."""
+    room = clearance(floor)
+    if start is not None:
+        x, y = start[:2]
+        yaw = float(start[2]) if len(start) > 2 else 0.0
+        (r, c), = floor.cell_of(np.array([[x, y]]))
+        inside = 0 <= r < floor.shape[0] and 0 <= c < floor.shape[1]
+        if not inside or not largest[r, c]:
+            raise SceneError(f"start ({x:g}, {y:g}): not on the map's largest stretch of floor "
+                             f"a robot can turn in (it needs {radius:.2f} m all round)")
+        return float(x), float(y), yaw
+    cells = np.argwhere(largest & (room >= radius + 0.05))
+    if not len(cells):
+        cells = np.argwhere(largest)
+    xs, ys = floor.centers()
+    xy = np.stack([xs[cells[:, 1]], ys[cells[:, 0]]], axis=1)
+    best = int(np.argmin(np.hypot(xy[:, 0], xy[:, 1])))
+    return float(xy[best, 0]), float(xy[best, 1]), 0.0
+
+
+def _relative(target: Path, folder: Path) -> str:
+    """`target` as a path from `folder` (absolute where no relative one exists)."""
+    try:
+        return Path(os.path.relpath(target.resolve(), folder.resolve())).as_posix()
+    except ValueError:   # another drive
+        return target.resolve().as_posix()
+
+
+def _mm(xy) -> list[float]:
+    return [round(float(v), 3) + 0.0 for v in xy]   # + 0.0: no -0.0 in the file
+

@@ -1,0 +1,137 @@
+"""Scene files written for the user: `mustaksheef scene` from a map or a generated house."""
+
+import math
+
+import numpy as np
+import pytest
+
+from digitize.errors import MapFileError
+from digitize.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
+from sim.authoring import generated_scene, map_scene, write_scene
+from sim.config import RobotConfig
+from sim.errors import SceneError
+from sim.mission import MissionConfig, run_mission
+from sim.scene import generate_house, load_scene, reachability, truth_grid
+from tests.test_cli_scan import mustaksheef
+
+RADIUS = RobotConfig().radius
+
+
+def _two_rooms(folder):
+    """A nav2 map as a mapping robot leaves it, its frame's origin where it set out: an 8 m x
+    4 m room around (0, 0) and, through a wall, a sealed 2 m x 4 m pocket it saw into; unknown
+    all round."""
+    data = np.full((100, 220), UNKNOWN, np.int8)
+    data[9:91, 9:211] = OCCUPIED
+    data[10:90, 10:170] = FREE              # x -1.5..6.5, y -1.5..2.5
+    data[10:90, 172:210] = FREE             # the pocket, x 6.6..8.5
+    grid = OccupancyGrid(data, 0.05, (-2.0, -2.0))
+    grid.save(folder, stem="floor")
+    return folder / "floor.yaml"
+
+
+def test_a_map_scene_names_its_map_and_puts_everyone_where_the_robots_can_go(tmp_path):
+    (tmp_path / "maps").mkdir()
+    meta = _two_rooms(tmp_path / "maps")
+    out = tmp_path / "scenes" / "lab.yaml"
+    out.parent.mkdir()
+    doc = map_scene(meta, out, victims=2, robots=3, seed=4)
+    assert doc["map"] == "../maps/floor.yaml" and doc["name"] == "floor"
+    write_scene(out, doc, made_by="test")
+    scene = load_scene(out)
+    # Robot 0 sets out where the map began, the others beside it; the access point with them.
+    assert math.dist(scene.robots[0][:2], (0, 0)) < 0.1
+    assert scene.access_point == scene.robots[0][:2]
+    assert len(scene.robots) == 3 and len(scene.victims) == 2
+    floor = truth_grid(scene, include_victims=False)
+    pieces = reachability(floor, RADIUS).pieces
+    for x, y in [p[:2] for p in scene.robots] + [v.position for v in scene.victims]:
+        assert x < 6.5                        # none behind the wall, in the pocket
+        (r, c), = floor.cell_of(np.array([[x, y]]))
+        assert pieces[r, c] == pieces[tuple(floor.cell_of(np.array([[0.0, 0.0]]))[0])]
+    for a, b in zip(scene.robots, scene.robots[1:], strict=False):
+        assert math.dist(a[:2], b[:2]) >= 0.5
+    # Same seed, same file; another seed, other victims.
+    again = tmp_path / "scenes" / "again.yaml"
+    write_scene(again, map_scene(meta, again, victims=2, robots=3, seed=4), made_by="test")
+    assert again.read_text() == out.read_text()
+    assert map_scene(meta, out, victims=2, seed=5)["victims"] != doc["victims"]
+
+
+def test_a_map_scene_runs_a_mission_that_reaches_its_victim(tmp_path):
+    meta = _two_rooms(tmp_path)
+    out = tmp_path / "lab.yaml"
+    write_scene(out, map_scene(meta, out, victims=1, robots=2, start=(0.5, 0.0, math.pi)))
+    scene = load_scene(out)
+    assert scene.robots[0] == (0.5, 0.0, round(math.pi, 4))
+    summary = run_mission(scene=scene, out=tmp_path / "run", mission=MissionConfig(
+        robots=2, fidelity="fast", max_minutes=2)).summary
+    assert summary["ended_because"] == "all_victims_reached", summary["ended_because"]
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"start": (7.5, 0.0)}, r"start \(7.5, 0\): not on the map's largest stretch"),
+    ({"start": (30.0, 0.0)}, r"start \(30, 0\)"),
+    ({"access_point": (40.0, 0.0)}, r"access point \(40, 0\): outside"),
+    ({"victims": 12}, "no room for 12 victims"),
+])
+def test_a_map_scene_refuses_what_cannot_be(tmp_path, kwargs, message):
+    meta = _two_rooms(tmp_path)
+    with pytest.raises(SceneError, match=message):
+        map_scene(meta, tmp_path / "lab.yaml", **kwargs)
+
+
+def test_a_map_with_no_floor_to_turn_on_or_none_at_all_is_refused(tmp_path):
+    data = np.full((40, 40), OCCUPIED, np.int8)
+    data[10:30, 19:24] = FREE                     # a corridor 25 cm wide
+    OccupancyGrid(data, 0.05, (0.0, 0.0)).save(tmp_path, stem="narrow")
+    with pytest.raises(SceneError, match="narrow.yaml: no floor a robot of 0.19 m"):
+        map_scene(tmp_path / "narrow.yaml", tmp_path / "s.yaml")
+    with pytest.raises(MapFileError, match="missing.yaml"):
+        map_scene(tmp_path / "missing.yaml", tmp_path / "s.yaml")
+
+
+def test_a_generated_scene_reads_back_as_the_same_house(tmp_path):
+    out = tmp_path / "g.yaml"
+    write_scene(out, generated_scene(11, width=14.0, depth=9.0, victims=3, robots=2))
+    assert load_scene(out) == generate_house(11, width=14.0, depth=9.0, victims=3, robots=2)
+
+
+def test_the_scene_command_writes_a_scene_that_loads_from_anywhere(tmp_path, monkeypatch):
+    meta = _two_rooms(tmp_path)
+    (tmp_path / "elsewhere").mkdir()
+    monkeypatch.chdir(tmp_path / "elsewhere")
+    run = mustaksheef("scene", "--map", meta, "--out", "../lab.yaml", "--robots", 4, "--seed", 2)
+    assert run.returncode == 0, run.stderr
+    assert "../lab.yaml: floor, 2 victims, 4 start poses" in run.stdout
+    text = (tmp_path / "lab.yaml").read_text()
+    assert text.startswith("# mustaksheef scene --map ") and "map: floor.yaml" in text
+    assert len(load_scene(tmp_path / "lab.yaml").robots) == 4
+    run = mustaksheef("scene", "--generated", "--seed", 3, "--out", tmp_path / "g.yaml")
+    assert run.returncode == 0, run.stderr
+    assert load_scene(tmp_path / "g.yaml") == generate_house(3)
+
+
+@pytest.mark.parametrize("args, message", [
+    ([], "give one of --map MAP.yaml and --generated"),
+    (["--map", "MAP", "--generated"], "give one of"),
+    (["--generated", "--start", "1,1"], "--start goes with --map"),
+    (["--map", "MAP", "--width", "20"], "--width goes with --generated"),
+    (["--map", "MAP", "--start", "1,a"], "--start: expected X,Y or X,Y,YAW"),
+    (["--map", "MAP", "--start", "1,2,3,4"], "--start: expected"),
+    (["--map", "MAP", "--access-point", "1,2,3"], "--access-point: expected X,Y (finite"),
+    (["--map", "MAP", "--start", "nan,1"], "--start: expected"),
+    (["--map", "MAP", "--wall-height", "0"], "--wall-height must be above 0"),
+    (["--map", "MAP", "--start", "7.5,0"], "start (7.5, 0): not on the map's largest"),
+    (["--map", "nowhere.yaml"], "nowhere.yaml: cannot read"),
+    (["--generated", "--width", "3"], "width and depth must be 6-200 m"),
+])
+def test_the_scene_command_answers_bad_input_in_one_line_and_writes_nothing(tmp_path, args,
+                                                                             message):
+    meta = _two_rooms(tmp_path)
+    args = [str(meta) if a == "MAP" else a for a in args]
+    run = mustaksheef("scene", *args, "--out", tmp_path / "s.yaml")
+    assert run.returncode == 2
+    assert message in run.stderr and len(run.stderr.strip().splitlines()) == 1, run.stderr
+    assert not (tmp_path / "s.yaml").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["floor.pgm", "floor.yaml"]
