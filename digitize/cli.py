@@ -289,8 +289,8 @@ def make_scene(
     name: str = typer.Option(None, "--name", help="the scene's name"),
     wall_height: float = typer.Option(1.2, "--wall-height", help="with --map: m"),
 ):
-    """Write a scene file: a building's occupancy map with victims and starts, or a generated
-    house, to run with mission, scan and cases, and to edit."""
+    """Write a scene file (and a picture of it): a building's occupancy map with victims and
+    starts, or a generated house, to run with mission, scan and cases, and to edit."""
     with _bad_input_is_one_line():
         from sim.authoring import generated_scene, map_scene, write_scene
         from sim.errors import ConfigError
@@ -312,9 +312,11 @@ def make_scene(
                             start=_numbers("--start", start, (2, 3)),
                             access_point=_numbers("--access-point", access_point, (2,)),
                             seed=seed, name=name, wall_height=wall_height)
-        write_scene(out, doc, made_by="mustaksheef scene " + " ".join(sys.argv[2:]))
+        write_scene(out, doc, made_by="mustaksheef scene " + " ".join(sys.argv[2:]),
+                    picture=True)
     print(f"{out}: {doc['name']}, {len(doc['victims'])} victims, {len(doc['robots'])} start "
-          f"poses; run it with: mustaksheef mission --scene {out} --out DIR")
+          f"poses (picture: {out.with_suffix('.png')}); run it with: mustaksheef mission "
+          f"--scene {out} --out DIR")
 
 
 def _numbers(flag: str, text: str | None, counts: tuple[int, ...]) -> tuple[float, ...] | None:

@@ -24,6 +24,7 @@ from sim.scene import (
     check_layout,
     clearance,
     generate_house,
+    load_scene,
     reachability,
     start_poses,
     truth_grid,
@@ -89,12 +90,26 @@ def generated_scene(seed: int, **kwargs) -> dict:
     return generate_house(seed, **kwargs).model_dump(mode="json")
 
 
-def write_scene(path: str | os.PathLike, scene: dict, *, made_by: str = "") -> None:
+def write_scene(path: str | os.PathLike, scene: dict, *, made_by: str = "",
+                picture: bool = False) -> Scene:
     """Write the scene mapping as YAML at `path` (a temporary name, then renamed), headed by
-    `made_by` (the command that made it) as a comment."""
+    `made_by` (the command that made it) as a comment, and read it back: the scene, as
+    `load_scene` gives it (a file that does not read back is removed, and the SceneError
+    raised). picture: also draw it (`draw_scene`) at `path` with the suffix .png."""
+    path = Path(path)
     head = f"# {made_by}\n" if made_by else ""
     write_text(path, head + yaml.safe_dump(scene, sort_keys=False, default_flow_style=None,
                                            width=100))
+    try:
+        back = load_scene(path)
+    except SceneError:
+        path.unlink()
+        raise
+    if picture:
+        from sim.picture import draw_scene
+
+        draw_scene(path.with_suffix(".png"), back)
+    return back
 
 
 def _scene(**fields) -> Scene:

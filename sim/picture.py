@@ -11,6 +11,8 @@ import numpy as np
 from allocation import AllocationError, RobotState, allocate
 from digitize.atomic import atomic_open
 from digitize.grid import FREE, OCCUPIED, OccupancyGrid
+from sim.config import RobotConfig
+from sim.scene import rasterize_boxes, truth_grid, victim_boxes
 
 # BGR, one per robot (cycled): blue, orange, green, red, purple, brown, pink, olive, cyan.
 COLOURS = [(180, 119, 31), (14, 127, 255), (44, 160, 44), (40, 39, 214), (189, 103, 148),
@@ -77,27 +79,71 @@ def draw_partition(path: str | Path, grid: OccupancyGrid, robots, *, scene) -> N
             q = px(v.position)
             cv2.drawMarker(image, (int(q[0]), int(q[1])), _VICTIM, cv2.MARKER_DIAMOND, 16, 2)
     image = np.ascontiguousarray(np.flipud(image))  # image rows run down, y runs up
-    image = _legend(image, [r.index for r in robots])
+    rows = [(f"robot_{r.index}: area, path, position, goal", COLOURS[r.index % len(COLOURS)],
+             "robot") for r in robots]
+    rows += [("frontier", _FRONTIER, "patch"),
+             ("victim, where each robot that knows of it placed it", _VICTIM, "victim")]
+    _write_png(path, _legend(image, rows))
+
+
+def draw_scene(path: str | Path, scene) -> None:
+    """A scene's floor plan as the simulator builds it (its truth grid): walls and furniture
+    dark, victims red, each robot's start in its colour with its heading and number, the
+    access point black. For the author of a scene to check where things are. Written
+    atomically."""
+    grid = truth_grid(scene, include_victims=False)
+    h, w = grid.shape
+    image = np.full((h, w, 3), 160, np.uint8)
+    image[grid.data == FREE] = 250
+    image[grid.data == OCCUPIED] = 20
+    for v in scene.victims:
+        image[rasterize_boxes(victim_boxes(v), grid.shape, grid.resolution, grid.origin)] = \
+            _VICTIM
+    scale = max(1, min(_SCALE, 2400 // max(h, w)))   # a large building stays a few MB
+    image = cv2.resize(image, (w * scale, h * scale), interpolation=cv2.INTER_NEAREST)
+    image = np.ascontiguousarray(np.flipud(image))   # image rows run down, y runs up
+
+    def px(xy):
+        c = (np.asarray(xy, float) - grid.origin) / grid.resolution * scale
+        return int(c[0]), image.shape[0] - 1 - int(c[1])
+
+    radius = RobotConfig().radius
+    size = max(3, int(radius / grid.resolution * scale))
+    for k, (x, y, yaw) in enumerate(scene.robots):
+        colour = COLOURS[k % len(COLOURS)]
+        cv2.circle(image, px((x, y)), size, colour, -1)
+        ahead = (x + 2.5 * radius * np.cos(yaw), y + 2.5 * radius * np.sin(yaw))
+        cv2.line(image, px((x, y)), px(ahead), colour, 2)
+        cx, cy = px((x, y))
+        cv2.putText(image, str(k), (cx - 4, cy + 5), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
+                    (255, 255, 255), 1, cv2.LINE_AA)
+    cv2.drawMarker(image, px(scene.access_point), (0, 0, 0), cv2.MARKER_TRIANGLE_UP, 16, 2)
+    rows = [(f"robot_{k}: start, facing", COLOURS[k % len(COLOURS)], "robot")
+            for k in range(len(scene.robots))]
+    rows += [("victim", _VICTIM, "patch"), ("radio access point", (0, 0, 0), "access")]
+    _write_png(path, _legend(image, rows))
+
+
+def _write_png(path: str | Path, image: np.ndarray) -> None:
     ok, data = cv2.imencode(".png", image)
     with atomic_open(path, "wb") as f:
         f.write(data.tobytes())
 
 
-def _legend(image: np.ndarray, robots: list[int]) -> np.ndarray:
-    """The image with a key above it, on white: each robot's colour, then the marks."""
+def _legend(image: np.ndarray, rows: list[tuple[str, tuple, str]]) -> np.ndarray:
+    """The image with a key above it, on white: one row per (text, colour, mark), the mark
+    one of robot (a disc), patch (a filled bar), victim (a diamond) or access (a triangle)."""
     font, scale, line = cv2.FONT_HERSHEY_SIMPLEX, 0.55, 24
-    rows = [(f"robot_{k}: area, path, position, goal", COLOURS[k % len(COLOURS)], "robot")
-            for k in robots]
-    rows += [("frontier", _FRONTIER, "frontier"),
-             ("victim, where each robot that knows of it placed it", _VICTIM, "victim")]
     width = 50 + max(cv2.getTextSize(text, font, scale, 1)[0][0] for text, _, _ in rows)
     key = np.full((12 + line * len(rows), max(width, image.shape[1]), 3), 255, np.uint8)
     for i, (text, colour, mark) in enumerate(rows):
         y = 22 + line * i
         if mark == "robot":
             cv2.circle(key, (20, y - 5), 7, colour, -1)
-        elif mark == "frontier":
+        elif mark == "patch":
             cv2.rectangle(key, (10, y - 8), (30, y - 3), colour, -1)
+        elif mark == "access":
+            cv2.drawMarker(key, (20, y - 5), colour, cv2.MARKER_TRIANGLE_UP, 14, 2)
         else:
             cv2.drawMarker(key, (20, y - 5), colour, cv2.MARKER_DIAMOND, 14, 2)
         cv2.putText(key, text, (40, y), font, scale, (20, 20, 20), 1, cv2.LINE_AA)

@@ -2,6 +2,7 @@
 
 import math
 
+import cv2
 import numpy as np
 import pytest
 
@@ -11,6 +12,7 @@ from sim.authoring import generated_scene, map_scene, write_scene
 from sim.config import RobotConfig
 from sim.errors import SceneError
 from sim.mission import MissionConfig, run_mission
+from sim.picture import COLOURS
 from sim.scene import generate_house, load_scene, reachability, truth_grid
 from tests.test_cli_scan import mustaksheef
 
@@ -91,6 +93,14 @@ def test_a_map_with_no_floor_to_turn_on_or_none_at_all_is_refused(tmp_path):
         map_scene(tmp_path / "missing.yaml", tmp_path / "s.yaml")
 
 
+def test_a_scene_that_does_not_read_back_is_not_left_written(tmp_path):
+    doc = generated_scene(2)
+    doc["robots"][0][:2] = doc["walls"][0][:2]       # a start on a wall's corner
+    with pytest.raises(SceneError, match=r"robots\[0\]"):
+        write_scene(tmp_path / "s.yaml", doc, picture=True)
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_a_generated_scene_reads_back_as_the_same_house(tmp_path):
     out = tmp_path / "g.yaml"
     write_scene(out, generated_scene(11, width=14.0, depth=9.0, victims=3, robots=2))
@@ -103,10 +113,16 @@ def test_the_scene_command_writes_a_scene_that_loads_from_anywhere(tmp_path, mon
     monkeypatch.chdir(tmp_path / "elsewhere")
     run = mustaksheef("scene", "--map", meta, "--out", "../lab.yaml", "--robots", 4, "--seed", 2)
     assert run.returncode == 0, run.stderr
-    assert "../lab.yaml: floor, 2 victims, 4 start poses" in run.stdout
+    assert "../lab.yaml: floor, 2 victims, 4 start poses (picture: ../lab.png)" in run.stdout
     text = (tmp_path / "lab.yaml").read_text()
     assert text.startswith("# mustaksheef scene --map ") and "map: floor.yaml" in text
     assert len(load_scene(tmp_path / "lab.yaml").robots) == 4
+    # The picture shows the victims (red) and each start in its robot's colour, at their
+    # size (more pixels than the key above the plan has of each: a victim is some 5000 at 4
+    # pixels a cell, a start some 700, the key's marks under 200).
+    image = cv2.imread(str(tmp_path / "lab.png"))
+    count = {c: int((image == c).all(axis=2).sum()) for c in [(0, 0, 255), *COLOURS[:4]]}
+    assert count[(0, 0, 255)] > 2 * 2000 and min(count.values()) > 400, count
     run = mustaksheef("scene", "--generated", "--seed", 3, "--out", tmp_path / "g.yaml")
     assert run.returncode == 0, run.stderr
     assert load_scene(tmp_path / "g.yaml") == generate_house(3)
