@@ -35,7 +35,8 @@ each at every size of --house-sizes (12x9, 18x12 and 24x15 m unless given), for 
 lead as the area to search grows, and the bound's. With --mapped SEEDS: the same three on the
 default house as drawn and as its robots mapped it (data/scenes/house_map.yaml), and on SEEDS
 generated houses and the scenes made of the maps three robots wrote exploring them, SEEDS
-seeds each: scenes made from occupancy maps against the houses they were made of.
+seeds each, and on the house's map with victims and starts placed by `mustaksheef scene` for
+each seed: scenes made from occupancy maps against the houses they were made of.
 
     python benchmarks/bench_mission.py [--seeds 10] [--workers 2] [--no-speed | --speed-only]
                                        [--full N] [--sweep FIRST COUNT] [--teams FIRST COUNT]
@@ -460,20 +461,35 @@ def mapped(seeds: int, workers: int) -> None:
     (data/scenes/house.yaml) and data/scenes/house_map.yaml, whose walls are a robot-made
     map's cells; generated houses 0 to `seeds` - 1 and scenes made of the map.yaml that three
     robots (fast fidelity) wrote exploring each without its victims, with the house's
-    victims and starts. Whether a scene made from a map searches as its house does."""
+    victims and starts; and the default house's map with victims and starts placed by
+    `mustaksheef scene` (`_placed_on_map`). Whether a scene made from a map searches as its
+    house does."""
     with tempfile.TemporaryDirectory() as folder:
         start = time.perf_counter()
         with ProcessPoolExecutor(max_workers=workers) as pool:
             scenes = list(pool.map(_mapped_house, range(seeds), [folder] * seeds))
         print(f"Generated houses 0-{seeds - 1} mapped by 3 robots exploring them in "
               f"{time.perf_counter() - start:.0f} s with {workers} workers")
+        placed = [_placed_on_map(seed, folder) for seed in range(seeds)]
         groups = [("house", [("house", seed, None, None) for seed in range(seeds)]),
                   ("its map", [("mapped", seed, None, None) for seed in range(seeds)]),
+                  ("its map, placed", [(f"file:{path}", seed, None, None)
+                                       for seed, path in enumerate(placed)]),
                   ("generated", [("generated", seed, None, None) for seed in range(seeds)]),
                   ("their maps", [(f"file:{path}", seed, None, None)
                                   for seed, path in enumerate(scenes)])]
         _lead_table("Houses as drawn and as their robots mapped them", "scenes", groups,
                     workers)
+
+
+def _placed_on_map(seed: int, folder: str) -> str:
+    """The scene file, in `folder`, that `mustaksheef scene --map data/maps/house.yaml --seed
+    SEED` writes: the default house's map with 3 start poses from the map's origin (the
+    house's corner) and 2 victims placed for `seed`."""
+    from sim.authoring import map_scene, write_scene
+    path = Path(folder) / f"placed_{seed}.yaml"
+    write_scene(path, map_scene(HOUSE.parents[1] / "maps" / "house.yaml", path, seed=seed))
+    return str(path)
 
 
 def _mapped_house(seed: int, folder: str) -> str:
