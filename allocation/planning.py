@@ -62,10 +62,11 @@ class GridGraph:
             raise AllocationError("the grid has no free cell to plan on")
         return int(np.argmin(((self.cells - (row, col)) ** 2).sum(axis=1)))
 
-    def distances(self, sources: list) -> np.ndarray:
-        """(S, H, W) path lengths from each source (x, y) to every cell; inf where unreachable."""
+    def distances(self, sources: list, *, limit: float = math.inf) -> np.ndarray:
+        """(S, H, W) path lengths from each source (x, y) to every cell; inf where unreachable
+        or farther than `limit` (the search stops there: exact within it, and cheaper)."""
         nodes = [self.node(s) for s in sources]
-        dist = dijkstra(self.graph, directed=True, indices=nodes)
+        dist = dijkstra(self.graph, directed=True, indices=nodes, limit=limit)
         out = np.full((len(nodes), *self.free.shape), np.inf)
         out[:, self.free] = dist
         return out

@@ -679,7 +679,7 @@ class Agent:
         if not mates:
             return False
         g = tree.graph
-        dist = g.distances([at])[0]
+        dist = g.distances([at], limit=mine)[0]    # a teammate farther by path is not closer
         reach = int(math.ceil((self.nav.teammate_radius + self.nav.inflate) / g.resolution)) + 2
         h, w = dist.shape
         for m in mates:

@@ -33,6 +33,10 @@ def test_paths_stay_on_free_cells_and_detour_around_walls():
     assert steps.sum() == pytest.approx(length)
     field = graph.distances([start])[0]
     assert field[cells[-1, 1], cells[-1, 0]] == pytest.approx(length)
+    # A search to a limit is exact within it (the limit itself included) and inf beyond.
+    near = graph.distances([start], limit=length)[0]
+    assert np.array_equal(near, np.where(field <= length, field, np.inf))
+    assert np.isfinite(near).sum() < np.isfinite(field).sum()
     # Within one room the path is the straight line (8-connected: within ~8 %).
     _, same_room = graph.path((0.5, 0.5), (2.5, 2.5))
     assert math.dist((0.5, 0.5), (2.5, 2.5)) <= same_room < 1.09 * math.dist((0.5, 0.5),
