@@ -487,6 +487,7 @@ def _placed_on_map(seed: int, folder: str) -> str:
     SEED` writes: the default house's map with 3 start poses from the map's origin (the
     house's corner) and 2 victims placed for `seed`."""
     from sim.authoring import map_scene, write_scene
+
     path = Path(folder) / f"placed_{seed}.yaml"
     write_scene(path, map_scene(HOUSE.parents[1] / "maps" / "house.yaml", path, seed=seed))
     return str(path)

@@ -312,8 +312,7 @@ def make_scene(
                             start=_numbers("--start", start, (2, 3)),
                             access_point=_numbers("--access-point", access_point, (2,)),
                             seed=seed, name=name, wall_height=wall_height)
-        write_scene(out, doc, made_by="mustaksheef scene " + " ".join(sys.argv[2:]),
-                    picture=True)
+        write_scene(out, doc, made_by="mustaksheef " + " ".join(sys.argv[1:]), picture=True)
     print(f"{out}: {doc['name']}, {len(doc['victims'])} victims, {len(doc['robots'])} start "
           f"poses (picture: {out.with_suffix('.png')}); run it with: mustaksheef mission "
           f"--scene {out} --out DIR")
