@@ -487,6 +487,12 @@ def _sweep_scene(fidelity: str, scene: Path | None, generated: bool, workers: in
     path = scene or DEFAULT_SCENE
     if not path.is_file():
         raise ConfigError(f"--scene {path}: no such file")
+    from sim.errors import SceneError
+    from sim.scene import load_scene
+
+    if not load_scene(path).victims:   # read here, so nothing is written for a bad one
+        raise SceneError(f"{path}: victims: none; each trial places as many as the scene "
+                         "has, at random, so give it at least one")
     return str(path)
 
 

@@ -101,3 +101,19 @@ def test_a_sweep_over_a_scene_that_cannot_be_read_names_the_file_once(tmp_path, 
     assert run.returncode == 2, run.stderr
     assert run.stderr.strip() == f"mustaksheef: {scene}: map: {tmp_path / 'lab_map.yaml'}: " \
         "cannot read: No such file or directory"
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("command", [["cases", "--experiments", "1", "--trials", "1"],
+                                     ["tune-weights"]])
+def test_a_sweep_over_a_scene_without_victims_says_it_needs_one(tmp_path, command):
+    # Each trial places as many victims as the scene has: none would be no search at all
+    # (each mission refused, "map it with --explore-all", an option sweeps do not have).
+    scene = box_room(6, 4, robots=[(1.0, 1.0, 0.0)], victims=[])
+    path = write_yaml(tmp_path / "room.yaml", scene.model_dump(mode="json"))
+    run = mustaksheef(*command, "--scene", path, "--out", tmp_path / "out")
+    assert run.returncode == 2, run.stderr
+    assert run.stderr.strip().splitlines() == [
+        f"mustaksheef: {path}: victims: none; each trial places as many as the scene has, at "
+        "random, so give it at least one"]
+    assert not (tmp_path / "out").exists()
