@@ -1,5 +1,6 @@
 """partition.png: the merged grid with each robot's area S^k in its own colour, the frontiers
-left, the robots' goals and the paths they drove (after the paper's Fig. 15)."""
+left, the robots' goals and the paths they drove (after the paper's Fig. 15); and a scene's
+floor plan with its victims, starts and access point (`draw_scene`, `mustaksheef scene`)."""
 
 from __future__ import annotations
 
