@@ -288,6 +288,9 @@ def make_scene(
     depth: float = typer.Option(None, "--depth", help="with --generated: m (default ~9)"),
     name: str = typer.Option(None, "--name", help="the scene's name"),
     wall_height: float = typer.Option(1.2, "--wall-height", help="with --map: m"),
+    apart: float = typer.Option(None, "--apart",
+                                help="with --map: victims this far from every start and "
+                                     "from each other, m (default 2)"),
 ):
     """Write a scene file (and a picture of it): a building's occupancy map with victims and
     starts, or a generated house, to run with mission, scan and cases, and to edit."""
@@ -297,13 +300,14 @@ def make_scene(
 
         if (map_file is None) == (not generated):
             raise ConfigError("give one of --map MAP.yaml and --generated")
-        only = (("--start", start), ("--access-point", access_point)) if generated else \
-            (("--width", width), ("--depth", depth))
+        only = (("--start", start), ("--access-point", access_point), ("--apart", apart)) \
+            if generated else (("--width", width), ("--depth", depth))
         for flag, value in only:
             if value is not None:
                 raise ConfigError(f"{flag} goes with {'--map' if generated else '--generated'}")
-        if not wall_height > 0:   # NaN too
-            raise ConfigError("--wall-height must be above 0")
+        for flag, value in (("--wall-height", wall_height), ("--apart", apart)):
+            if value is not None and not (0 < value < float("inf")):   # NaN too
+                raise ConfigError(f"{flag} must be above 0 (and finite)")
         if generated:
             doc = generated_scene(seed, width=width, depth=depth, victims=victims,
                                   robots=robots, name=name)
@@ -311,7 +315,8 @@ def make_scene(
             doc = map_scene(map_file, out, victims=victims, robots=robots,
                             start=_numbers("--start", start, (2, 3)),
                             access_point=_numbers("--access-point", access_point, (2,)),
-                            seed=seed, name=name, wall_height=wall_height)
+                            seed=seed, name=name, wall_height=wall_height,
+                            apart=2.0 if apart is None else apart)
         write_scene(out, doc, made_by="mustaksheef " + " ".join(sys.argv[1:]), picture=True)
     print(f"{out}: {doc['name']}, {len(doc['victims'])} victims, {len(doc['robots'])} start "
           f"poses (picture: {out.with_suffix('.png')}); run it with: mustaksheef mission "

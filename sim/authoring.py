@@ -35,10 +35,11 @@ from sim.yamlio import describe
 def map_scene(map_path: str | os.PathLike, out: str | os.PathLike, *, victims: int = 2,
               robots: int = 3, start: tuple[float, ...] | None = None,
               access_point: tuple[float, float] | None = None, seed: int = 0,
-              name: str | None = None, wall_height: float = 1.2,
+              name: str | None = None, wall_height: float = 1.2, apart: float = 2.0,
               robot_radius: float | None = None) -> dict:
     """The mapping of a scene file to be written at `out` that names the nav2 map at
-    `map_path`, with `robots` start poses and `victims` victims (placed for `seed`).
+    `map_path`, with `robots` start poses and `victims` victims (placed for `seed`, at least
+    `apart` m from every start and from each other).
 
     Robot 0 starts at `start` (x, y[, yaw]), by default on the free floor nearest the map
     frame's origin, where a mapping robot usually set out; the others beside it (the
@@ -74,7 +75,7 @@ def map_scene(map_path: str | os.PathLike, out: str | os.PathLike, *, victims: i
                          ) from None
     placed = placed.model_copy(update={
         "robots": start_poses(placed, robots, radius=radius, seed=seed)})
-    placed = place_victims(placed, seed, count=victims, robot_radius=radius)
+    placed = place_victims(placed, seed, count=victims, robot_radius=radius, min_apart=apart)
     check_layout(placed, robot_radius=radius)
     return {"name": placed.name, "map": _relative(map_path, out.parent),
             "wall_height": wall_height,

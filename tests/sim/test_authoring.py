@@ -60,6 +60,17 @@ def test_a_map_scene_names_its_map_and_puts_everyone_where_the_robots_can_go(tmp
     assert map_scene(meta, out, victims=2, seed=5)["victims"] != doc["victims"]
 
 
+def test_victims_keep_the_distance_asked_from_the_starts_and_each_other(tmp_path):
+    meta = _two_rooms(tmp_path)
+    for apart in (1.0, 3.0):
+        doc = map_scene(meta, tmp_path / "lab.yaml", victims=2, robots=2, seed=1, apart=apart)
+        points = [p[:2] for p in doc["robots"]] + [v["position"] for v in doc["victims"]]
+        assert min(math.dist(v["position"], p) for v in doc["victims"] for p in points
+                   if p is not v["position"]) >= apart - 0.002      # positions to the mm
+    with pytest.raises(SceneError, match="no room for 2 victims 6 m apart"):
+        map_scene(meta, tmp_path / "lab.yaml", victims=2, apart=6.0)
+
+
 def test_a_map_scene_runs_a_mission_that_reaches_its_victim(tmp_path):
     meta = _two_rooms(tmp_path)
     out = tmp_path / "lab.yaml"
@@ -138,6 +149,8 @@ def test_the_scene_command_writes_a_scene_that_loads_from_anywhere(tmp_path, mon
     (["--map", "MAP", "--access-point", "1,2,3"], "--access-point: expected X,Y (finite"),
     (["--map", "MAP", "--start", "nan,1"], "--start: expected"),
     (["--map", "MAP", "--wall-height", "0"], "--wall-height must be above 0"),
+    (["--map", "MAP", "--apart", "nan"], "--apart must be above 0"),
+    (["--generated", "--apart", "3"], "--apart goes with --map"),
     (["--map", "MAP", "--start", "7.5,0"], "start (7.5, 0): not on the map's largest"),
     (["--map", "nowhere.yaml"], "nowhere.yaml: cannot read"),
     (["--generated", "--width", "3"], "width and depth must be 6-200 m"),
