@@ -83,18 +83,27 @@ def find_frontiers(grid: np.ndarray, *, resolution: float, origin: tuple[float, 
     for label in keep:
         cells = np.stack([rows[bounds[label]:bounds[label + 1]],
                           cols[bounds[label]:bounds[label + 1]]], axis=1)
-        centre = cells.mean(axis=0)
-        # The goal: the cluster's cell nearest to its centroid (a centroid may lie in a wall).
-        g = cells[np.argmin(((cells - centre) ** 2).sum(axis=1))]
-        to_world = lambda rc: (float(origin[0] + (rc[1] + 0.5) * resolution),  # noqa: E731
-                               float(origin[1] + (rc[0] + 0.5) * resolution))
-        out.append(Frontier(id=0, cells=cells, centroid=to_world(centre), goal=to_world(g),
-                            value=_visible_unknown(grid, g, sensor_range / resolution)
-                            * resolution ** 2))
+        out.append(frontier_of(grid, cells, resolution=resolution, origin=origin,
+                               sensor_range=sensor_range))
     out.sort(key=lambda f: (-f.value, f.goal))
     for i, f in enumerate(out):
         f.id = i
     return out
+
+
+def frontier_of(grid: np.ndarray, cells: np.ndarray, *, resolution: float,
+                origin: tuple[float, float], sensor_range: float = 4.0) -> Frontier:
+    """The frontier of `cells` ((K, 2) row, col, free cells next to unknown ones; K >= 1) of
+    `grid`: its goal the cell nearest the cells' centroid (a centroid may lie in a wall), its
+    value V counted from there."""
+    cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+    centre = cells.mean(axis=0)
+    g = cells[np.argmin(((cells - centre) ** 2).sum(axis=1))]
+    def to_world(rc):
+        return (float(origin[0] + (rc[1] + 0.5) * resolution),
+                float(origin[1] + (rc[0] + 0.5) * resolution))
+    return Frontier(id=0, cells=cells, centroid=to_world(centre), goal=to_world(g),
+                    value=_visible_unknown(grid, g, sensor_range / resolution) * resolution ** 2)
 
 
 def _visible_unknown(grid: np.ndarray, cell: np.ndarray, reach: float) -> int:

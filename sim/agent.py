@@ -21,7 +21,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from scipy import ndimage
 
 from allocation import CostWeights, RobotState, allocate
-from allocation.frontiers import FREE, OCCUPIED, Frontier, dilate, find_frontiers
+from allocation.frontiers import FREE, OCCUPIED, Frontier, dilate, find_frontiers, frontier_of
 from allocation.planning import GridGraph, near_obstacles
 from digitize.frames import BaseFrame, FrameAssembler, frame_2d
 from digitize.grid import LogOddsGrid, OccupancyGrid
@@ -497,9 +497,17 @@ class Agent:
             if plan is not None:
                 break
         else:
-            # Nothing left to map: search what no camera has looked at yet.
+            # Nothing left to map: search what no camera has looked at yet; then, last, when
+            # no teammate is searching either, the frontiers whose goals no path reaches, from
+            # the cells of them that one does.
             for tree in trees:
                 plan = self._look_plan(grid, xy, tree, now)
+                if plan is not None:
+                    break
+            searching = any(m.goal is not None and m.task in ("frontier", "look")
+                            for m in self.teammates.values())
+            for tree in trees if plan is None and not searching else ():
+                plan = self._frontier_plan(grid, xy, tree, now, together=fresh, parts=True)
                 if plan is not None:
                     break
         self.status.idle = plan is None
@@ -697,27 +705,41 @@ class Agent:
                 return True
         return False
 
-    def _frontier_plan(self, grid: OccupancyGrid, xy, tree, now, *,
-                       together: bool = False) -> Plan | None:
+    def _frontier_plan(self, grid: OccupancyGrid, xy, tree, now, *, together: bool = False,
+                       parts: bool = False) -> Plan | None:
         """Frontiers of the (team) grid, minus given-up ones and those teammates hold (P),
         allocated by the strategy; alone, the nearest reachable one. `together`: the team
-        chooses afresh at this moment (see `_allocate`)."""
+        chooses afresh at this moment (see `_allocate`). `parts`: a frontier whose goal no
+        path reaches is the frontier of its cells that one does (`_reachable_part`)."""
         frontiers = find_frontiers(grid.data, resolution=grid.resolution, origin=grid.origin,
                                    min_size=self.nav.frontier_min_cells,
                                    sensor_range=self.nav.sensor_range)
         held = [m.goal for m in self.teammates.values() if m.goal is not None]
+
+        def open_(f: Frontier) -> bool:
+            return f.value >= self.nav.frontier_min_gain and not any(
+                math.dist(f.goal, b) < self.nav.blacklist_radius
+                for b in (*self.blacklist, *self.visited)) and not any(
+                math.dist(f.goal, g) < self.nav.held_radius for g in held)
+
         reachable = []
         for f in frontiers:
-            if f.value < self.nav.frontier_min_gain:
-                continue
-            if any(math.dist(f.goal, b) < self.nav.blacklist_radius
-                   for b in (*self.blacklist, *self.visited)):
-                continue
-            if any(math.dist(f.goal, g) < self.nav.held_radius for g in held):
+            if not open_(f):
                 continue
             cell = tree.nearest(f.goal, within=0.5)
-            if cell is not None:
-                reachable.append((f, cell))
+            if cell is None:
+                if not parts:
+                    continue
+                # Its goal is out of reach: the middle of a sliver of free space one or two
+                # cells wide that the 2D LiDAR saw through a door, far into the unknown, when
+                # the frontier runs on along it from the doorway. The doorway is a frontier
+                # still: the frontier's reachable cells, with their own goal.
+                f = self._reachable_part(grid, f, tree)
+                if f is None or not open_(f) or \
+                        math.dist(f.goal, xy) <= self.nav.goal_tolerance:   # reached already
+                    continue
+                cell = tuple(int(k) for k in grid.cell_of(np.array([f.goal]))[0])
+            reachable.append((f, cell))
         self.status.frontiers = len(reachable)
         if not reachable:
             return None
@@ -731,6 +753,16 @@ class Agent:
         f, cell = reachable[choice]
         path, _ = tree.path(cell)
         return Plan("frontier", f.goal, path, since=now, inflate=tree.graph.inflate)
+
+    def _reachable_part(self, grid: OccupancyGrid, f: Frontier, tree) -> Frontier | None:
+        """The frontier of `f`'s cells that `tree` reaches (a path keeps `inflate` clear),
+        with its goal and value from them; None if it reaches fewer than a frontier's least
+        (`frontier_min_cells`)."""
+        cells = f.cells[np.isfinite(tree.distance[f.cells[:, 0], f.cells[:, 1]])]
+        if len(cells) < self.nav.frontier_min_cells:
+            return None
+        return frontier_of(grid.data, cells, resolution=grid.resolution, origin=grid.origin,
+                           sensor_range=self.nav.sensor_range)
 
     def _look_plan(self, grid: OccupancyGrid, xy, tree, now) -> Plan | None:
         """The nearest reachable free cell that no camera of the team has looked at, in a patch

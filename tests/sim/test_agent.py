@@ -365,6 +365,35 @@ def test_a_path_that_an_obstacle_mapped_since_lies_too_near_is_planned_again(gap
     assert np.hypot(*(agent.plan.path - leg).T).min() >= keeps
 
 
+@pytest.mark.parametrize("blocked", [False, True])
+def test_a_doorway_is_a_frontier_while_the_sliver_beyond_it_is_out_of_reach(blocked):
+    """A room with a 0.8 m door in its east wall, unknown beyond but for a sliver of free
+    space one cell wide that the 2D LiDAR saw through the door, 4 m into the unknown: one
+    frontier, the door's cells and the sliver's, whose goal (the cell nearest its centroid)
+    lies far out on the sliver. With a speck mapped beside the sliver just past the door, no
+    path reaches that goal; with the room looked at by the camera, nothing else is left to
+    search, and the door is still a frontier to go to. (A robot alone, placed in the corner
+    of a robot-made map, ended its search at 15.5 s with the rest of the house beyond such a
+    door.)"""
+    from digitize.grid import OccupancyGrid
+
+    data = np.full((100, 120), -1, np.int8)
+    data[0:40, 0:40] = 100
+    data[2:38, 2:38] = 0                       # the room
+    data[12:28, 38:40] = 0                     # its door
+    data[20, 40:] = 0                          # the sliver
+    if blocked:
+        data[22, 44] = 100                     # a speck beside it, past the door
+    grid = OccupancyGrid(data, 0.05, (0.0, 0.0))
+    agent = _agent([])
+    _look(agent, 0.0, 2.0)
+    agent.team_grid = lambda: grid
+    agent.decide(1.0, (1.0, 1.0, 0.0))
+    assert agent.plan is not None and agent.plan.kind == "frontier"
+    assert (agent.plan.goal[0] < 2.1) is blocked    # the door; else the sliver, reachable
+    assert agent.plan.goal[0] > 1.9
+
+
 @pytest.mark.parametrize("task, goes_right", [("frontier", False), ("victim", True),
                                               ("home", True)])
 def test_a_teammate_on_its_way_to_a_victim_or_home_is_given_no_frontier(task, goes_right):
