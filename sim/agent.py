@@ -506,10 +506,11 @@ class Agent:
                     break
             searching = any(m.goal is not None and m.task in ("frontier", "look")
                             for m in self.teammates.values())
-            for tree in trees if plan is None and not searching else ():
-                plan = self._frontier_plan(grid, xy, tree, now, together=fresh, parts=True)
-                if plan is not None:
-                    break
+            if plan is None and not searching:
+                for tree in trees:
+                    plan = self._frontier_plan(grid, xy, tree, now, together=fresh, parts=True)
+                    if plan is not None:
+                        break
         self.status.idle = plan is None
         if plan is None:
             # Nothing to do: out of a teammate's way, if near one.
