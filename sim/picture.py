@@ -111,11 +111,10 @@ def draw_scene(path: str | Path, scene) -> None:
     radius = RobotConfig().radius
     size = max(3, int(radius / grid.resolution * scale))
     for k, (x, y, yaw) in enumerate(scene.robots):
-        colour = COLOURS[k % len(COLOURS)]
-        cv2.circle(image, px((x, y)), size, colour, -1)
+        colour, (cx, cy) = COLOURS[k % len(COLOURS)], px((x, y))
+        cv2.circle(image, (cx, cy), size, colour, -1)
         ahead = (x + 2.5 * radius * np.cos(yaw), y + 2.5 * radius * np.sin(yaw))
-        cv2.line(image, px((x, y)), px(ahead), colour, 2)
-        cx, cy = px((x, y))
+        cv2.line(image, (cx, cy), px(ahead), colour, 2)
         cv2.putText(image, str(k), (cx - 4, cy + 5), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
                     (255, 255, 255), 1, cv2.LINE_AA)
     cv2.drawMarker(image, px(scene.access_point), (0, 0, 0), cv2.MARKER_TRIANGLE_UP, 16, 2)
