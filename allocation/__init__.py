@@ -7,10 +7,10 @@ ROS values (-1 unknown, 0 free, 100 occupied); row index = y, column index = x.
 from allocation.api import STRATEGIES, Allocation, allocate
 from allocation.cost import CostWeights, RobotState
 from allocation.errors import AllocationError
-from allocation.frontiers import Frontier, find_frontiers
+from allocation.frontiers import Frontier, find_frontiers, trinary
 from allocation.geometry import points_in_polygon, polygon_mask
 from allocation.planning import GridGraph
 
 __all__ = ["STRATEGIES", "Allocation", "AllocationError", "CostWeights", "Frontier",
            "GridGraph", "RobotState", "allocate", "find_frontiers", "points_in_polygon",
-           "polygon_mask"]
+           "polygon_mask", "trinary"]

@@ -12,7 +12,7 @@ import numpy as np
 from allocation import baselines
 from allocation.cost import CostWeights, RobotState, cost_matrix
 from allocation.errors import AllocationError
-from allocation.frontiers import FREE, Frontier, check_grid, find_frontiers
+from allocation.frontiers import FREE, Frontier, check_grid, check_options, find_frontiers
 from allocation.geometry import polygon_mask
 from allocation.greedy import greedy_rounds
 from allocation.planning import GridGraph
@@ -61,6 +61,11 @@ def allocate(grid: np.ndarray, robots: list[RobotState], *, strategy: Strategy =
     grid = check_grid(grid, resolution, origin)
     if strategy not in STRATEGIES:
         raise AllocationError(f"strategy {strategy!r} is not one of {', '.join(STRATEGIES)}")
+    if distance not in ("euclidean", "path"):
+        raise AllocationError(f"distance {distance!r} is not one of euclidean, path")
+    check_options(min_size, sensor_range)
+    if not (isinstance(link_ref, (int, float, np.number)) and 0 < link_ref <= 1):
+        raise AllocationError(f"link_ref must be a link level in (0, 1], got {link_ref!r}")
     if not robots:
         raise AllocationError("no robots to allocate to")
     ids = np.array([r.id for r in robots])

@@ -53,7 +53,9 @@ def check_grid(grid: np.ndarray, resolution: float, origin) -> np.ndarray:
     if grid.ndim != 2 or grid.size == 0:
         raise AllocationError(f"grid must be a non-empty 2D array, got shape {grid.shape}")
     if not ((grid == UNKNOWN) | (grid == FREE) | (grid == OCCUPIED)).all():
-        raise AllocationError("grid values must be -1 (unknown), 0 (free) or 100 (occupied)")
+        raise AllocationError("grid values must be -1 (unknown), 0 (free) or 100 (occupied); "
+                              "a grid of occupancy probabilities (0-100, as in "
+                              "nav_msgs/OccupancyGrid) goes through allocation.trinary first")
     if not resolution > 0:
         raise AllocationError(f"resolution must be positive, got {resolution}")
     if len(origin) != 2 or not np.isfinite(origin).all():
@@ -61,10 +63,43 @@ def check_grid(grid: np.ndarray, resolution: float, origin) -> np.ndarray:
     return grid
 
 
+def trinary(values: np.ndarray, *, occupied_thresh: float = 0.65,
+            free_thresh: float = 0.25) -> np.ndarray:
+    """A grid of occupancy probabilities in percent (0-100, -1 unknown: the data of a ROS
+    nav_msgs/OccupancyGrid, such as a SLAM node publishes) as the -1/0/100 grid the rest of
+    this package takes, by nav2's trinary thresholds: free at or below `free_thresh`,
+    occupied at or above `occupied_thresh`, unknown in between."""
+    values = np.asarray(values)
+    if values.ndim != 2 or values.size == 0 or not np.issubdtype(values.dtype, np.number):
+        raise AllocationError(f"trinary: values must be a non-empty 2D array of numbers, got "
+                              f"shape {values.shape} of {values.dtype}")
+    if not 0 <= free_thresh < occupied_thresh <= 1:   # False for NaN too
+        raise AllocationError(f"trinary: thresholds must satisfy 0 <= free_thresh < "
+                              f"occupied_thresh <= 1, got {free_thresh} and {occupied_thresh}")
+    bad = ~(((values >= 0) & (values <= 100)) | (values == UNKNOWN))
+    if bad.any():
+        row, col = np.argwhere(bad)[0]
+        raise AllocationError(f"trinary: values must be -1 (unknown) or 0-100 (percent), got "
+                              f"{values[row, col]} at row {row}, column {col}")
+    out = np.full(values.shape, UNKNOWN, np.int8)
+    out[(values >= 0) & (values <= 100 * free_thresh)] = FREE
+    out[values >= 100 * occupied_thresh] = OCCUPIED
+    return out
+
+
+def check_options(min_size: int, sensor_range: float) -> None:
+    if isinstance(min_size, bool) or not isinstance(min_size, (int, np.integer)) or min_size < 1:
+        raise AllocationError(f"min_size must be a whole number of cells >= 1, got {min_size!r}")
+    if not (isinstance(sensor_range, (int, float, np.number)) and 0 < sensor_range < np.inf):
+        raise AllocationError(f"sensor_range must be a positive finite distance (m), got "
+                              f"{sensor_range!r}")
+
+
 def find_frontiers(grid: np.ndarray, *, resolution: float, origin: tuple[float, float],
                    min_size: int = 5, sensor_range: float = 4.0) -> list[Frontier]:
     """Frontier clusters (8-connected) of at least `min_size` cells, largest value first."""
     grid = check_grid(grid, resolution, origin)
+    check_options(min_size, sensor_range)
     free = grid == FREE
     if not free.any():
         raise AllocationError("grid has no free cell: nothing is known yet")

@@ -7,6 +7,7 @@ comments promise is checked on what it leaves behind.
 
 import re
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import trimesh
@@ -64,8 +65,13 @@ def test_the_allocation_example(tmp_path, monkeypatch):
     grid = truth_grid(load_scene(HOUSE)).data.copy()
     grid[:, 130:] = -1
     square = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)
+    # A SLAM node's map message of the same grid: percent, -1 unknown.
+    percent = np.where(grid == 0, 10, np.where(grid == 100, 80, -1)).astype(np.int8)
+    msg = SimpleNamespace(data=percent.ravel().tolist(),
+                          info=SimpleNamespace(height=grid.shape[0], width=grid.shape[1]))
     ns = _run(_block("import allocation"), tmp_path, monkeypatch, grid=grid,
-              points=np.array([[0.5, 0.5], [2.0, 2.0]]), polygon=square)
+              points=np.array([[0.5, 0.5], [2.0, 2.0]]), polygon=square, msg=msg)
+    assert np.array_equal(ns["ros_grid"], grid)
     result = ns["result"]
     assert set(result.assignments) == {0, 1}
     assert all(f is not None and f.goal[0] > 5 for f in result.assignments.values())

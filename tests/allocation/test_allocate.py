@@ -8,6 +8,7 @@ from allocation import (
     RobotState,
     allocate,
     find_frontiers,
+    trinary,
 )
 from allocation.frontiers import FREE, OCCUPIED, UNKNOWN
 
@@ -172,3 +173,38 @@ def test_bad_input_raises_clear_errors():
     with pytest.raises(AllocationError, match="unique"):
         allocate(g, [RobotState(0, (5, 1.5)), RobotState(0, (6, 1.5))], resolution=RES,
                  origin=(0, 0))
+    # Options are checked too: a misspelt distance used to fall back to the Euclidean one.
+    with pytest.raises(AllocationError, match="distance 'manhattan'"):
+        allocate(g, ok, resolution=RES, origin=(0, 0), distance="manhattan")
+    for bad in ({"sensor_range": -1.0}, {"sensor_range": float("nan")}, {"min_size": 0},
+                {"min_size": 2.5}, {"link_ref": 0.0}):
+        with pytest.raises(AllocationError, match=next(iter(bad))):
+            allocate(g, ok, resolution=RES, origin=(0, 0), **bad)
+    with pytest.raises(AllocationError, match="sensor_range"):
+        find_frontiers(g, resolution=RES, origin=(0, 0), sensor_range=0)
+
+
+def test_a_probability_grid_goes_through_trinary():
+    """A SLAM node's map (percent, -1 unknown) is refused as it is, with a pointer to
+    `trinary`, whose thresholds are nav2's: free <= 25, occupied >= 65, unknown between."""
+    g = corridor_world()
+    slam = np.where(g == FREE, 12, np.where(g == OCCUPIED, 90, -1)).astype(np.int8)
+    slam[15, 30:35] = 40            # an uncertain patch in the corridor
+    slam[15, 40], slam[15, 41] = 25, 65   # the thresholds themselves
+    with pytest.raises(AllocationError, match="allocation.trinary"):
+        allocate(slam, _robots((5.0, 1.5)), resolution=RES, origin=(0, 0))
+    grid = trinary(slam)
+    assert grid.dtype == np.int8
+    assert (grid[15, 30:35] == UNKNOWN).all() and grid[15, 40] == FREE
+    assert grid[15, 41] == OCCUPIED
+    expect = g.copy()
+    expect[15, 30:35], expect[15, 41] = UNKNOWN, OCCUPIED
+    assert np.array_equal(grid, expect)
+    assert allocate(grid, _robots((5.0, 1.5)), resolution=RES, origin=(0, 0)).assignments[0]
+    assert np.array_equal(trinary(slam, free_thresh=0.5), np.where(slam == 40, FREE, expect))
+    with pytest.raises(AllocationError, match="row 3, column 4"):
+        trinary(np.where(np.arange(50).reshape(5, 10) == 34, 101, 0))
+    with pytest.raises(AllocationError, match="thresholds"):
+        trinary(slam, free_thresh=0.7)
+    with pytest.raises(AllocationError, match="2D"):
+        trinary(np.zeros(5))
