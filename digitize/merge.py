@@ -142,8 +142,18 @@ def _checked_poses(initial, count: int) -> list[np.ndarray | None]:
         if T is not None and (T.shape != (4, 4) or not np.isfinite(T).all()):
             raise MergeError(f"initial[{k}]: expected a finite (4, 4) pose or None, got "
                              f"shape {T.shape}" + ("" if T.shape != (4, 4) else " with NaN/inf"))
+        if T is not None and not _rigid(T):
+            raise MergeError(f"initial[{k}]: not a rigid pose (its rotation must be orthonormal "
+                             "with determinant 1, its bottom row 0 0 0 1)")
         out.append(T)
     return out
+
+
+def _rigid(T: np.ndarray, tol: float = 1e-3) -> bool:
+    """A rotation and translation, to what hand-written matrices hold (0.707 for sin 45)."""
+    R = T[:3, :3]
+    return bool(np.allclose(T[3], (0, 0, 0, 1), atol=tol) and
+                np.allclose(R.T @ R, np.eye(3), atol=tol) and np.linalg.det(R) > 0)
 
 
 @dataclass
@@ -172,6 +182,9 @@ def _prepare(k: int, name: str, m: RobotMap, cfg: MergeConfig) -> _Prepared:
     if m.grid is not None and not isinstance(m.grid, OccupancyGrid):
         raise MergeError(f"{name}: grid must be an OccupancyGrid (digitize.grid), got "
                          f"{type(m.grid).__name__}")
+    if m.grid is not None and not np.isin(m.grid.data, (UNKNOWN, FREE, OCCUPIED)).all():
+        raise MergeError(f"{name}: grid values must be -1 (unknown), 0 (free) or 100 "
+                         "(occupied); a grid in percent goes through allocation.trinary first")
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p))
     thin = np.asarray(cloud.voxel_down_sample(cfg.voxel).points)
     # A cloud no thicker than a voxel is a 2D LiDAR's map (a slice at the sensor's height,

@@ -191,6 +191,14 @@ def test_bad_maps_are_refused():
         merge_maps([good, good], initial=[np.eye(3), np.eye(4)])
     with pytest.raises(MergeError, match=r"initial\[1\]: .* with NaN/inf"):
         merge_maps([good, good], initial=[np.eye(4), np.full((4, 4), np.nan)])
+    # A scaled or mirrored matrix is no pose (it went through, and the maps were merged).
+    for T in (np.diag([2.0, 2.0, 2.0, 1.0]), np.diag([1.0, -1.0, 1.0, 1.0]), np.eye(4) * 2):
+        with pytest.raises(MergeError, match=r"initial\[1\]: not a rigid pose"):
+            merge_maps([good, good], initial=[np.eye(4), T])
+    # A grid in percent (a SLAM node's) had made a map with no walls: "too few points".
+    percent = OccupancyGrid(np.full((50, 50), 37, np.int8), 0.05, (0.0, 0.0))
+    with pytest.raises(MergeError, match="map 1: grid values must be -1.*allocation.trinary"):
+        merge_maps([good, RobotMap.from_grid(percent)])
 
 
 def test_grids_combine_in_log_odds_not_by_maximum():
