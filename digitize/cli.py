@@ -318,8 +318,9 @@ def make_scene(
                             seed=seed, name=name, wall_height=wall_height,
                             apart=2.0 if apart is None else apart)
         write_scene(out, doc, made_by="mustaksheef " + " ".join(sys.argv[1:]), picture=True)
-    print(f"{out}: {doc['name']}, {len(doc['victims'])} victims, {len(doc['robots'])} start "
-          f"poses (picture: {out.with_suffix('.png')}); run it with: mustaksheef mission "
+    v, r = len(doc["victims"]), len(doc["robots"])
+    print(f"{out}: {doc['name']}, {v} victim{'s' * (v != 1)}, {r} start pose{'s' * (r != 1)} "
+          f"(picture: {out.with_suffix('.png')}); run it with: mustaksheef mission "
           f"--scene {out} --out DIR")
 
 

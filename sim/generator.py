@@ -116,7 +116,9 @@ def generate_house(seed: int, *, width: float | None = None, depth: float | None
                 scene = candidate
                 break
         else:
-            raise SceneError(f"generate_house: found no free place for victim {k}")
+            raise SceneError(f"generate_house: found no free place for victim {k} (a victim "
+                             "is 1.7 m long: try another seed, fewer victims or a larger "
+                             "house)")
     return Scene.model_validate(scene.model_dump())
 
 
