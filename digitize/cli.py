@@ -591,7 +591,7 @@ def _mission_progress():
 
 def _load_poses(path: Path, count: int) -> list:
     """poses.yaml: a list with one entry per input: [x, y, yaw], a 4x4 matrix, or null."""
-    from digitize.merge import MergeError
+    from digitize.merge import MergeError, rigid
     from digitize.trajectory import planar_matrix
     from digitize.yamlio import load_yaml
 
@@ -617,6 +617,9 @@ def _load_poses(path: Path, count: int) -> list:
         except (ValueError, TypeError):
             raise MergeError(f"{path}: poses[{k}]: expected [x, y, yaw], a 4x4 matrix or "
                              "null") from None
+        if out[-1] is not None and not rigid(out[-1]):
+            raise MergeError(f"{path}: poses[{k}]: not a rigid pose (a rotation, orthonormal "
+                             "with determinant 1, and a translation; bottom row 0 0 0 1)")
     return out
 
 

@@ -142,14 +142,14 @@ def _checked_poses(initial, count: int) -> list[np.ndarray | None]:
         if T is not None and (T.shape != (4, 4) or not np.isfinite(T).all()):
             raise MergeError(f"initial[{k}]: expected a finite (4, 4) pose or None, got "
                              f"shape {T.shape}" + ("" if T.shape != (4, 4) else " with NaN/inf"))
-        if T is not None and not _rigid(T):
+        if T is not None and not rigid(T):
             raise MergeError(f"initial[{k}]: not a rigid pose (its rotation must be orthonormal "
                              "with determinant 1, its bottom row 0 0 0 1)")
         out.append(T)
     return out
 
 
-def _rigid(T: np.ndarray, tol: float = 1e-3) -> bool:
+def rigid(T: np.ndarray, tol: float = 1e-3) -> bool:
     """A rotation and translation, to what hand-written matrices hold (0.707 for sin 45)."""
     R = T[:3, :3]
     return bool(np.allclose(T[3], (0, 0, 0, 1), atol=tol) and

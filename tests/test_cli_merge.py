@@ -137,6 +137,10 @@ def test_bad_input_is_one_line_and_exit_2(maps, tmp_path):
         _fails_cleanly(mustaksheef("merge", *args, "-o", out), needle)
     _fails_cleanly(mustaksheef("merge", files["a"], files["b"], "-o", out, "--init",
                                tmp_path / "bad.yaml"), "poses[1]")
+    (tmp_path / "scaled.yaml").write_text(
+        "poses: [null, [[2, 0, 0, 0], [0, 2, 0, 0], [0, 0, 2, 0], [0, 0, 0, 1]]]\n")
+    _fails_cleanly(mustaksheef("merge", files["a"], files["b"], "-o", out, "--init",
+                               tmp_path / "scaled.yaml"), "poses[1]: not a rigid pose")
     _fails_cleanly(mustaksheef("merge", files["a"], files["b"], "-o", tmp_path / "m.ply"),
                    "a .pcd cloud or a .yaml grid")
     assert not out.exists()
