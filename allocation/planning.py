@@ -15,7 +15,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from allocation.errors import AllocationError
-from allocation.frontiers import FREE, OCCUPIED, dilate
+from allocation.frontiers import FREE, OCCUPIED, check_grid, dilate
 
 _STEPS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
 
@@ -24,11 +24,14 @@ class GridGraph:
     """The free cells of a grid as a graph; distances in metres."""
 
     def __init__(self, grid: np.ndarray, *, resolution: float, origin, inflate: float = 0.0):
+        grid = check_grid(grid, resolution, origin)
+        if not 0 <= inflate < math.inf:   # False for NaN too
+            raise AllocationError(f"inflate must be a distance >= 0 (m), got {inflate!r}")
         self.resolution, self.origin = resolution, (float(origin[0]), float(origin[1]))
         self.inflate = inflate
-        free = np.asarray(grid) == FREE
+        free = grid == FREE
         if inflate > 0:
-            free &= ~near_obstacles(np.asarray(grid) == OCCUPIED, inflate, resolution)
+            free &= ~near_obstacles(grid == OCCUPIED, inflate, resolution)
         self.free = free
         h, w = free.shape
         n = int(free.sum())
@@ -53,6 +56,8 @@ class GridGraph:
 
     def node(self, xy) -> int:
         """The graph node of the free cell at (or, if that is blocked, nearest to) `xy`."""
+        if not (math.isfinite(xy[0]) and math.isfinite(xy[1])):
+            raise AllocationError(f"position {tuple(xy)} is not a finite (x, y)")
         col = int(math.floor((xy[0] - self.origin[0]) / self.resolution))
         row = int(math.floor((xy[1] - self.origin[1]) / self.resolution))
         h, w = self.free.shape
@@ -142,6 +147,9 @@ class PathTree:
         """World waypoints (K, 2) from the start to free `cell`, and the length; empty and inf
         when unreachable."""
         g = self.graph
+        h, w = g.free.shape
+        if not (0 <= cell[0] < h and 0 <= cell[1] < w):
+            raise AllocationError(f"cell {tuple(cell)} is outside the {h} x {w} grid")
         b = int(g.index[cell])
         if b < 0 or not np.isfinite(self._dist[b]):
             return np.empty((0, 2)), math.inf

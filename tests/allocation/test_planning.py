@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from allocation import GridGraph, RobotState, allocate
+from allocation import AllocationError, GridGraph, RobotState, allocate
 from allocation.frontiers import FREE, OCCUPIED, UNKNOWN, dilate
 
 RES = 0.1
@@ -104,3 +104,21 @@ def test_the_graph_holds_every_edge_both_ways_once():
     neighbours = sum(np.roll(np.roll(padded, dr, 0), dc, 1)
                      for dr in (-1, 0, 1) for dc in (-1, 0, 1) if dr or dc)[1:-1, 1:-1]
     assert graph.nnz == int(neighbours[grid == FREE].sum())
+
+
+def test_bad_graphs_and_queries_raise_clear_errors():
+    g = two_rooms()
+    for kw, needle in (({"resolution": 0}, "resolution"), ({"inflate": -0.1}, "inflate"),
+                       ({"inflate": math.nan}, "inflate"), ({"origin": (math.inf, 0)}, "origin")):
+        with pytest.raises(AllocationError, match=needle):
+            GridGraph(g, **{"resolution": RES, "origin": (0, 0), **kw})
+    with pytest.raises(AllocationError, match="trinary"):
+        GridGraph(np.where(g == FREE, 20, g), resolution=RES, origin=(0, 0))
+    graph = GridGraph(g, resolution=RES, origin=(0, 0))
+    with pytest.raises(AllocationError, match=r"position \(nan, 0.5\)"):
+        graph.path((math.nan, 0.5), (4.3, 0.5))
+    tree = graph.tree((2.0, 0.5))
+    # A negative row had read the grid from its far end: a path to another cell.
+    for cell in ((-1, 5), (5, 64), (32, 5)):
+        with pytest.raises(AllocationError, match="outside the 32 x 64 grid"):
+            tree.path(cell)
