@@ -1,7 +1,8 @@
 """Frontier task allocation: the paper's greedy Algorithm 1, its cost function, and baselines.
 
-Pure: numpy and scipy only, plain data in and out, usable on real robots' maps. Grids follow
-ROS values (-1 unknown, 0 free, 100 occupied); row index = y, column index = x.
+Pure: numpy, scipy and OpenCV (its dilation) only, plain data in and out, usable on real
+robots' maps. Grids follow ROS values (-1 unknown, 0 free, 100 occupied; `trinary` makes them
+of a map in percent); row index = y, column index = x.
 """
 
 from allocation.api import STRATEGIES, Allocation, allocate

@@ -1,4 +1,5 @@
-"""Errors of the allocation package (numpy/scipy only, so not tied to the rest of the toolkit)."""
+"""Errors of the allocation package (numpy, scipy and OpenCV only, so not tied to the rest of the
+toolkit)."""
 
 
 class AllocationError(ValueError):
