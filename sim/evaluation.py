@@ -10,7 +10,6 @@ import time
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
@@ -18,7 +17,14 @@ from allocation.planning import GridGraph
 from digitize.grid import FREE, OCCUPIED, LogOddsGrid
 from sim.config import SimConfig
 from sim.radio import MessageBus
-from sim.scene import VICTIM_LENGTH, VICTIM_WIDTH, Scene, clearance, reachability, truth_grid
+from sim.scene import (
+    VICTIM_LENGTH,
+    VICTIM_WIDTH,
+    Scene,
+    clearance,
+    reachable_from,
+    truth_grid,
+)
 from sim.world import World, ray_mask
 
 if TYPE_CHECKING:
@@ -34,8 +40,10 @@ class Evaluator:
         self.scene, self.world, self.robots = scene, world, robots
         self.mission, self.sim = mission, sim
         grid = truth_grid(scene, include_victims=True)
-        reach = reachability(grid, sim.robot.radius)
-        area = (grid.data == FREE) & ~reach.unreachable
+        # The floor the robots can get near from their starts: a room closed off from them
+        # (a door shut in a map) counts neither for nor against them.
+        drivable, area = reachable_from(grid, sim.robot.radius,
+                                        [r.body.pose[:2] for r in robots])
         xs, ys = grid.centers()
         gx, gy = np.meshgrid(xs, ys)
         self._cells = np.stack([gx[area], gy[area]], axis=1)
@@ -43,20 +51,15 @@ class Evaluator:
         self.victims = [{"found": False, "time_s": None, "robot": None, "position": None,
                          "found_time_s": None, "found_by": None}
                         for _ in scene.victims]
-        self.unreachable = self._unreachable_victims(grid)
+        self.unreachable = self._unreachable_victims(grid, drivable)
         self.coverage = 0.0
         self.robot_coverage = [0.0] * len(robots)
         self.t90: float | None = None
         self._next_coverage = 0.0
         self._lookup: dict[int, tuple] = {}   # robot -> (its grid's extent, where _cells lie)
 
-    def _unreachable_victims(self, grid) -> list[int]:
+    def _unreachable_victims(self, grid, drivable: np.ndarray) -> list[int]:
         """Victims with no place within reach_m that a robot can drive to from its start."""
-        room = clearance(grid) >= self.sim.robot.radius
-        labels, _ = ndimage.label(room, structure=np.ones((3, 3)))
-        starts = grid.cell_of(np.array([r.body.pose[:2] for r in self.robots]))
-        ok = labels[starts[:, 0], starts[:, 1]]
-        drivable = np.isin(labels, ok[ok > 0])
         xs, ys = grid.centers()
         gx, gy = np.meshgrid(xs, ys)
         return [i for i, v in enumerate(self.scene.victims)

@@ -349,6 +349,27 @@ def reachability(grid: OccupancyGrid, radius: float) -> Reachability:
     return Reachability(int(components), share, unreachable, pieces)
 
 
+def reachable_from(grid: OccupancyGrid, radius: float, starts) -> tuple[np.ndarray, np.ndarray]:
+    """(drivable, near): where a robot of circumscribed `radius` starting at `starts` ((N, 2)
+    x, y) can put its centre, the pieces of `reachability` those starts are on (a start on no
+    piece counts as on the nearest), and the free cells it can get near there, as
+    `reachability` counts them. A room closed off from the starts is in neither."""
+    cspace = clearance(grid) >= radius
+    pieces, components = ndimage.label(cspace, structure=np.ones((3, 3)))
+    if components == 0:
+        empty = np.zeros(grid.data.shape, bool)
+        return empty, empty
+    cells = grid.cell_of(np.asarray(starts, dtype=np.float64).reshape(-1, 2))
+    h, w = grid.data.shape
+    cells = cells[(cells[:, 0] >= 0) & (cells[:, 0] < h) & (cells[:, 1] >= 0) & (cells[:, 1] < w)]
+    _, (rows, cols) = ndimage.distance_transform_edt(~cspace, return_indices=True)
+    on = pieces[rows[cells[:, 0], cells[:, 1]], cols[cells[:, 0], cells[:, 1]]]
+    drivable = np.isin(pieces, on)
+    dist = ndimage.distance_transform_edt(~drivable) * grid.resolution
+    near = (grid.data == FREE) & (dist <= radius * math.sqrt(2) + grid.resolution)
+    return drivable, near
+
+
 def start_poses(scene: Scene, n: int, *, radius: float, seed: int
                 ) -> list[tuple[float, float, float]]:
     """The scene's start poses, and for more robots, free places near them: at least 0.5 m

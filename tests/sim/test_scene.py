@@ -11,6 +11,7 @@ from sim.scene import (
     Furniture,
     load_scene,
     reachability,
+    reachable_from,
     scene_mesh,
     truth_grid,
 )
@@ -70,6 +71,20 @@ def test_reachability_finds_a_sealed_room_and_a_pocket():
     pocket = box_room(furniture=[Furniture(center=(2.0, 0.05 + 0.15 + 0.25), size=(1.5, 0.5, 1))])
     r = reachability(truth_grid(pocket), RADIUS)
     assert r.components == 1 and not r.ok and r.unreachable.any()
+
+
+def test_the_floor_reachable_from_the_starts_leaves_a_sealed_room_out():
+    sealed = box_room(6, 3).model_copy(update={"walls": [*box_room(6, 3).walls, (3, 0, 3, 3)]})
+    grid = truth_grid(sealed)
+    xs, _ = grid.centers()
+    everywhere = (grid.data == FREE) & ~reachability(grid, RADIUS).unreachable
+    drivable, near = reachable_from(grid, RADIUS, [(1.0, 1.5)])
+    assert near.any() and (near <= everywhere).all()
+    assert not (near & (xs > 3)[None, :]).any() and not (drivable & (xs > 3)[None, :]).any()
+    assert np.array_equal(near | (everywhere & (xs > 3)[None, :]), everywhere)
+    # From both rooms, all of it; a start by a wall (on no piece) is on the nearest one.
+    assert np.array_equal(reachable_from(grid, RADIUS, [(1.0, 1.5), (4.5, 1.5)])[1], everywhere)
+    assert np.array_equal(reachable_from(grid, RADIUS, [(0.12, 1.5)])[1], near)
 
 
 def _error_for(tmp_path, data) -> str:
