@@ -14,7 +14,7 @@ import json
 import logging
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -132,15 +132,16 @@ class _Robot:
 
 
 def run_mission(*, scene: Scene | str | Path, out: str | Path,
-                mission: MissionConfig | None = None,
-                sim: SimConfig | None = None,
+                mission: MissionConfig | Mapping | None = None,
+                sim: SimConfig | Mapping | None = None,
                 progress: Callable[[dict], None] | None = None, mcap: bool = False,
                 watch: Callable[[float, MissionSnapshot], None] | None = None,
                 sources: dict[str, str] | None = None) -> MissionResult:
     """Run one mission and write its outputs into `out` (see DESIGN.md, "Outputs of a run");
     with `mcap`, also out/run.mcap, the run as ROS 2 messages (`_Recording`). mission and sim
-    default to `MissionConfig()` (3 collaborating robots, full fidelity) and `SimConfig()`;
-    scene is a Scene or the path of its YAML file.
+    default to `MissionConfig()` (3 collaborating robots, full fidelity) and `SimConfig()`, or
+    are given as those or as mappings of their fields; scene is a Scene or the path of its YAML
+    file.
 
     watch(t, snapshot) is called after every step (a live viewer), and once more at the end
     with snapshot.done set; it reads what it wants from the snapshot, at its own pace.
@@ -151,8 +152,8 @@ def run_mission(*, scene: Scene | str | Path, out: str | Path,
     if isinstance(scene, (str, Path)):
         sources = sources or {"scene": str(scene)}
         scene = load_scene(scene)
-    mission = mission or MissionConfig()
-    sim = sim or SimConfig()
+    mission = _config("mission", mission, MissionConfig)
+    sim = _config("sim", sim, SimConfig)
     _check(scene, mission)
     out = ensure_output_dir(out)
     wall_start = time.perf_counter()
@@ -196,6 +197,24 @@ def run_mission(*, scene: Scene | str | Path, out: str | Path,
     write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     files.append(out / "summary.json")
     return MissionResult(summary, out, files)
+
+
+def _config(name: str, value, kind: type[BaseModel]):
+    """`value` as a `kind`: itself, the default for None, or validated from a mapping of its
+    fields (what a YAML or JSON file gives)."""
+    if value is None:
+        return kind()
+    if isinstance(value, kind):
+        return value
+    if isinstance(value, Mapping):
+        try:
+            return kind.model_validate(value)
+        except ValueError as exc:
+            where = ".".join(map(str, exc.errors()[0]["loc"])) if hasattr(exc, "errors") else ""
+            raise ConfigError(f"{name}{'.' + where if where else ''}: {_first_error(exc)}"
+                              ) from None
+    raise ConfigError(f"{name} must be a {kind.__name__} or a mapping of its fields, got "
+                      f"{type(value).__name__}")
 
 
 def _check(scene: Scene, mission: MissionConfig) -> None:

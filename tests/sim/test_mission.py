@@ -323,6 +323,21 @@ def test_a_lone_robot_maps_a_generated_house_to_the_end_without_chasing_flickeri
     assert s["coverage"] > 0.99
 
 
+def test_the_configs_may_be_mappings_and_their_errors_name_the_field(tmp_path):
+    # A dict had gone in as far as `mission.start_battery`: an AttributeError.
+    s = run_mission(scene=box_room(6, 3, victims=[Victim(position=(4.8, 1.5), yaw=1.57)]),
+                    mission={"robots": 1, "fidelity": "fast", "max_minutes": 0.05},
+                    sim={"robot": {"max_speed": 0.2}}, out=tmp_path / "ok").summary
+    assert s["robots"] == 1 and s["fidelity"] == "fast" and s["sim_time_s"] == 3.0
+    for kw, needle in (({"mission": {"nav": {"inflate": -1}}}, "mission.nav.inflate: "),
+                       ({"mission": {"robts": 1}}, "mission.robts: Extra"),
+                       ({"sim": {"robot": {"max_speed": 0}}}, "sim.robot.max_speed: "),
+                       ({"mission": [1]}, "mission must be a MissionConfig or a mapping")):
+        with pytest.raises(ConfigError, match=needle):
+            run_mission(scene=box_room(), out=tmp_path / "bad", **kw)
+    assert not (tmp_path / "bad").exists()
+
+
 def test_failures_name_robots_that_exist(house, tmp_path):
     with pytest.raises(ConfigError, match="no robot_4"):
         run_mission(scene=house, mission=MissionConfig(robots=2, failures=[
