@@ -107,7 +107,7 @@ class Evaluator:
             if not len(grid.log_odds):
                 continue
             mine = self._known(r.index, grid)
-            self.robot_coverage[r.index] = float(mine.mean())
+            self.robot_coverage[r.index] = float(mine.mean()) if len(mine) else 0.0
             known |= mine
         self.coverage = float(known.mean()) if len(known) else 0.0
         if self.t90 is None and self.coverage >= 0.9:
