@@ -271,7 +271,7 @@ def test_an_unreachable_victim_ends_the_mission_and_says_why(tmp_path):
     assert s["ended_because"] == "nothing_left_to_search"
     assert s["victims"][0]["time_s"] is None and s["max_duration_s"] is None
     assert s["sim_time_s"] < 170
-    # The closed room is not floor the robot could have covered (it had counted: 0.6).
+    # The closed room is not floor the robot could have covered (it had counted: 0.67).
     assert s["coverage"] >= 0.99
 
 
