@@ -1,6 +1,7 @@
 """The web viewer: a recorded run replayed and loaded in headless Chromium (Debian's `chromium`
 and `chromium-driver`, driven by Selenium), and a live mission feeding it."""
 
+import json
 import shutil
 import socket
 import time
@@ -249,6 +250,19 @@ def test_a_bad_run_folder_gets_a_clear_error(tmp_path, run):
     (tmp_path / "replay.jsonl").write_text('{"robots": 2}\nnot json\n')
     with pytest.raises(RunError, match="line 2 is not JSON"):
         load_run(tmp_path)
+    # JSON, but not what a mission writes: each had got to the browser and a KeyError there.
+    lines = (run / "replay.jsonl").read_text().splitlines()
+    state = json.loads(lines[1])
+    broken = [{**state, "t": "abc"}, {**state, "robots": state["robots"][:1]},
+              {**state, "robots": [{**state["robots"][0], "estimate": None},
+                                   *state["robots"][1:]]},
+              {k: v for k, v in state.items() if k != "coverage"}]
+    for bad, needle in zip(broken, ("t 'abc'", "a state without its 2 robots", "robot 0's state",
+                                    "a state without a coverage"), strict=True):
+        (tmp_path / "replay.jsonl").write_text(f"{lines[0]}\n{json.dumps(bad)}\n")
+        with pytest.raises(RunError, match=f"line 2: {needle}"):
+            load_run(tmp_path)
+    assert len(load_run(run).entries) > 1      # the mission's own replay loads
 
 
 def test_a_live_mission_feeds_the_viewer_as_it_runs(server):

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import base64
 import json
+import math
 import os
 import threading
 import time
@@ -119,13 +120,19 @@ def _load_mission(folder: Path) -> Recording:
             if not isinstance(header.get("robots"), int):
                 raise RunError(f"{path}: line 1: the header has no robot count")
             continue
-        if "t" not in item:
+        if not isinstance(item, dict) or "t" not in item:
             continue                                   # an event line
+        problem = _state_problem(item, header["robots"], entries[-1]["t"] if entries else None)
+        if problem:
+            raise RunError(f"{path}: line {n}: {problem}")
         entries.append(item)
         if "grid" in item:
             grids.append((item["t"], _grid(item["grid"], path, n)))
         if "victims" in item:
-            victims.append((item["t"], np.asarray(item["victims"], float).reshape(-1, 2)))
+            try:
+                victims.append((item["t"], np.asarray(item["victims"], float).reshape(-1, 2)))
+            except (ValueError, TypeError):
+                raise RunError(f"{path}: line {n}: victims must be [x, y] pairs") from None
     if header is None or not entries:
         raise RunError(f"{path}: no recorded states")
     clouds = {}
@@ -134,6 +141,33 @@ def _load_mission(folder: Path) -> Recording:
         if pcd.is_file():
             clouds[k] = _cloud(pcd)
     return Recording(folder, header, entries, grids, victims, clouds)
+
+
+def _number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _point(x) -> bool:
+    return isinstance(x, list) and len(x) >= 2 and all(_number(v) for v in x)
+
+
+def _state_problem(item: dict, robots: int, last_t: float | None) -> str | None:
+    """What keeps a state line of replay.jsonl from being shown (None: nothing), as the
+    mission writes them: t, coverage and one entry per robot, in order."""
+    if not _number(item["t"]) or (last_t is not None and item["t"] < last_t):
+        return f"t {item['t']!r} is not a time at or after the line before's"
+    if not _number(item.get("coverage")):
+        return "a state without a coverage"
+    states = item.get("robots")
+    if not isinstance(states, list) or len(states) != robots:
+        return f"a state without its {robots} robots"
+    for k, r in enumerate(states):
+        if not (isinstance(r, dict) and r.get("id") == k and _point(r.get("estimate")) and
+                isinstance(r.get("alive"), bool) and _number(r.get("battery")) and
+                (r.get("goal") is None or _point(r.get("goal"))) and
+                isinstance(r.get("path"), list)):
+            return f"robot {k}'s state needs id {k}, estimate, alive, goal, path and battery"
+    return None
 
 
 def _grid(item: dict, path: Path, line: int) -> OccupancyGrid:
