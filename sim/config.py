@@ -159,7 +159,8 @@ class SimConfig(_Section):
 
 
 def load_config(path: str | os.PathLike | None) -> SimConfig:
-    """The defaults, overridden by the YAML file at `path` when given."""
+    """The defaults, overridden by the YAML file at `path` when given (an empty file
+    overrides nothing)."""
     if path is None:
         return SimConfig()
-    return load_model(path, SimConfig, ConfigError)
+    return load_model(path, SimConfig, ConfigError, empty_ok=True)

@@ -30,10 +30,14 @@ def describe(exc: pydantic.ValidationError) -> str:
 
 
 def load_model(path: str | os.PathLike, model: type[M], error: type[MustaksheefError], *,
-               prepare: Callable[[dict], dict] | None = None) -> M:
+               prepare: Callable[[dict], dict] | None = None, empty_ok: bool = False) -> M:
     """The file's mapping, through `prepare` if given (which raises `error` itself), as
-    `model`."""
+    `model`; with `empty_ok`, an empty file (or only comments) is the empty mapping."""
     raw = load_yaml(path, error)
+    if raw is None and empty_ok:
+        raw = {}
+    if raw is None:
+        raise error(f"{path}: the file is empty (expected a mapping of fields)")
     if not isinstance(raw, dict):
         raise error(f"{path}: expected a mapping of fields, got {type(raw).__name__}")
     if prepare is not None:

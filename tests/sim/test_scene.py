@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from digitize.grid import FREE, OCCUPIED, UNKNOWN
-from sim.config import RobotConfig
+from sim.config import RobotConfig, SimConfig, load_config
 from sim.errors import SceneError
 from sim.scene import (
     MATERIALS,
@@ -138,6 +138,12 @@ def test_unreadable_and_malformed_files(tmp_path):
     listing.write_text("- 1\n- 2\n")
     with pytest.raises(SceneError, match="expected a mapping"):
         load_scene(listing)
+    empty = tmp_path / "empty.yaml"
+    empty.write_text("# a scene, one day\n")
+    with pytest.raises(SceneError, match="the file is empty"):   # "got NoneType" before
+        load_scene(empty)
+    # An empty --config overrides nothing (it was refused as "got NoneType").
+    assert load_config(empty) == SimConfig()
 
 
 def test_victims_are_human_sized():
