@@ -66,3 +66,11 @@ def ensure_output_dir(path: str | os.PathLike) -> Path:
     if not os.access(path, os.W_OK | os.X_OK):
         raise OutputError(f"{path}: output folder is not writable")
     return path
+
+
+def discard_if_empty(path: Path, existed: bool) -> None:
+    """Remove the output folder `path` if the failed run made it (`existed` False) and left it
+    empty: a run that stops on bad input leaves nothing behind."""
+    if not existed:
+        with contextlib.suppress(OSError):   # not empty, or gone already
+            path.rmdir()

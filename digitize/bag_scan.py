@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from digitize.atomic import ensure_output_dir, write_text
+from digitize.atomic import discard_if_empty, ensure_output_dir, write_text
 from digitize.frames import FrameAssembler
 from digitize.mapping import RobotMapper
 from digitize.odometry import LidarOdometry, OdometryConfig, StockKissICP
@@ -61,6 +61,17 @@ def scan_bag(*, bag: str | os.PathLike, points_topic: str | None, out: str | os.
                        f"prior")
     wall_start = time.perf_counter()
     odometry = odometry or OdometryConfig()
+    existed = Path(out).exists()
+    try:
+        return _scan_bag(bag, out, points_topic, scan_topic, odom_topic, voxel, odometry,
+                         progress, wall_start)
+    except BaseException:
+        discard_if_empty(Path(out), existed)   # a bag it could not read leaves no folder
+        raise
+
+
+def _scan_bag(bag, out, points_topic, scan_topic, odom_topic, voxel, odometry, progress,
+              wall_start) -> BagScanResult:
     with BagReader(bag, points_topic=points_topic, scan_topic=scan_topic,
                    odom_topic=odom_topic) as reader:
         wheel, odom_frame, base_frame = reader.odometry()

@@ -21,7 +21,13 @@ from typing import Literal
 import numpy as np
 import yaml
 
-from digitize.atomic import ensure_output_dir, replace_dir, temporary_dir_for, write_text
+from digitize.atomic import (
+    discard_if_empty,
+    ensure_output_dir,
+    replace_dir,
+    temporary_dir_for,
+    write_text,
+)
 from digitize.frames import BaseFrame, FrameAssembler
 from digitize.mapping import RobotMapper
 from digitize.odometry import LidarOdometry, OdometryConfig, deskew
@@ -74,6 +80,7 @@ def run_scan(*, scene: Scene, route: Route, config: SimConfig, out: str | Path, 
     seed = check_seed(seed)
     name = (sources or {}).get("route", "route")
     check_route(route, scene, config.robot, name=name)
+    existed = Path(out).exists()
     out = ensure_output_dir(out)
     odometry = odometry or OdometryConfig()
     frames_tmp = temporary_dir_for(out / "frames") if frames else None
@@ -90,6 +97,7 @@ def run_scan(*, scene: Scene, route: Route, config: SimConfig, out: str | Path, 
     except BaseException:
         if frames_tmp is not None and frames_tmp.exists():
             shutil.rmtree(frames_tmp, ignore_errors=True)
+        discard_if_empty(out, existed)
         raise
     used = {"seed": seed, "pose": pose, **(sources or {}), "sim": config.model_dump(mode="json"),
             "odometry": odometry.model_dump(mode="json")}

@@ -139,7 +139,7 @@ def test_bad_input_is_one_line_exit_2_and_no_files(tmp_path, room):
     short = write_yaml(tmp_path / "short.yaml", {"waypoints": [[1.0, 1.5], [1.01, 1.5]]})
     _fails_cleanly(mustaksheef("scan", "--scene", scene, "--route", short, "--out",
                                tmp_path / "short"), "short.yaml", "nothing to map")
-    assert not any((tmp_path / "short").iterdir())
+    assert not (tmp_path / "short").exists()   # it had been left, empty
     blocker = tmp_path / "a_file"
     blocker.write_text("")
     _fails_cleanly(mustaksheef("scan", "--scene", scene, "--route", route, "--out",

@@ -344,7 +344,7 @@ def test_broken_and_empty_bags_get_a_clear_error(recorded, tmp_path):
     out = tmp_path / "out"
     with pytest.raises(BagError, match="/points has no messages"):
         scan_bag(bag=tmp_path / "silent" / "silent.mcap", points_topic="/points", out=out)
-    assert not out.exists() or not any(out.iterdir())
+    assert not out.exists()   # it had been left, empty
 
 
 def test_the_cli_answers_bad_bag_input_in_one_line(recorded, tmp_path):
