@@ -25,7 +25,10 @@ def atomic_open(path: str | os.PathLike, mode: str = "wb") -> Iterator[IO]:
         with os.fdopen(fd, mode) as f:
             yield f
         os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
+        try:
+            os.replace(tmp, path)
+        except OSError as exc:   # `path` is a folder, say
+            raise OutputError(f"{path}: cannot write: {exc.strerror}") from exc
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
@@ -74,3 +77,17 @@ def discard_if_empty(path: Path, existed: bool) -> None:
     if not existed:
         with contextlib.suppress(OSError):   # not empty, or gone already
             path.rmdir()
+
+
+def check_writable(path: str | os.PathLike) -> Path:
+    """That a file can be written at `path` (its folder exists and is writable, and it is not
+    a folder itself): checked before a long run that would write it at the end."""
+    path = Path(path)
+    if path.is_dir():
+        raise OutputError(f"{path}: is a folder, not a file")
+    parent = path.parent
+    if not parent.is_dir():
+        raise OutputError(f"{path}: cannot write: {parent} is not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise OutputError(f"{path}: cannot write: {parent} is not writable")
+    return path

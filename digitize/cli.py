@@ -158,7 +158,7 @@ def merge(
     import json
 
     with _bad_input_is_one_line():
-        from digitize.atomic import write_text
+        from digitize.atomic import check_writable, write_text
         from digitize.merge import MergeError, merge_maps, report
         from digitize.pcd import write_pcd
 
@@ -167,6 +167,10 @@ def merge(
         as_grid = output.suffix.lower() in (".yaml", ".yml")
         if not as_grid and output.suffix.lower() != ".pcd":
             raise MergeError(f"{output}: the output is a .pcd cloud or a .yaml grid")
+        # Both before the merge: a report it could not write had left the merged map behind.
+        for path in (output, output.with_suffix(".pgm") if as_grid else None, report_path):
+            if path is not None:
+                check_writable(path)
         maps = [_robot_map(path) for path in inputs]
         initial = _load_poses(init, len(inputs)) if init is not None else None
         names = [str(p) for p in inputs]

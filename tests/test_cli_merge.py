@@ -143,4 +143,12 @@ def test_bad_input_is_one_line_and_exit_2(maps, tmp_path):
                                tmp_path / "scaled.yaml"), "poses[1]: not a rigid pose")
     _fails_cleanly(mustaksheef("merge", files["a"], files["b"], "-o", tmp_path / "m.ply"),
                    "a .pcd cloud or a .yaml grid")
+    # Checked before the merge: a folder in the output's place had been a traceback after it,
+    # and a report it could not write had left the merged map behind.
+    (tmp_path / "taken.pcd").mkdir()
+    _fails_cleanly(mustaksheef("merge", files["a"], files["b"], "-o", tmp_path / "taken.pcd"),
+                   "taken.pcd: is a folder, not a file")
+    _fails_cleanly(mustaksheef("merge", files["a"], files["b"], "-o", out, "--report",
+                               tmp_path / "nowhere" / "report.json"),
+                   "report.json: cannot write:", "is not a folder")
     assert not out.exists()

@@ -152,3 +152,12 @@ def test_a_failed_write_leaves_no_file_and_keeps_the_old_one(tmp_path):
         write_pcd(tmp_path / "other.pcd", np.ones((4, 2)))
     assert path.read_bytes() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.pcd"]
+
+
+def test_a_folder_where_the_file_would_go_is_an_output_error(tmp_path):
+    from digitize.errors import OutputError
+
+    (tmp_path / "taken.pcd").mkdir()
+    with pytest.raises(OutputError, match="taken.pcd: cannot write"):   # IsADirectoryError
+        write_pcd(tmp_path / "taken.pcd", _cloud(10)[0])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["taken.pcd"]   # no temporary left
