@@ -451,6 +451,8 @@ def tune_weights(
         the_scene = _sweep_scene(fidelity, scene, generated, workers)
         if train < 1 or test < 1:
             raise ConfigError("--train and --test must be at least 1")
+        if particles < 2 or iterations < 1:   # before the folder: it had been left, empty
+            raise ConfigError("--particles must be at least 2 and --iterations at least 1")
         out = ensure_output_dir(out)
         # Seeds of their own, apart from the Cases experiments' (which start at 1000).
         base = 100 * SEEDS_PER_EXPERIMENT

@@ -173,3 +173,11 @@ def test_the_cases_command_answers_bad_input_in_one_line(tmp_path, room):
         lines = run.stderr.strip().splitlines()
         assert len(lines) == 1 and expected in lines[0], run.stderr
     assert not (tmp_path / "out" / "trials.csv").exists()
+    for args, expected in [(["--particles", "1"], "--particles must be at least 2"),
+                           (["--iterations", "0"], "--iterations at least 1"),
+                           (["--train", "0"], "at least 1")]:
+        run = mustaksheef("tune-weights", "--out", tmp_path / "tuned", *args)
+        assert run.returncode == 2, (args, run.stderr)
+        lines = run.stderr.strip().splitlines()
+        assert len(lines) == 1 and expected in lines[0], run.stderr
+    assert not (tmp_path / "tuned").exists()   # it had been made, and left empty
