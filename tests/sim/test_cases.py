@@ -16,7 +16,7 @@ from sim.generator import place_victims
 from sim.scene import Victim, load_scene
 from sim.tuning import project_to_simplex, tune_weights
 from tests.helpers import HOUSE, box_room, write_yaml
-from tests.test_cli_scan import mustaksheef
+from tests.test_cli_scan import _fails_cleanly, mustaksheef
 
 
 @pytest.fixture(scope="module")
@@ -168,16 +168,10 @@ def test_the_cases_command_answers_bad_input_in_one_line(tmp_path, room):
                            (["--trials", "0"], "at least 1"),
                            (["--fidelity", "medium"], "--fidelity"),
                            (["--max-minutes", "nan"], "--max-minutes must be above 0")]:
-        run = mustaksheef("cases", "--out", tmp_path / "out", *args)
-        assert run.returncode == 2, (args, run.stderr)
-        lines = run.stderr.strip().splitlines()
-        assert len(lines) == 1 and expected in lines[0], run.stderr
+        _fails_cleanly(mustaksheef("cases", "--out", tmp_path / "out", *args), expected)
     assert not (tmp_path / "out" / "trials.csv").exists()
     for args, expected in [(["--particles", "1"], "--particles must be at least 2"),
                            (["--iterations", "0"], "--iterations at least 1"),
                            (["--train", "0"], "at least 1")]:
-        run = mustaksheef("tune-weights", "--out", tmp_path / "tuned", *args)
-        assert run.returncode == 2, (args, run.stderr)
-        lines = run.stderr.strip().splitlines()
-        assert len(lines) == 1 and expected in lines[0], run.stderr
+        _fails_cleanly(mustaksheef("tune-weights", "--out", tmp_path / "tuned", *args), expected)
     assert not (tmp_path / "tuned").exists()   # it had been made, and left empty
