@@ -354,11 +354,10 @@ def reachable_from(grid: OccupancyGrid, radius: float, starts) -> tuple[np.ndarr
     x, y) can put its centre, the pieces of `reachability` those starts are on (a start on no
     piece counts as on the nearest), and the free cells it can get near there, as
     `reachability` counts them. A room closed off from the starts is in neither."""
-    cspace = clearance(grid) >= radius
-    pieces, components = ndimage.label(cspace, structure=np.ones((3, 3)))
-    if components == 0:
-        empty = np.zeros(grid.data.shape, bool)
-        return empty, empty
+    pieces = reachability(grid, radius).pieces
+    cspace = pieces > 0
+    if not cspace.any():
+        return cspace, cspace.copy()
     cells = grid.cell_of(np.asarray(starts, dtype=np.float64).reshape(-1, 2))
     h, w = grid.data.shape
     cells = cells[(cells[:, 0] >= 0) & (cells[:, 0] < h) & (cells[:, 1] >= 0) & (cells[:, 1] < w)]
