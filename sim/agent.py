@@ -484,41 +484,21 @@ class Agent:
         if keep is not None and not reroute and \
                 not ((news or waiting) and keep.kind == "frontier"):
             return
+        self._replan(grid, cells, xy, now, keep=keep, reroute=reroute, fresh=fresh)
+
+    def _replan(self, grid: OccupancyGrid, cells: np.ndarray, xy: np.ndarray, now: float, *,
+                keep: Plan | None, reroute: bool, fresh: bool) -> None:
+        """A new plan (`decide`): a task (`_task_plan`); with none, out of a teammate's way;
+        home instead when the battery cannot take the task and the way back."""
         self.status.replans += 1
-        trees = []
-        for inflate in (self.nav.inflate, self.nav.inflate_tight):
-            graph = GridGraph(cells, resolution=grid.resolution, origin=grid.origin,
-                              inflate=inflate)
-            tree = graph.tree(tuple(xy))
-            trees.append(tree)
-            kept = self._rerouted(keep, tree) if reroute else keep
-            plan = self._victim_plan(xy, tree, now) or kept or \
-                self._frontier_plan(grid, xy, tree, now, together=fresh)
-            if plan is not None:
-                break
-        else:
-            # Nothing left to map: search what no camera has looked at yet; then, last, when
-            # no teammate is searching either, the frontiers whose goals no path reaches, from
-            # the cells of them that one does.
-            for tree in trees:
-                plan = self._look_plan(grid, xy, tree, now)
-                if plan is not None:
-                    break
-            searching = any(m.goal is not None and m.task in ("frontier", "look")
-                            for m in self.teammates.values())
-            if plan is None and not searching:
-                for tree in trees:
-                    plan = self._frontier_plan(grid, xy, tree, now, together=fresh, parts=True)
-                    if plan is not None:
-                        break
+        plan, tree, trees = self._task_plan(grid, cells, xy, now, keep=keep, reroute=reroute,
+                                            fresh=fresh)
         self.status.idle = plan is None
         if plan is None:
             # Nothing to do: out of a teammate's way, if near one.
-            for tree in trees:
-                plan = self._away_plan(xy, tree, now)
-                if plan is not None:
-                    break
-            else:
+            plan = next((p for p in (self._away_plan(xy, t, now) for t in trees)
+                         if p is not None), None)
+            if plan is None:
                 self.plan = None
                 return
         elif self._must_go_home(plan, xy):
@@ -535,6 +515,38 @@ class Agent:
         self.plan = plan
         if not same:   # the same goal again keeps its clock: no progress is no progress
             self._progress = (now, plan.remaining(xy))
+
+    def _task_plan(self, grid: OccupancyGrid, cells: np.ndarray, xy: np.ndarray, now: float, *,
+                   keep: Plan | None, reroute: bool, fresh: bool) -> tuple:
+        """(plan or None, the tree it was found on, every tree searched): a victim this robot
+        is to reach, the kept plan (re-routed if asked), or a frontier, planned with the
+        inflation of obstacles and then, where nothing was found, with the tighter one."""
+        trees = []
+        for inflate in (self.nav.inflate, self.nav.inflate_tight):
+            graph = GridGraph(cells, resolution=grid.resolution, origin=grid.origin,
+                              inflate=inflate)
+            tree = graph.tree(tuple(xy))
+            trees.append(tree)
+            kept = self._rerouted(keep, tree) if reroute else keep
+            plan = self._victim_plan(xy, tree, now) or kept or \
+                self._frontier_plan(grid, xy, tree, now, together=fresh)
+            if plan is not None:
+                return plan, tree, trees
+        # Nothing left to map: search what no camera has looked at yet; then, last, when
+        # no teammate is searching either, the frontiers whose goals no path reaches, from
+        # the cells of them that one does.
+        for tree in trees:
+            plan = self._look_plan(grid, xy, tree, now)
+            if plan is not None:
+                return plan, tree, trees
+        searching = any(m.goal is not None and m.task in ("frontier", "look")
+                        for m in self.teammates.values())
+        if not searching:
+            for tree in trees:
+                plan = self._frontier_plan(grid, xy, tree, now, together=fresh, parts=True)
+                if plan is not None:
+                    return plan, tree, trees
+        return None, trees[-1], trees
 
     def _planning_cells(self, grid: OccupancyGrid) -> np.ndarray:
         """The grid to plan on: with collaboration, teammates' bodies (where they last said
