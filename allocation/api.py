@@ -59,18 +59,9 @@ def allocate(grid: np.ndarray, robots: list[RobotState], *, strategy: Strategy =
     length on the grid.
     """
     grid = check_grid(grid, resolution, origin)
-    if strategy not in STRATEGIES:
-        raise AllocationError(f"strategy {strategy!r} is not one of {', '.join(STRATEGIES)}")
-    if distance not in ("euclidean", "path"):
-        raise AllocationError(f"distance {distance!r} is not one of euclidean, path")
-    check_options(min_size, sensor_range)
-    if not (isinstance(link_ref, (int, float, np.number)) and 0 < link_ref <= 1):
-        raise AllocationError(f"link_ref must be a link level in (0, 1], got {link_ref!r}")
-    if not robots:
-        raise AllocationError("no robots to allocate to")
+    _check_options(robots, strategy=strategy, distance=distance, min_size=min_size,
+                   sensor_range=sensor_range, link_ref=link_ref)
     ids = np.array([r.id for r in robots])
-    if len(set(ids.tolist())) != len(ids):
-        raise AllocationError("robot ids must be unique")
     weights = weights or CostWeights()
     _check_inside(grid, robots, resolution, origin)
     if frontiers is None:
@@ -86,20 +77,8 @@ def allocate(grid: np.ndarray, robots: list[RobotState], *, strategy: Strategy =
 
     # Distances (eq. 9), f_cost (eqs. 12-17) and the task scores t = f V / d (eq. 10).
     goals = np.array([f.goal for f in frontiers])
-    positions = np.array([r.position for r in robots], dtype=np.float64)
-    if distance == "path":
-        graph = GridGraph(grid, resolution=resolution, origin=origin)
-        gcells = _cells(goals, resolution, origin)
-        home = [] if access_point is None else [tuple(access_point)]
-        d = graph.distances_at(list(positions) + home, gcells)
-        if access_point is not None:
-            d, d_home = d[:-1], d[-1]
-    else:
-        d = np.linalg.norm(positions[:, None, :] - goals[None, :, :], axis=2)
-        if access_point is not None:
-            d_home = np.linalg.norm(goals - np.asarray(access_point, float), axis=1)
-    if access_point is None:
-        d_home = d  # back to where each robot is now
+    d, d_home = _distances(grid, robots, goals, resolution=resolution, origin=origin,
+                           distance=distance, access_point=access_point)
     value = np.array([f.value for f in frontiers])
     f_cost, feasible = cost_matrix(robots, d, d_home, weights=weights, link_ref=link_ref)
     score = f_cost * value[None, :] / np.maximum(d, resolution)
@@ -127,6 +106,43 @@ def allocate(grid: np.ndarray, robots: list[RobotState], *, strategy: Strategy =
     log_obj = float(np.sum(np.log(held))) if held else -math.inf
     return Allocation(strategy, assignments, float(np.prod(held)) if held else 0.0, log_obj,
                       scores, frontiers, area_masks)
+
+
+def _check_options(robots: list[RobotState], *, strategy, distance, min_size, sensor_range,
+                   link_ref) -> None:
+    """`allocate`'s options and robots, each refused with an AllocationError naming it."""
+    if strategy not in STRATEGIES:
+        raise AllocationError(f"strategy {strategy!r} is not one of {', '.join(STRATEGIES)}")
+    if distance not in ("euclidean", "path"):
+        raise AllocationError(f"distance {distance!r} is not one of euclidean, path")
+    check_options(min_size, sensor_range)
+    if not (isinstance(link_ref, (int, float, np.number)) and 0 < link_ref <= 1):
+        raise AllocationError(f"link_ref must be a link level in (0, 1], got {link_ref!r}")
+    if not robots:
+        raise AllocationError("no robots to allocate to")
+    ids = [r.id for r in robots]
+    if len(set(ids)) != len(ids):
+        raise AllocationError("robot ids must be unique")
+
+
+def _distances(grid: np.ndarray, robots: list[RobotState], goals: np.ndarray, *,
+               resolution: float, origin, distance: str, access_point
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """(d, d_home): (R, T) from each robot to each task's goal, eq. 9's straight line or the
+    path on the grid; and from each goal to the access point, (T,), or, without one, back to
+    each robot (R, T)."""
+    positions = np.array([r.position for r in robots], dtype=np.float64)
+    if distance == "path":
+        graph = GridGraph(grid, resolution=resolution, origin=origin)
+        home = [] if access_point is None else [tuple(access_point)]
+        d = graph.distances_at(list(positions) + home, _cells(goals, resolution, origin))
+        if access_point is not None:
+            return d[:-1], d[-1]
+        return d, d
+    d = np.linalg.norm(positions[:, None, :] - goals[None, :, :], axis=2)
+    if access_point is not None:
+        return d, np.linalg.norm(goals - np.asarray(access_point, float), axis=1)
+    return d, d
 
 
 def _cells(xy: np.ndarray, resolution: float, origin) -> np.ndarray:
