@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import shlex
 import sys
 from pathlib import Path
 
@@ -124,6 +125,7 @@ def scan(
     print(f"PCD: {result.out / 'scan.pcd'}")
     if mcap:
         print(f"ROS 2 recording: {result.out / 'run.mcap'}")
+    _print_replay(result.out)
 
 
 def _scan_bag(bag: Path, out: Path, points_topic, scan_topic, odom_topic, *, given: dict) -> None:
@@ -143,6 +145,11 @@ def _scan_bag(bag: Path, out: Path, points_topic, scan_topic, odom_topic, *, giv
           f"{result.path_length_m:.1f} m ({result.wall_time_s:.1f} s wall), in the "
           f"{result.frame_id} frame")
     print(f"PCD: {result.out / 'scan.pcd'}")
+    _print_replay(result.out)
+
+
+def _print_replay(out: Path) -> None:
+    print(f"replay in the browser: mustaksheef view {shlex.quote(str(out))}")
 
 
 @app.command()
@@ -566,6 +573,7 @@ def _print_summary(result) -> None:
           f"summary: {result.out / 'summary.json'}")
     if (result.out / "run.mcap") in result.files:
         print(f"ROS 2 recording: {result.out / 'run.mcap'}")
+    _print_replay(result.out)
 
 
 def _seconds(value) -> str:

@@ -6,7 +6,7 @@ import pytest
 
 from sim.scene import Victim
 from tests.helpers import HOUSE, box_room, write_yaml
-from tests.test_cli_scan import mustaksheef
+from tests.test_cli_scan import assert_replay_hint, mustaksheef
 
 
 @pytest.fixture
@@ -24,6 +24,7 @@ def test_mission_reaches_the_victim_and_prints_where_the_outputs_are(tmp_path, r
     assert "ended: all_victims_reached" in run.stdout and "looked at by a camera" in run.stdout
     assert f"ROS 2 recording: {out / 'run.mcap'}" in run.stdout and (out / "run.mcap").is_file()
     assert str(out / "merged.pcd") in run.stdout and str(out / "partition.png") in run.stdout
+    assert_replay_hint(run.stdout, out)
     summary = json.loads((out / "summary.json").read_text())
     assert summary["robots"] == 3 and len(summary["starts"]) == 3   # one start made up
     assert summary["victims"][0]["time_s"] is not None

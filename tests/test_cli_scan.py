@@ -2,6 +2,7 @@
 
 import json
 import math
+import shlex
 import subprocess
 import sys
 
@@ -22,6 +23,15 @@ def mustaksheef(*args, cwd=None):
                           capture_output=True, text=True, cwd=cwd, timeout=300)
 
 
+def assert_replay_hint(stdout: str, out) -> None:
+    """The run's last line says how to replay it, and that folder loads in the viewer."""
+    from viewer import load_run
+
+    line = stdout.strip().splitlines()[-1]
+    assert line == f"replay in the browser: mustaksheef view {out}", line
+    load_run(shlex.split(line.split(": ", 1)[1])[2])
+
+
 @pytest.fixture
 def room(tmp_path):
     scene = box_room(robots=[(1.0, 1.5, 0.0)]).model_dump(mode="json")
@@ -34,6 +44,7 @@ def test_scan_writes_a_cloud_of_the_room_and_the_true_trajectory(tmp_path, room)
     run = mustaksheef("scan", "--scene", scene, "--route", route, "--out", out, "--frames")
     assert run.returncode == 0, run.stderr
     assert f"PCD: {out / 'scan.pcd'}" in run.stdout
+    assert_replay_hint(run.stdout, out)
     assert run.stderr == ""
     cloud = read_pcd(out / "scan.pcd")
     assert set(cloud.fields) == {"intensity", "robot", "first_seen"}
