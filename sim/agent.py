@@ -546,7 +546,7 @@ class Agent:
                 plan = self._frontier_plan(grid, xy, tree, now, together=fresh, parts=True)
                 if plan is not None:
                     return plan, tree, trees
-        return None, trees[-1], trees
+        return None, None, trees
 
     def _planning_cells(self, grid: OccupancyGrid) -> np.ndarray:
         """The grid to plan on: with collaboration, teammates' bodies (where they last said
