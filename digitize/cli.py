@@ -149,7 +149,10 @@ def _scan_bag(bag: Path, out: Path, points_topic, scan_topic, odom_topic, *, giv
 
 
 def _print_replay(out: Path) -> None:
-    print(f"replay in the browser: mustaksheef view {shlex.quote(str(out))}")
+    # As this command was called (`.venv/bin/mustaksheef` from `make demo`), so that it can be
+    # pasted; `python -m digitize.cli` prints the installed command's name.
+    called = sys.argv[0] if Path(sys.argv[0]).name == "mustaksheef" else "mustaksheef"
+    print(f"replay in the browser: {shlex.quote(called)} view {shlex.quote(str(out))}")
 
 
 @app.command()

@@ -176,3 +176,16 @@ def test_default_house_and_loop_are_consistent():
     check_route(route, scene, RobotConfig())
     assert route.length() >= 40
     assert route.waypoints[0] == tuple(scene.robots[0][:2])
+
+
+@pytest.mark.parametrize("argv0, command", [
+    (".venv/bin/mustaksheef", ".venv/bin/mustaksheef"),        # as `make demo` calls it
+    ("/usr/lib/python3/digitize/cli.py", "mustaksheef"),     # python -m digitize.cli
+    ("/opt/my tools/mustaksheef", "'/opt/my tools/mustaksheef'")])
+def test_the_replay_hint_can_be_pasted(monkeypatch, capsys, tmp_path, argv0, command):
+    from digitize.cli import _print_replay
+
+    monkeypatch.setattr(sys, "argv", [argv0, "mission"])
+    _print_replay(tmp_path / "out dir")
+    assert capsys.readouterr().out == \
+        f"replay in the browser: {command} view '{tmp_path / 'out dir'}'\n"
