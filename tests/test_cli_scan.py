@@ -28,7 +28,7 @@ def assert_replay_hint(stdout: str, out) -> None:
     from viewer import load_run
 
     line = stdout.strip().splitlines()[-1]
-    assert line == f"replay in the browser: mustaksheef view {out}", line
+    assert line == f"replay in the browser: mustaksheef view {shlex.quote(str(out))}", line
     load_run(shlex.split(line.split(": ", 1)[1])[2])
 
 

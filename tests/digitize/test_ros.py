@@ -19,6 +19,7 @@ from sim.lidar import mount_transform
 from sim.route import Route
 from sim.scan import run_scan
 from tests.helpers import box_room
+from tests.test_cli_scan import assert_replay_hint
 
 ROUTE = Route(speed=0.25, waypoints=[(1.0, 1.5), (3.0, 1.5), (3.0, 2.2)])
 
@@ -345,6 +346,17 @@ def test_broken_and_empty_bags_get_a_clear_error(recorded, tmp_path):
     with pytest.raises(BagError, match="/points has no messages"):
         scan_bag(bag=tmp_path / "silent" / "silent.mcap", points_topic="/points", out=out)
     assert not out.exists()   # it had been left, empty
+
+
+def test_the_cli_scans_a_bag_and_says_how_to_replay_it(recorded, tmp_path):
+    out = tmp_path / "from bag"
+    result = subprocess.run([sys.executable, "-m", "digitize.cli", "scan", "--bag",
+                             str(recorded.out / "run.mcap"), "--scan-topic", "/robot_0/scan",
+                             "--odom-topic", "/robot_0/wheel_odom", "--out", str(out)],
+                            capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert f"PCD: {out / 'scan.pcd'}" in result.stdout
+    assert_replay_hint(result.stdout, out)
 
 
 def test_the_cli_answers_bad_bag_input_in_one_line(recorded, tmp_path):
