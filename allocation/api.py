@@ -59,8 +59,8 @@ def allocate(grid: np.ndarray, robots: list[RobotState], *, strategy: Strategy =
     length on the grid.
     """
     grid = check_grid(grid, resolution, origin)
-    _check_options(robots, strategy=strategy, distance=distance, min_size=min_size,
-                   sensor_range=sensor_range, link_ref=link_ref)
+    _check_arguments(robots, strategy=strategy, distance=distance, min_size=min_size,
+                     sensor_range=sensor_range, link_ref=link_ref)
     ids = np.array([r.id for r in robots])
     weights = weights or CostWeights()
     _check_inside(grid, robots, resolution, origin)
@@ -108,8 +108,8 @@ def allocate(grid: np.ndarray, robots: list[RobotState], *, strategy: Strategy =
                       scores, frontiers, area_masks)
 
 
-def _check_options(robots: list[RobotState], *, strategy, distance, min_size, sensor_range,
-                   link_ref) -> None:
+def _check_arguments(robots: list[RobotState], *, strategy, distance, min_size, sensor_range,
+                     link_ref) -> None:
     """`allocate`'s options and robots, each refused with an AllocationError naming it."""
     if strategy not in STRATEGIES:
         raise AllocationError(f"strategy {strategy!r} is not one of {', '.join(STRATEGIES)}")
