@@ -31,6 +31,7 @@ from digitize.odometry import LidarOdometry, deskew
 from digitize.trajectory import PoseHistory, planar_matrix
 from sim.camera import Detection, Sight
 from sim.config import SimConfig
+from sim.driving import Driver
 from sim.guard import DrivingGuard, nearest_dist2
 
 log = logging.getLogger(__name__)
@@ -205,6 +206,7 @@ class Agent:
         # What the driving guard allows of the moves it would make (`command`).
         self.guard = DrivingGuard(nav=nav, robot=sim.robot, lidar=sim.lidar_2d,
                                   motion=motion, where=self.pose, collab=collab)
+        self.driver = Driver(id, nav=nav, robot=sim.robot, guard=self.guard)
         self.victims: list[VictimTrack] = []
         # Where this robot's camera has looked (free cells): one look is enough.
         self.viewed = LogOddsGrid(resolution=0.1, miss=-1.0)
@@ -220,12 +222,8 @@ class Agent:
         self._given_up: list[tuple[float, float]] = []
         self._next_replan = 0.0
         self._progress = (0.0, math.inf)   # (time, path left) at the last progress to the goal
-        self._backing_until = -1.0
-        self._backing = (-0.1, 0.0)   # (v, w) until then: backing off, or making room to turn
-        self._wedged = False          # gave a goal up twice without moving: creep out
         self._gave_up_at: tuple[float, float] | None = None
         self._stalled_at: tuple[float, float] | None = None   # gave up there (`outbox`)
-        self._blocked_since: float | None = None   # the driving guard has held it back since
         self._last_state = -math.inf
         self._last_map = -math.inf
         self._map_known = 0   # known cells of the last map sent
@@ -599,17 +597,18 @@ class Agent:
         remaining = self.plan.remaining(xy)
         if remaining < remaining0 - 0.1:
             self._progress = (now, remaining)
-            self._wedged = False
+            self.driver.wedged = False
             return False
         if now - t0 < self.nav.stuck_s:
             return False
         if self.plan.kind == "away":
             return True   # somewhere else next time: making way is no search goal to give up
-        self._wedged = self._gave_up_at is not None and math.dist(xy, self._gave_up_at) < 0.05
+        self.driver.wedged = self._gave_up_at is not None and \
+            math.dist(xy, self._gave_up_at) < 0.05
         self._gave_up_at = (float(xy[0]), float(xy[1]))
         self._stalled_at = self._gave_up_at
         self._give_up(self.plan.goal, now, "no progress")
-        self._backing_until, self._backing = now + 1.0, (-0.1, 0.0)
+        self.driver.back_off(now)
         return True
 
     def _give_up(self, goal, now, why: str) -> None:
@@ -884,67 +883,11 @@ class Agent:
     # --- Driving ------------------------------------------------------------------------------
 
     def command(self, now: float, pose: tuple[float, float, float]) -> tuple[float, float]:
-        """(v, w): follow the plan's path (pure pursuit); never a move that brings the body
-        closer to what the 2D LiDAR sees (`DrivingGuard.safe`); back off for a moment after
-        giving a goal up."""
-        if now < self._backing_until:
-            return self._backing if self.guard.safe(now, *self._backing) else (0.0, 0.0)
+        """(v, w): the plan's path followed under the driving guard (`Driver.command`);
+        standing, with no plan or retired, once a back-off is done."""
         plan = self.plan
-        if plan is None or len(plan.path) == 0 or self.status.retired:
-            return 0.0, 0.0
-        v, w, err = self._steer(pose, plan.path, self.nav.lookahead)
-        if self.guard.safe(now, v, w):
-            self._blocked_since = None
-            return v, w
-        # Blocked: slow down, or line up with the path where the body has room to turn, but do
-        # not push on. Blocked for long (two robots each in the other's way), back off: robot k
-        # after (k + 1) `yield_s`, so that one of them gives way first. Wedged (goals given up
-        # twice where it stands) with room straight ahead, what holds it is beside it, a wall
-        # a corner would swing into when turning on the spot: it creeps ahead instead, on a
-        # gentle arc the way the path turns if there is room, and so gets room to turn.
-        if self._blocked_since is None:
-            self._blocked_since = now
-        elif now - self._blocked_since > self.nav.yield_s * (self.id + 1):
-            creep = self._wedged and self.guard.safe(now, 0.1, 0.0)
-            moves = ((0.1, w / 4), (0.1, w / 8), (0.1, 0.0)) if creep else ((-0.1, 0.0),)
-            k = self.guard.first_safe(now, moves)
-            if k is not None:
-                self._blocked_since = None
-                self._backing_until, self._backing = now + 1.0, moves[k]
-                return moves[k]
-        # Pure pursuit cuts the path's bends, and so brings the body near the corner a bend
-        # goes round (a door jamb): the path followed closely may be clear. Turning swings
-        # the body's corners out: where a jamb stands beside a corner, straight ahead may
-        # still be free and still brings the path nearer (it lies ahead).
-        # Where the path lies behind and a jamb by a front corner holds every turn on the
-        # spot, backing a little while turning makes the room to turn.
-        v_close, w_close, _ = self._steer(pose, plan.path, self.nav.lookahead_tight)
-        behind = abs(err) >= math.pi / 2
-        ahead, back = (0.0, -0.1) if behind else (max(v / 2, 0.05), 0.0)
-        tries = [(v_try, w_try) for v_try, w_try in (
-            (v / 2, w), (v_close, w_close), (v_close / 2, w_close), (0.0, w_close), (0.0, w),
-            (ahead, 0.0), (back, w), (back, w / 2))
-            if v_try > 0 or abs(w_try) >= 0.05]   # turning on the spot by a hair is standing still
-        k = self.guard.first_safe(now, tries)
-        if k is None:
-            return 0.0, 0.0
-        if tries[k][0] > 0:   # getting on, if slowly: no call to back off and give way
-            self._blocked_since = None
-        return tries[k]
-
-    def _steer(self, pose, path: np.ndarray, lookahead: float) -> tuple[float, float, float]:
-        """Pure pursuit: (v, w) towards the path's point `lookahead` on, and the heading
-        error; turning on the spot first when that is more than 0.6 rad off."""
-        cfg = self.sim.robot
-        x, y, yaw = pose
-        target = _lookahead(path, np.array([x, y]), lookahead)
-        err = math.remainder(math.atan2(target[1] - y, target[0] - x) - yaw, 2 * math.pi)
-        w = max(-cfg.max_turn_rate, min(2.5 * err, cfg.max_turn_rate))
-        v = 0.0
-        if abs(err) <= 0.6:
-            v = min(self.nav.speed, cfg.max_speed) * math.cos(err)
-            v *= min(1.0, 0.3 + math.dist((x, y), path[-1]) / 0.5)
-        return v, w, err
+        path = None if plan is None or self.status.retired else plan.path
+        return self.driver.command(now, pose, path)
 
 
 def to_planar_xyyaw(T: np.ndarray) -> tuple[float, float, float]:
@@ -982,12 +925,3 @@ def _cells_ahead(grid: OccupancyGrid, path: np.ndarray, xy) -> tuple[np.ndarray,
     inside = (on_path[:, 0] >= 0) & (on_path[:, 0] < h) & (on_path[:, 1] >= 0) & \
         (on_path[:, 1] < w)
     return on_path[inside, 0], on_path[inside, 1]
-
-
-def _lookahead(path: np.ndarray, xy: np.ndarray, distance: float) -> np.ndarray:
-    """The first point of `path`, on from its nearest to `xy`, at least `distance` away."""
-    gap = np.hypot(*(path - xy).T)
-    k = int(np.argmin(gap))
-    far = np.flatnonzero(gap[k:] >= distance)
-    return path[k + far[0]] if len(far) else path[-1]
-

@@ -7,7 +7,8 @@ at a few instants of the next `guard_s`. A point already too near may only get f
 robot can always back away. Which scan points may be a robot, and so may set off, is worked
 out as each scan comes in: those near where a teammate last said it was, those near where
 something was seen moving (where the scan before saw free space), and those the body has come
-too near to see. The `Agent` steers; the guard says which of its moves are allowed.
+too near to see. The `Driver` (sim/driving.py) steers; the guard says which of its moves are
+allowed.
 """
 
 from __future__ import annotations

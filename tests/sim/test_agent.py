@@ -13,15 +13,15 @@ from sim.config import SimConfig
 from tests.helpers import wall
 
 
-def _agent(scan, *, moved=0.0, collab=False):
-    """An agent at the origin facing +x whose last scan (taken at t = 0) is `scan`; by t = 1
-    it has driven `moved` metres ahead."""
+def _agent(scan, *, moved=0.0, collab=False, robot=0):
+    """Robot `robot`'s agent at the origin facing +x whose last scan (taken at t = 0) is
+    `scan`; by t = 1 it has driven `moved` metres ahead."""
     motion = PoseHistory()
     motion.append(0.0, (0.0, 0.0, 0.0))
     motion.append(1.0, (moved, 0.0, 0.0))
-    agent = Agent(0, start=(0.0, 0.0, 0.0), sim=SimConfig(), nav=NavConfig(), fidelity="fast",
-                  collab=collab, strategy="greedy", weights=CostWeights(), access_point=(0, 0),
-                  energy_per_m=0.002, motion=motion)
+    agent = Agent(robot, start=(0.0, 0.0, 0.0), sim=SimConfig(), nav=NavConfig(),
+                  fidelity="fast", collab=collab, strategy="greedy", weights=CostWeights(),
+                  access_point=(0, 0), energy_per_m=0.002, motion=motion)
     agent.guard.take_scan(np.asarray(scan, float).reshape(-1, 2), 0.0)
     return agent
 
@@ -95,8 +95,7 @@ def test_a_robot_held_back_gives_way_after_its_turn(robot, gives_way_after):
     robots in each other's way, one moves first."""
     from sim.agent import Plan
 
-    agent = _agent(wall(0.2))
-    agent.id = robot
+    agent = _agent(wall(0.2), robot=robot)
     agent.plan = Plan("frontier", (1.0, 0.0), np.array([[0.0, 0.0], [0.5, 0.0], [1.0, 0.0]]))
     t0 = 1.0
     assert agent.command(t0, (0.0, 0.0, 0.0)) == (0.0, 0.0)
@@ -118,7 +117,7 @@ def test_a_robot_along_a_wall_creeps_out_on_an_arc_to_turn():
     assert agent.command(1.0, (0.0, 0.0, 0.0)) == (0.0, 0.0)        # blocked
     assert not agent.guard.safe(1.0, -0.1, 0.0)
     assert agent.command(2.05, (0.0, 0.0, 0.0)) == (0.0, 0.0)       # it cannot back off
-    agent._wedged = True      # it has given a goal up twice where it stands
+    agent.driver.wedged = True   # it has given a goal up twice where it stands
     v, w = agent.command(3.1, (0.0, 0.0, 0.0))                      # after yield_s
     assert v > 0 and w <= 0 and agent.guard.safe(3.1, v, w)
     assert agent.command(3.5, (0.0, 0.0, 0.0)) == (v, w)            # for a second
