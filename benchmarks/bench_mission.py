@@ -36,14 +36,17 @@ lead as the area to search grows, and the bound's. With --mapped SEEDS: the same
 default house as drawn and as its robots mapped it (data/scenes/house_map.yaml), and on SEEDS
 generated houses and the scenes made of the maps three robots wrote exploring them, SEEDS
 seeds each, and on the house's map with victims and starts placed by `mustaksheef scene` for
-each seed: scenes made from occupancy maps against the houses they were made of.
+each seed: scenes made from occupancy maps against the houses they were made of. With --placed
+SEEDS: the same three on the house's map with its starts packed in the corner and victims at
+least --apart m (5 unless given) from them, placed for each seed, where the team's lead is
+weakest.
 
     python benchmarks/bench_mission.py [--seeds 10] [--workers 2] [--no-speed | --speed-only]
                                        [--full N] [--sweep FIRST COUNT] [--teams FIRST COUNT]
                                        [--victims FIRST COUNT [--victim-counts N ...]]
                                        [--radio SEEDS [--tx-powers DBM ...]]
                                        [--sizes FIRST COUNT [--house-sizes WxD ...]]
-                                       [--mapped SEEDS]
+                                       [--mapped SEEDS] [--placed SEEDS [--apart M]]
 """
 
 from __future__ import annotations
@@ -482,14 +485,28 @@ def mapped(seeds: int, workers: int) -> None:
                     workers)
 
 
-def _placed_on_map(seed: int, folder: str) -> str:
+def placed(seeds: int, apart: float, workers: int) -> None:
+    """One robot, 3 collaborating and 3 alone (fast fidelity, until every victim is reached)
+    on the default house's map with its 3 starts packed in the corner and 2 victims at least
+    `apart` m from them, placed for seeds 0 to `seeds` - 1 (`_placed_on_map`): the team sets
+    out from one corner, through the same doorways."""
+    with tempfile.TemporaryDirectory() as folder:
+        scenes = [_placed_on_map(seed, folder, apart=apart) for seed in range(seeds)]
+        _lead_table(f"The house's map, starts in its corner, victims {apart:g} m from them",
+                    "scenes", [(f"placed, {apart:g} m", [(f"file:{path}", seed, None, None)
+                                                        for seed, path in enumerate(scenes)])],
+                    workers)
+
+
+def _placed_on_map(seed: int, folder: str, *, apart: float = 2.0) -> str:
     """The scene file, in `folder`, that `mustaksheef scene --map data/maps/house.yaml --seed
-    SEED` writes: the default house's map with 3 start poses from the map's origin (the
-    house's corner) and 2 victims placed for `seed`."""
+    SEED --apart APART` writes: the default house's map with 3 start poses from the map's
+    origin (the house's corner) and 2 victims placed for `seed`, `apart` m from them."""
     from sim.authoring import map_scene, write_scene
 
-    path = Path(folder) / f"placed_{seed}.yaml"
-    write_scene(path, map_scene(HOUSE.parents[1] / "maps" / "house.yaml", path, seed=seed))
+    path = Path(folder) / f"placed_{apart:g}_{seed}.yaml"
+    write_scene(path, map_scene(HOUSE.parents[1] / "maps" / "house.yaml", path, seed=seed,
+                                apart=apart))
     return str(path)
 
 
@@ -572,6 +589,16 @@ def _count(text: str) -> int:
     return value
 
 
+def _distance(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a distance in metres: {text!r}") from None
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"must be a distance of 0 m or more, got {text!r}")
+    return value
+
+
 def _size(text: str) -> tuple[float, float]:
     """WIDTHxDEPTH in metres, as `generate_house` takes them (each at least 6)."""
     try:
@@ -616,6 +643,12 @@ def main() -> None:
                         help="also run 1 robot, 3 collaborating and 3 alone on the default "
                         "house and on SEEDS generated houses, each as drawn and as its robots "
                         "mapped it, SEEDS seeds each")
+    parser.add_argument("--placed", type=_count, default=0, metavar="SEEDS",
+                        help="also run 1 robot, 3 collaborating and 3 alone on the house's map "
+                        "with its starts in the corner and victims --apart m from them, placed "
+                        "for SEEDS seeds")
+    parser.add_argument("--apart", type=_distance, default=5.0, metavar="M",
+                        help="for --placed (default: 5)")
     parser.add_argument("--sizes", type=_count, nargs=2, metavar=("FIRST", "COUNT"),
                         help="also run 1 robot, 3 collaborating and 3 alone on COUNT generated "
                         "houses from seed FIRST on, each at every size of --house-sizes")
@@ -638,6 +671,8 @@ def main() -> None:
         radio(args.radio, args.tx_powers, args.workers)
     if args.mapped:
         mapped(args.mapped, args.workers)
+    if args.placed:
+        placed(args.placed, args.apart, args.workers)
     if args.sizes:
         house_sizes(*args.sizes, args.house_sizes, args.workers)
     if not args.speed_only and args.seeds > 0:
