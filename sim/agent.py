@@ -4,8 +4,9 @@ An Agent gets only what a real robot would: its LiDAR frames and wheel odometry,
 images, its battery and link readings, and the messages the radio delivers. From them it
 keeps a pose estimate, its maps, what it has heard from teammates and the victims it knows
 of; it picks a goal (a victim to reach, else a frontier by the chosen allocator), plans a path
-on the inflated grid and follows it. The simulator's truth is never handed to it, except as
-the pose source of the `fast` fidelity, which says so in every output.
+on the inflated grid, and its `Driver` (sim/driving.py) follows it. The simulator's truth is
+never handed to it, except as the pose source of the `fast` fidelity, which says so in every
+output.
 """
 
 from __future__ import annotations

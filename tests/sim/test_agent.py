@@ -1,5 +1,5 @@
-"""One robot's software: how it steers past what its guard forbids, what it maps and tells,
-and the goals it chooses."""
+"""One robot's software: what it maps and tells, the goals it chooses, and its hand-over to
+its driver (how it steers past what its guard forbids: test_driving.py)."""
 
 import math
 
@@ -10,7 +10,6 @@ from allocation import CostWeights
 from digitize.trajectory import PoseHistory
 from sim.agent import Agent, NavConfig, Teammate
 from sim.config import SimConfig
-from tests.helpers import wall
 
 
 def _agent(scan, *, moved=0.0, collab=False, robot=0):
@@ -89,44 +88,25 @@ def test_a_frontier_is_a_goal_only_if_it_reveals_enough(unknown, goal):
     assert agent._frontier_plan(grid, np.array([1.5, 2.0]), tree, 0.0) is not None
 
 
-@pytest.mark.parametrize("robot, gives_way_after", [(0, 1.0), (2, 3.0)])
-def test_a_robot_held_back_gives_way_after_its_turn(robot, gives_way_after):
-    """Robot k, blocked (another robot in the way), backs off after (k + 1) yield_s: of two
-    robots in each other's way, one moves first."""
+def test_a_robot_that_gives_its_goal_up_backs_off_for_a_second_and_a_retired_one_stands():
+    """Giving its goal up for want of progress drops the plan, and the robot backs off for a
+    second all the same; then, with no plan, it stands. Retired at home, it stands with a
+    plan too. (Driving itself: tests/sim/test_driving.py.)"""
     from sim.agent import Plan
 
-    agent = _agent(wall(0.2), robot=robot)
-    agent.plan = Plan("frontier", (1.0, 0.0), np.array([[0.0, 0.0], [0.5, 0.0], [1.0, 0.0]]))
-    t0 = 1.0
-    assert agent.command(t0, (0.0, 0.0, 0.0)) == (0.0, 0.0)
-    assert agent.command(t0 + gives_way_after - 0.05, (0.0, 0.0, 0.0)) == (0.0, 0.0)
-    assert agent.command(t0 + gives_way_after + 0.05, (0.0, 0.0, 0.0)) == (-0.1, 0.0)
-    assert agent.command(t0 + gives_way_after + 0.5, (0.0, 0.0, 0.0)) == (-0.1, 0.0)  # a second
-
-
-def test_a_robot_along_a_wall_creeps_out_on_an_arc_to_turn():
-    """A wall along its left side, 2.6 cm from the rear corner, which turning on the spot
-    would swing into, and its path turns back to the right behind it; backing off only gets
-    it closer. Once it has given goals up there (a robot was wedged so for 340 s of a
-    mission), it creeps out ahead."""
-    from sim.agent import Plan
-
-    agent = _agent([(x, 0.131 + (x + 0.1575) / 12) for x in np.linspace(-0.6, 0.6, 121)])
-    agent.plan = Plan("frontier", (-1.0, -0.5), np.array([[0.0, 0.0], [-0.1, -0.3],
-                                                          [-0.4, -0.4], [-1.0, -0.5]]))
-    assert agent.command(1.0, (0.0, 0.0, 0.0)) == (0.0, 0.0)        # blocked
-    assert not agent.guard.safe(1.0, -0.1, 0.0)
-    assert agent.command(2.05, (0.0, 0.0, 0.0)) == (0.0, 0.0)       # it cannot back off
-    agent.driver.wedged = True   # it has given a goal up twice where it stands
-    v, w = agent.command(3.1, (0.0, 0.0, 0.0))                      # after yield_s
-    assert v > 0 and w <= 0 and agent.guard.safe(3.1, v, w)
-    assert agent.command(3.5, (0.0, 0.0, 0.0)) == (v, w)            # for a second
-    # Had the path bent back gently, ahead of it, it would have driven on at once.
-    agent = _agent([(x, 0.131 + (x + 0.1575) / 12) for x in np.linspace(-0.6, 0.6, 121)])
-    agent.plan = Plan("frontier", (-1.0, -0.5), np.array([[0.0, 0.0], [0.4, -0.2],
-                                                          [-0.2, -0.4], [-1.0, -0.5]]))
-    v, w = agent.command(1.0, (0.0, 0.0, 0.0))
-    assert v > 0 and w == 0
+    agent = _agent([])
+    pose, path = (0.0, 0.0, 0.0), np.array([[0.0, 0.0], [2.0, 0.0]])
+    agent.plan = Plan("frontier", (2.0, 0.0), path)
+    agent._progress = (1.0, agent.plan.remaining(np.array(pose[:2])))
+    given_up = 1.0 + agent.nav.stuck_s + 0.1
+    agent.decide(given_up, pose)
+    assert agent.plan is None and agent.status.blacklisted == 1
+    assert agent.command(given_up + 0.5, pose) == (-0.1, 0.0)
+    assert agent.command(given_up + 1.05, pose) == (0.0, 0.0)
+    agent.plan = Plan("frontier", (2.0, 0.0), path)
+    assert agent.command(given_up + 2.0, pose)[0] > 0
+    agent.status.retired = True
+    assert agent.command(given_up + 2.05, pose) == (0.0, 0.0)
 
 
 def test_the_camera_marks_where_it_looked_and_the_floor_under_the_robot():
@@ -174,23 +154,6 @@ def test_with_nothing_left_to_map_a_robot_searches_what_no_camera_has_seen():
     assert blind._look_plan(grid, xy, tree, 0.0) is None       # it could not see a victim
 
 
-def test_a_robot_beside_a_door_jamb_drives_on_past_it_before_turning():
-    """A door jamb 3.5 cm beside the body's front-left corner and the path bending gently
-    left: any turn now swings the corner into the jamb, but straight ahead is clear and brings
-    the path nearer. (Two robots stood so in doorways, backing off and coming back, until
-    they gave their goals up.)"""
-    from sim.agent import Plan
-
-    agent = _agent([(0.145, 0.14)])
-    agent.plan = Plan("frontier", (1.0, 0.3), np.array([[0.0, 0.0], [0.3, 0.08], [1.0, 0.3]]))
-    assert not agent.guard.safe(1.0, 0.0, 0.5) and not agent.guard.safe(1.0, 0.15, 0.5)
-    v, w = agent.command(1.0, (0.0, 0.0, 0.0))
-    assert v > 0 and w == 0
-    # Getting on, it is not held back: no backing off to give way after yield_s (it backed
-    # off for a second, came back for one, and so made no progress).
-    assert agent.command(2.2, (0.0, 0.0, 0.0)) == (v, w)
-
-
 def test_a_robot_with_nothing_to_do_makes_way_for_a_teammate_near_it():
     """Nothing to map and no camera to search with: idle. With a teammate 0.4 m away (a robot
     idle in a doorway kept two teammates out of a room to the end of a mission), it moves off
@@ -209,25 +172,6 @@ def test_a_robot_with_nothing_to_do_makes_way_for_a_teammate_near_it():
     assert math.dist(plan.path[0], (0.5, 1.5)) < 0.05 and math.dist(plan.path[-1], plan.goal) < 0.05
     (_, state, _), = agent.outbox(3.0, (0.5, 1.5, 0.0))[:1]
     assert state["goal"] is None
-
-
-def test_held_back_by_a_jamb_the_path_bends_round_it_follows_the_path_closely():
-    """In a doorway, heading for where the path goes after its bend round the jamb: pure
-    pursuit points straight at it and the body's front corner is 4.5 cm from it. The path
-    itself first goes on to the right: followed closely, that is a turn on the spot to the
-    right, away from the jamb. (A robot stood so for 20 s, trying ahead and backing off, and
-    gave up four goals.)"""
-    from sim.agent import Plan
-
-    first = np.linspace(0, 0.2, 5)[:, None] * [math.cos(-0.75), math.sin(-0.75)]
-    bend = first[-1] + np.linspace(0.05, 1.0, 20)[:, None] * [0.832, 0.555]
-    agent = _agent([(0.201, 0.127), (0.183, 0.143), (0.166, 0.162), (0.152, 0.168)])
-    agent.plan = Plan("frontier", tuple(bend[-1]), np.concatenate([first, bend]))
-    # Pure pursuit's point 0.35 m on is dead ahead, and straight on is into the jamb.
-    ahead = next(p for p in agent.plan.path if math.hypot(*p) >= agent.nav.lookahead)
-    assert abs(math.atan2(ahead[1], ahead[0])) < 0.1 and not agent.guard.safe(1.0, 0.15, 0.0)
-    v, w = agent.command(1.0, (0.0, 0.0, 0.0))
-    assert v == 0 and w < -1.0 and agent.guard.safe(1.0, v, w)
 
 
 def test_news_of_a_victim_a_teammate_will_reach_leaves_a_robots_frontier_goal_as_it_is():
@@ -252,35 +196,6 @@ def test_news_of_a_victim_a_teammate_will_reach_leaves_a_robots_frontier_goal_as
     agent.on_message(1, "victims", report, 4.0)
     agent.decide(5.0, (1.0, 2.0, 0.0))
     assert agent.plan.kind == "victim"
-
-
-def test_a_robot_wedged_by_a_jamb_with_its_path_behind_it_backs_round():
-    """In the default house's kitchen door, facing 45 degrees off the way it must go, the
-    jamb by the front-left corner: every turn on the spot swings a corner into it, straight
-    on is not the way (the path lies behind), and backing straight off makes no room.
-    Backing while turning towards the path does. (A robot stood so for 17 s, and its team
-    took 49 s to reach both victims; 35 s backing round.)"""
-    from sim.agent import Plan
-
-    # The end of the wall x 5.45-5.55, y >= 1.95 (it runs 5 cm past its end point), seen
-    # from (5.65, 1.86) facing 45 degrees, in the body's frame.
-    c, s = math.cos(-math.pi / 4), math.sin(-math.pi / 4)
-
-    def body(points):
-        return np.array([(c * (x - 5.65) - s * (y - 1.86), s * (x - 5.65) + c * (y - 1.86))
-                         for x, y in points])
-
-    # The jamb's nearest points lie inside the LiDAR's minimum range there: they were seen
-    # from 8 cm back, and the scan is moved on by the robot's motion since.
-    jamb = body([(x, 1.95) for x in np.linspace(5.45, 5.55, 6)]
-                + [(5.55, y) for y in np.linspace(1.95, 2.6, 27)])
-    agent = _agent(jamb + (0.08, 0.0), moved=0.08)
-    agent.plan = Plan("frontier", (4.5, 1.6),
-                      body([(5.65, 1.86), (5.63, 1.62), (5.3, 1.5), (4.5, 1.6)]))
-    assert not agent.guard.safe(1.0, 0.0, -1.5) and not agent.guard.safe(1.0, 0.0, 1.5)
-    v, w = agent.command(1.0, (0.0, 0.0, 0.0))
-    assert v < 0 and w < 0            # backing, and turning right, towards the path
-    assert agent.guard.safe(1.0, v, w)
 
 
 def test_a_victim_is_left_to_the_teammate_nearer_to_it_by_path_not_through_awall():
