@@ -63,14 +63,15 @@ def scan_bag(*, bag: str | os.PathLike, points_topic: str | None, out: str | os.
     odometry = odometry or OdometryConfig()
     existed = Path(out).exists()
     try:
-        return _scan_bag(bag, out, points_topic, scan_topic, odom_topic, voxel, odometry,
-                         progress, wall_start)
+        return _scan_bag(bag=bag, out=out, points_topic=points_topic, scan_topic=scan_topic,
+                         odom_topic=odom_topic, voxel=voxel, odometry=odometry,
+                         progress=progress, wall_start=wall_start)
     except BaseException:
         discard_if_empty(Path(out), existed)   # a bag it could not read leaves no folder
         raise
 
 
-def _scan_bag(bag, out, points_topic, scan_topic, odom_topic, voxel, odometry, progress,
+def _scan_bag(*, bag, out, points_topic, scan_topic, odom_topic, voxel, odometry, progress,
               wall_start) -> BagScanResult:
     with BagReader(bag, points_topic=points_topic, scan_topic=scan_topic,
                    odom_topic=odom_topic) as reader:
