@@ -12,15 +12,15 @@ from sim.agent import Agent, NavConfig, Teammate
 from sim.config import SimConfig
 
 
-def _agent(scan, *, moved=0.0, collab=False, robot=0):
-    """Robot `robot`'s agent at the origin facing +x whose last scan (taken at t = 0) is
-    `scan`; by t = 1 it has driven `moved` metres ahead."""
+def _agent(scan, *, collab=False):
+    """Robot 0's agent standing at the origin facing +x, whose last scan (taken at t = 0) is
+    `scan`."""
     motion = PoseHistory()
     motion.append(0.0, (0.0, 0.0, 0.0))
-    motion.append(1.0, (moved, 0.0, 0.0))
-    agent = Agent(robot, start=(0.0, 0.0, 0.0), sim=SimConfig(), nav=NavConfig(),
-                  fidelity="fast", collab=collab, strategy="greedy", weights=CostWeights(),
-                  access_point=(0, 0), energy_per_m=0.002, motion=motion)
+    motion.append(1.0, (0.0, 0.0, 0.0))
+    agent = Agent(0, start=(0.0, 0.0, 0.0), sim=SimConfig(), nav=NavConfig(), fidelity="fast",
+                  collab=collab, strategy="greedy", weights=CostWeights(), access_point=(0, 0),
+                  energy_per_m=0.002, motion=motion)
     agent.guard.take_scan(np.asarray(scan, float).reshape(-1, 2), 0.0)
     return agent
 
