@@ -2,6 +2,7 @@
 and `chromium-driver`, driven by Selenium), and a live mission feeding it."""
 
 import json
+import os
 import shutil
 import socket
 import time
@@ -58,7 +59,7 @@ def server():
 
 
 @pytest.fixture(scope="module")
-def browser():
+def browser(tmp_path_factory):
     if CHROMIUM is None or DRIVER is None:
         pytest.skip("no Chromium here: apt-get install chromium chromium-driver (.ci/run does)")
     from selenium import webdriver
@@ -70,7 +71,10 @@ def browser():
     for arg in ("--headless=new", "--no-sandbox", "--disable-dev-shm-usage",
                 "--window-size=1280,800", "--enable-unsafe-swiftshader"):
         options.add_argument(arg)
-    driver = webdriver.Chrome(service=Service(DRIVER), options=options)
+    # Chromium leaves its singleton socket's folder in TMPDIR when it quits: keep it in pytest's
+    # own temporary folders, not in /tmp.
+    env = {**os.environ, "TMPDIR": str(tmp_path_factory.mktemp("chromium"))}
+    driver = webdriver.Chrome(service=Service(DRIVER, env=env), options=options)
     yield driver
     driver.quit()
 
