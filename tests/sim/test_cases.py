@@ -2,7 +2,10 @@
 (sim.tuning), on a small room at the fast fidelity."""
 
 import math
+import shutil
 import struct
+import tempfile
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -99,7 +102,18 @@ def test_a_stopped_sweep_resumes_and_runs_only_what_is_missing(sweep, room):
         run_sweep(jobs, Situation(scene=None), out)
 
 
-def test_the_pool_and_ray_give_the_same_numbers(sweep, room, tmp_path):
+@pytest.fixture
+def ray_tmpdir(monkeypatch):
+    """Ray keeps each session's logs and sockets in RAY_TMPDIR (/tmp/ray, kept, when unset): a
+    folder of its own, removed after, and short, as pytest's are not (a socket's path must
+    stay within the 107 bytes Unix allows)."""
+    folder = tempfile.mkdtemp(prefix="ray")
+    monkeypatch.setenv("RAY_TMPDIR", folder)
+    yield folder
+    shutil.rmtree(folder, ignore_errors=True)
+
+
+def test_the_pool_and_ray_give_the_same_numbers(sweep, room, tmp_path, ray_tmpdir):
     pytest.importorskip("ray", reason="Ray is not installed (pip install mustaksheef[cluster])")
     jobs, rows, _ = sweep
     wanted = jobs[:3]
@@ -111,6 +125,7 @@ def test_the_pool_and_ray_give_the_same_numbers(sweep, room, tmp_path):
     mine = [r for r in rows if (r["robots"], r["collab"], r["strategy"], r["experiment"],
                                 r["trial"], r["seed"]) in {j.key for j in wanted}]
     assert numbers(on_ray) == numbers(mine)
+    assert any(Path(ray_tmpdir).iterdir())       # Ray did use the folder it was given
 
 
 def _png_size(path):
