@@ -161,7 +161,9 @@ class Evaluator:
                 entry["body_error_m"] = round(float(_footprint_distance(v, p[0], p[1])), 3)
             victims.append(entry)
         times = [v["time_s"] for v in victims]
-        union = max(self.coverage, 1e-9)
+        # How much of what was covered more than one robot covered (0: nothing covered twice,
+        # nor when nothing was covered at all).
+        overlap = sum(self.robot_coverage) / self.coverage - 1 if self.coverage > 0 else 0.0
         return {
             "scene": self.scene.name, "robots": m.robots, "collab": m.collab,
             "strategy": m.strategy if m.collab else "nearest (own map)",
@@ -174,7 +176,7 @@ class Evaluator:
             "camera_coverage": round(self.camera_coverage(), 4),
             "path_length_m": [round(r.path_m, 2) for r in self.robots],
             "robot_coverage": [round(c, 4) for c in self.robot_coverage],
-            "overlap_rate": round(sum(self.robot_coverage) / union - 1, 4),
+            "overlap_rate": round(overlap, 4),
             "messages": {"sent": bus.sent, "delivered": bus.delivered, "lost": bus.lost,
                          "in_flight": bus.in_flight, "bytes": bus.bytes_sent},
             "robot_contacts": sum(r.contacts for r in self.robots),

@@ -243,6 +243,17 @@ def test_with_two_cameras_failed_the_third_searches_until_it_has_seen_every_vict
     assert not {(0, "look"), (1, "look")} & tasks   # a robot without a camera cannot look
 
 
+def test_a_team_that_fails_at_the_start_ends_the_mission_and_covered_nothing_twice(tmp_path):
+    scene = box_room(robots=[(1.0, 1.0, 0.0), (1.0, 2.0, 0.0)],
+                     victims=[Victim(position=(4.0, 2.0), yaw=0.0)])
+    dead = [Failure(robot=k, at_s=0.0) for k in (0, 1)]
+    mission = MissionConfig(robots=2, fidelity="fast", seed=0, failures=dead)
+    s = run_mission(scene=scene, mission=mission, sim=SimConfig(), out=tmp_path).summary
+    assert s["ended_because"] == "no_robots_left" and s["failed"] == [0, 1]
+    assert s["max_duration_s"] is None and s["coverage"] == 0.0
+    assert s["overlap_rate"] == 0.0            # was -1: nothing covered read as less than none
+
+
 def test_a_low_battery_sends_the_robot_home(house, tmp_path):
     # 300 J: about 25 s of the 11 W a robot draws while driving.
     sim = SimConfig(battery=BatteryConfig(capacity_wh=300 / 3600))
