@@ -247,4 +247,4 @@ def place_victims(scene: Scene, seed: int, *, count: int | None = None,
         if len(placed.victims) == count:
             return Scene.model_validate(placed.model_dump())
     raise SceneError(f"scene {scene.name!r}: no room for {count} victims {min_apart:g} m "
-                     "apart")
+                     "from every start and from each other")

@@ -67,7 +67,7 @@ def test_victims_keep_the_distance_asked_from_the_starts_and_each_other(tmp_path
         points = [p[:2] for p in doc["robots"]] + [v["position"] for v in doc["victims"]]
         assert min(math.dist(v["position"], p) for v in doc["victims"] for p in points
                    if p is not v["position"]) >= apart - 0.002      # positions to the mm
-    with pytest.raises(SceneError, match="no room for 2 victims 6 m apart"):
+    with pytest.raises(SceneError, match="no room for 2 victims 6 m from every start"):
         map_scene(meta, tmp_path / "lab.yaml", victims=2, apart=6.0)
 
 
