@@ -11,7 +11,7 @@ import numpy as np
 
 from allocation import baselines
 from allocation.cost import CostWeights, RobotState, cost_matrix
-from allocation.errors import AllocationError
+from allocation.errors import AllocationError, finite_point
 from allocation.frontiers import FREE, Frontier, check_grid, check_options, find_frontiers
 from allocation.geometry import polygon_mask
 from allocation.greedy import greedy_rounds
@@ -60,7 +60,7 @@ def allocate(grid: np.ndarray, robots: list[RobotState], *, strategy: Strategy =
     """
     grid = check_grid(grid, resolution, origin)
     _check_arguments(robots, strategy=strategy, distance=distance, min_size=min_size,
-                     sensor_range=sensor_range, link_ref=link_ref)
+                     sensor_range=sensor_range, link_ref=link_ref, access_point=access_point)
     ids = np.array([r.id for r in robots])
     weights = weights or CostWeights()
     _check_inside(grid, robots, resolution, origin)
@@ -109,7 +109,7 @@ def allocate(grid: np.ndarray, robots: list[RobotState], *, strategy: Strategy =
 
 
 def _check_arguments(robots: list[RobotState], *, strategy, distance, min_size, sensor_range,
-                     link_ref) -> None:
+                     link_ref, access_point) -> None:
     """`allocate`'s options and robots, each refused with an AllocationError naming it."""
     if strategy not in STRATEGIES:
         raise AllocationError(f"strategy {strategy!r} is not one of {', '.join(STRATEGIES)}")
@@ -118,6 +118,9 @@ def _check_arguments(robots: list[RobotState], *, strategy, distance, min_size, 
     check_options(min_size, sensor_range)
     if not (isinstance(link_ref, (int, float, np.number)) and 0 < link_ref <= 1):
         raise AllocationError(f"link_ref must be a link level in (0, 1], got {link_ref!r}")
+    if access_point is not None and finite_point(access_point) is None:
+        raise AllocationError(f"access_point must be None or a finite (x, y), got "
+                              f"{access_point!r}")
     if not robots:
         raise AllocationError("no robots to allocate to")
     ids = [r.id for r in robots]

@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from allocation.errors import AllocationError
+from allocation.errors import AllocationError, finite_point
 
 
 @dataclass(frozen=True)
@@ -58,9 +58,12 @@ class RobotState:
     busy: bool = False
 
     def __post_init__(self):
-        p = np.asarray(self.position, dtype=np.float64)
-        if p.shape != (2,) or not np.isfinite(p).all():
+        if finite_point(self.position) is None:
             raise AllocationError(f"robot {self.id}: position must be a finite (x, y)")
+        for name in ("battery", "link", "energy_per_m"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.number)):
+                raise AllocationError(f"robot {self.id}: {name} must be a number, got {value!r}")
         if not 0 <= self.battery <= 1:
             raise AllocationError(f"robot {self.id}: battery {self.battery} is outside [0, 1]")
         if not 0 <= self.link <= 1:
@@ -70,6 +73,11 @@ class RobotState:
         if not isinstance(self.busy, (bool, np.bool_)):
             raise AllocationError(f"robot {self.id}: busy must be True or False, got "
                                   f"{self.busy!r}")
+        # A name's answer is used as it is: "no" would read as OK.
+        if not (isinstance(self.resources, dict)
+                and all(isinstance(v, (bool, np.bool_)) for v in self.resources.values())):
+            raise AllocationError(f"robot {self.id}: resources must map names to True or False, "
+                                  f"got {self.resources!r}")
 
 
 def cost_matrix(robots: list[RobotState], d_task: np.ndarray, d_task_ap: np.ndarray, *,

@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 from scipy import ndimage
 
-from allocation.errors import AllocationError
+from allocation.errors import AllocationError, finite_point
 
 UNKNOWN, FREE, OCCUPIED = -1, 0, 100
 _EIGHT = np.ones((3, 3), dtype=bool)
@@ -58,7 +58,7 @@ def check_grid(grid: np.ndarray, resolution: float, origin) -> np.ndarray:
                               "nav_msgs/OccupancyGrid) goes through allocation.trinary first")
     if not resolution > 0:
         raise AllocationError(f"resolution must be positive, got {resolution}")
-    if len(origin) != 2 or not np.isfinite(origin).all():
+    if finite_point(origin) is None:
         raise AllocationError(f"origin must be a finite (x, y), got {origin}")
     return grid
 

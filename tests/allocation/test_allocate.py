@@ -182,6 +182,18 @@ def test_bad_input_raises_clear_errors():
             allocate(g, ok, resolution=RES, origin=(0, 0), **bad)
     with pytest.raises(AllocationError, match="sensor_range"):
         find_frontiers(g, resolution=RES, origin=(0, 0), sensor_range=0)
+    # A robot's answers and the access point are checked where they are given: "no" for a
+    # resource used to read as OK, a string for a battery or a 3D access point to raise numpy's
+    # own error, a NaN access point to leave every robot without a task.
+    with pytest.raises(AllocationError, match="resources must map names to True or False"):
+        RobotState(0, (1, 1), resources={"lidar": "no", "camera": True})
+    with pytest.raises(AllocationError, match="battery must be a number"):
+        RobotState(0, (1, 1), battery="full")
+    for point in ((float("nan"), 1.0), (1, 1, 1), "home"):
+        with pytest.raises(AllocationError, match="access_point must be None or a finite"):
+            allocate(g, ok, resolution=RES, origin=(0, 0), access_point=point)
+    with pytest.raises(AllocationError, match="origin must be a finite"):
+        allocate(g, ok, resolution=RES, origin="00")
 
 
 def test_a_probability_grid_goes_through_trinary():
