@@ -171,7 +171,14 @@ class _Prepared:
 def _prepare(k: int, name: str, m: RobotMap, cfg: MergeConfig) -> _Prepared:
     import open3d as o3d
 
-    p = np.asarray(m.points, dtype=np.float64)
+    if not isinstance(m, RobotMap):
+        raise MergeError(f"{name}: expected a RobotMap (RobotMap(points) for a cloud), got "
+                         f"{type(m).__name__}")
+    try:
+        p = np.asarray(m.points, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise MergeError(f"{name}: points must be an (N, 3) array of numbers, got "
+                         f"{type(m.points).__name__}") from None
     if p.ndim != 2 or p.shape[1] != 3:
         raise MergeError(f"{name}: points must be (N, 3), got {p.shape}")
     if not np.isfinite(p).all():

@@ -199,6 +199,12 @@ def test_bad_maps_are_refused():
     percent = OccupancyGrid(np.full((50, 50), 37, np.int8), 0.05, (0.0, 0.0))
     with pytest.raises(MergeError, match="map 1: grid values must be -1.*allocation.trinary"):
         merge_maps([good, RobotMap.from_grid(percent)])
+    # A bare array for a map, or a file name for its points, had raised AttributeError and
+    # numpy's ValueError.
+    with pytest.raises(MergeError, match=r"map 1: expected a RobotMap \(RobotMap\(points\)"):
+        merge_maps([good, good.points])
+    with pytest.raises(MergeError, match="map 1: points must be an .N, 3. array of numbers"):
+        merge_maps([good, RobotMap("scan.pcd")])
 
 
 def test_grids_combine_in_log_odds_not_by_maximum():
