@@ -159,7 +159,7 @@ def _print_replay(out: Path) -> None:
 def merge(
     inputs: list[Path] = typer.Argument(..., help="two or more robot maps: PCD clouds or "
                                         "2D occupancy grids (nav2 map.yaml)"),
-    output: Path = typer.Option(..., "--output", "-o",
+    output: Path = typer.Option(..., "--out", "--output", "-o",
                                 help="merged cloud (.pcd) or merged grid (.yaml, with its .pgm)"),
     init: Path = typer.Option(None, "--init", help="YAML of known start poses, one per input"),
     report_path: Path = typer.Option(None, "--report", help="write the merge report (JSON)"),

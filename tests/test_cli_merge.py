@@ -39,7 +39,7 @@ def maps(tmp_path_factory):
 
 def test_merge_with_unknown_poses_reports_transforms(maps, tmp_path):
     _, files, T = maps
-    run = mustaksheef("merge", files["a"], files["b"], "-o", tmp_path / "m.pcd", "--report",
+    run = mustaksheef("merge", files["a"], files["b"], "--out", tmp_path / "m.pcd", "--report",
                       tmp_path / "r.json")
     assert run.returncode == 0, run.stderr
     r = json.loads((tmp_path / "r.json").read_text())
