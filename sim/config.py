@@ -1,4 +1,5 @@
-"""Configuration of the simulated robot and its sensors: small pydantic sections, loaded from YAML.
+"""Configuration of the simulated robot, its sensors and its navigation: small pydantic sections,
+loaded from YAML.
 
 Every run writes the config it used (`config.yaml`), so a run can be repeated exactly.
 """
@@ -140,6 +141,80 @@ class BatteryConfig(_Section):
     idle_w: float = Field(6.0, ge=0)
     drive_w: float = Field(3.0, ge=0, description="extra draw at full speed")
     reserve: float = Field(0.05, ge=0, lt=1, description="share kept for the way back")
+
+
+class NavConfig(_Section):
+    """How a robot explores: replanning, path following, safety and victims."""
+
+    replan_s: float = Field(2.0, gt=0, description="re-check the goal this often")
+    inflate: float = Field(0.22, ge=0, description="paths keep this far from obstacles, m")
+    inflate_tight: float = Field(0.14, ge=0, description="when nothing is reachable so, paths "
+                                 "may pass this close (a stopped robot in a doorway)")
+    lookahead: float = Field(0.35, gt=0)
+    lookahead_tight: float = Field(0.15, gt=0, description="held back, the path is followed "
+                                   "this closely: cutting its bends brings the body near "
+                                   "the corner they go round")
+    speed: float = Field(0.3, gt=0, description="cruise speed, m/s")
+    goal_tolerance: float = Field(0.3, gt=0)
+    frontier_min_cells: int = Field(8, ge=1)
+    frontier_min_gain: float = Field(0.1, ge=0, description="a frontier must reveal at least "
+                                     "this much unknown area, m^2 (its value V): slivers of "
+                                     "unknown along a wall's face reveal nothing")
+    speck_cells: int = Field(12, ge=0, description="unknown specks up to this size in open "
+                             "space count as free")
+    sensor_range: float = Field(4.0, gt=0, description="for a frontier's information gain")
+    stuck_s: float = Field(6.0, gt=0, description="no progress this long: give the goal up")
+    blacklist_radius: float = Field(0.5, gt=0)
+    distance: Literal["path", "euclidean"] = Field(
+        "path", description="d of eq. 9 in the allocation: the path length on the team grid, "
+        "or the straight line (which runs through walls)")
+    held_radius: float = Field(4.0, ge=0, description="frontiers this close to a teammate's "
+                               "goal are its (in P): it will see them from there (the sensor "
+                               "range)")
+    safety_gap: float = Field(0.025, gt=0, description="no move may bring the body closer than "
+                              "this to anything the 2D LiDAR sees, m")
+    guard_s: float = Field(0.3, gt=0, description="a move is checked this far ahead, s")
+    moving_s: float = Field(0.3, gt=0, description="a scan point near a teammate (any near "
+                            "point, for a robot alone) is moving when the scan this long "
+                            "before saw free space there: its readings within `moving_gap` of "
+                            "the point's bearing all reached more than `moving_gap` beyond")
+    moving_gap: float = Field(0.04, gt=0, description="m")
+    moved_memory_s: float = Field(1.5, ge=0, description="scan points within `moved_reach` of "
+                                  "where something was seen moving this recently may be a "
+                                  "robot, which may set off again at any moment, s")
+    moved_reach: float = Field(0.15, gt=0, description="scan points this near where "
+                               "something was seen moving, or this far beyond a teammate's "
+                               "body from where it last said it was, may be a robot, m")
+    mate_reach: float = Field(0.3, gt=0, description="scan points this far beyond a teammate's "
+                              "body from where it last said it was are tested for moving (its "
+                              "word may be half a second old), m")
+    blind_memory_s: float = Field(3.0, ge=0, description="scan points the body has since come "
+                                  "so near that they are inside the 2D LiDAR's minimum range "
+                                  "(no longer seen) are still guarded this long, s")
+    victim_approach: float = Field(0.6, gt=0, description="stop this far from a victim, m")
+    victim_merge: float = Field(1.2, gt=0, description="sightings closer than this are one victim")
+    teammate_radius: float = Field(0.12, gt=0, description="a teammate's body, planned around "
+                                   "(plus `inflate`) in collaboration")
+    yield_s: float = Field(1.0, gt=0, description="robot k held back by its guard this long, "
+                           "times k + 1, backs off to give way")
+    state_period_s: float = Field(0.5, gt=0)
+    map_period_s: float = Field(2.0, gt=0)
+    map_growth: float = Field(1.5, gt=1, description="a map whose known cells have grown by "
+                              "this factor since the last one sent goes out sooner, one "
+                              "`state_period_s` after it; a teammate's map so grown is news "
+                              "that frontier goals are chosen again on")
+    stale_s: float = Field(5.0, gt=0, description="a teammate unheard this long is gone")
+    look_range: float = Field(3.0, gt=0, description="how far a camera is trusted to spot a "
+                              "victim, m: once no frontier is left, known free space that no "
+                              "camera has looked at from this close is searched")
+    look_min_area: float = Field(0.25, ge=0, description="unlooked-at patches smaller than "
+                                 "this, m^2, are not worth a trip")
+    make_way: float = Field(1.0, gt=0, description="a robot with nothing to do this close to "
+                            "a teammate moves off (it may stand in a doorway the teammate "
+                            "needs), m")
+    stalled_reach: float = Field(0.3, gt=0, description="a robot that gave a goal up for "
+                                 "want of progress holds no frontier (tells of no goal) until "
+                                 "it is this far from where it gave up, m")
 
 
 class SimConfig(_Section):

@@ -8,15 +8,11 @@ The `Agent` decides where to go; a `Driver` turns its path into (v, w) each step
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sim.config import RobotConfig
+from sim.config import NavConfig, RobotConfig
 from sim.guard import DrivingGuard
-
-if TYPE_CHECKING:
-    from sim.agent import NavConfig
 
 
 class Driver:

@@ -15,15 +15,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from digitize.trajectory import PoseHistory
-from sim.config import Lidar2DConfig, RobotConfig
-
-if TYPE_CHECKING:
-    from sim.agent import NavConfig
+from sim.config import Lidar2DConfig, NavConfig, RobotConfig
 
 
 class DrivingGuard:

@@ -29,9 +29,9 @@ from digitize.atomic import atomic_open, ensure_output_dir, write_text
 from digitize.grid import OccupancyGrid
 from digitize.merge import merge_grids
 from digitize.trajectory import PoseHistory, Trajectory, planar_matrix, poses_from_planar
-from sim.agent import Agent, Fidelity, NavConfig
+from sim.agent import Agent, Fidelity
 from sim.camera import Camera
-from sim.config import SimConfig
+from sim.config import NavConfig, SimConfig
 from sim.errors import ConfigError, SceneError
 from sim.evaluation import Evaluator
 from sim.lidar import DualLidar

@@ -8,8 +8,8 @@ import pytest
 
 from allocation import CostWeights
 from digitize.trajectory import PoseHistory
-from sim.agent import Agent, NavConfig, Teammate
-from sim.config import SimConfig
+from sim.agent import Agent, Teammate
+from sim.config import NavConfig, SimConfig
 
 
 def _agent(scan, *, collab=False):

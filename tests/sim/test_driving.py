@@ -7,8 +7,7 @@ import numpy as np
 import pytest
 
 from digitize.trajectory import PoseHistory
-from sim.agent import NavConfig
-from sim.config import SimConfig
+from sim.config import NavConfig, SimConfig
 from sim.driving import Driver
 from sim.guard import DrivingGuard
 from tests.helpers import wall

@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 from digitize.trajectory import PoseHistory
-from sim.agent import NavConfig
-from sim.config import SimConfig
+from sim.config import NavConfig, SimConfig
 from sim.guard import DrivingGuard
 from tests.helpers import wall
 
