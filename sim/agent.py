@@ -16,23 +16,30 @@ import math
 from dataclasses import dataclass, field
 from typing import Literal
 
-import cv2
 import numpy as np
-from scipy import ndimage
 
 from allocation import CostWeights, RobotState, allocate
-from allocation.frontiers import FREE, OCCUPIED, Frontier, dilate, find_frontiers, frontier_of
-from allocation.planning import GridGraph, near_obstacles
+from allocation.frontiers import FREE, OCCUPIED, Frontier, find_frontiers
+from allocation.planning import GridGraph
 from digitize.frames import BaseFrame, FrameAssembler, frame_2d
 from digitize.grid import LogOddsGrid, OccupancyGrid
 from digitize.mapping import RobotMapper
-from digitize.merge import merge_grids
 from digitize.odometry import LidarOdometry, deskew
 from digitize.trajectory import PoseHistory, planar_matrix
 from sim.camera import Detection, Sight
 from sim.config import NavConfig, SimConfig
 from sim.driving import Driver
+from sim.goals import (
+    Plan,
+    away_plan,
+    cells_ahead,
+    look_plan,
+    reachable_part,
+    rerouted,
+    runs_too_near,
+)
 from sim.guard import DrivingGuard, nearest_dist2
+from sim.teammap import team_grid, with_bodies
 
 log = logging.getLogger(__name__)
 
@@ -64,29 +71,6 @@ class Teammate:
     task: str | None = None   # its plan's kind: "victim" or "home" leaves no frontier to it
     grid: OccupancyGrid | None = None
     viewed: OccupancyGrid | None = None   # free where its camera has looked
-
-
-@dataclass
-class Plan:
-    kind: Literal["frontier", "victim", "look", "home", "away"]   # away: making way
-    goal: tuple[float, float]
-    path: np.ndarray
-    victim: int | None = None
-    since: float = 0.0
-    inflate: float = 0.0   # planned this far from obstacles (`_too_near` holds it to that)
-    _rest: dict[int, float] = field(default_factory=dict, repr=False, compare=False)
-
-    def remaining(self, xy) -> float:
-        """Path length left from the waypoint nearest to `xy` to the end (the length on from
-        each waypoint is worked out once: the mission asks every step)."""
-        path = self.path
-        if len(path) == 0:
-            return 0.0
-        k = int(np.argmin(np.hypot(*(path - xy).T)))
-        rest = self._rest.get(k)
-        if rest is None:
-            rest = self._rest[k] = np.hypot(*np.diff(path[k:], axis=0).T).sum()
-        return float(np.linalg.norm(path[k] - xy) + rest)
 
 
 @dataclass
@@ -352,23 +336,13 @@ class Agent:
     # --- Decisions ----------------------------------------------------------------------------
 
     def team_grid(self) -> OccupancyGrid | None:
+        """This robot's grid merged with its teammates' (`sim.teammap.team_grid`); None
+        before it has sensed anything."""
         if not len(self.mapper.grid.log_odds):
             return None
         own = self.mapper.grid.to_grid().cropped(margin=3)
-        grids = [own] + [m.grid for m in self.teammates.values() if m.grid is not None]
-        if len(grids) == 1:
-            return _fill_specks(own, self.nav.speck_cells)
-        team = merge_grids([(g, np.eye(4)) for g in grids])
-        # What this robot has seen itself wins: where maps disagree (a wall's edge cell, a
-        # teammate seen as an obstacle) their votes would cancel into unknown, and unknown
-        # cells in explored space are frontiers that never go away.
-        r0, c0 = np.round((np.asarray(own.origin) - team.origin) / team.resolution
-                          ).astype(int)[::-1]
-        h, w = own.shape
-        view = team.data[r0:r0 + h, c0:c0 + w]
-        known = own.data != -1
-        view[known] = own.data[known]
-        return _fill_specks(team.cropped(margin=3), self.nav.speck_cells)
+        mates = [m.grid for m in self.teammates.values() if m.grid is not None]
+        return team_grid(own, mates, speck_cells=self.nav.speck_cells)
 
     def decide(self, now: float, pose: tuple[float, float, float]) -> None:
         """Keep, or replace, the current plan. Cheap unless a new plan is needed."""
@@ -391,7 +365,7 @@ class Agent:
         # robot heading for the far end of the house back). A victim out of reach is weighed
         # again at every check: the map may have opened the way.
         news, self._victim_news = self._victim_news, False
-        ahead = _cells_ahead(grid, self.plan.path, xy) if self.plan is not None else None
+        ahead = cells_ahead(grid, self.plan.path, xy) if self.plan is not None else None
         keep = self.plan if ahead is not None and self._still_valid(grid, cells, ahead) else None
         # A teammate's map much grown: a frontier goal chosen without it is chosen again. At
         # the start each robot's own map has the teammates beside it in it, and their
@@ -402,7 +376,7 @@ class Agent:
         # A goal still valid whose path now runs too near what has been mapped beside it
         # keeps its goal, by a new path; where no path to it keeps that clear, a goal is
         # chosen afresh.
-        reroute = keep is not None and self._too_near(grid, ahead)
+        reroute = keep is not None and runs_too_near(grid, self.plan, ahead)
         waiting = self.resources["camera"] and any(not v.reached for v in self.victims)
         if keep is not None and not reroute and \
                 not ((news or waiting) and keep.kind == "frontier"):
@@ -450,7 +424,7 @@ class Agent:
                               inflate=inflate)
             tree = graph.tree(tuple(xy))
             trees.append(tree)
-            kept = self._rerouted(keep, tree) if reroute else keep
+            kept = rerouted(keep, tree) if reroute else keep
             plan = self._victim_plan(xy, tree, now) or kept or \
                 self._frontier_plan(grid, xy, tree, now, together=fresh)
             if plan is not None:
@@ -476,17 +450,8 @@ class Agent:
         they were) are obstacles too, so paths go around a robot that has stopped."""
         if not self.collab or not self.teammates:
             return grid.data
-        data = grid.data.copy()
-        xs, ys = grid.centers()
-        reach = self.nav.teammate_radius + grid.resolution
-        for m in self.teammates.values():
-            # Only the cells around the teammate can lie within its radius.
-            c0, c1 = np.searchsorted(xs, [m.position[0] - reach, m.position[0] + reach])
-            r0, r1 = np.searchsorted(ys, [m.position[1] - reach, m.position[1] + reach])
-            gx, gy = np.meshgrid(xs[c0:c1], ys[r0:r1])
-            near = np.hypot(gx - m.position[0], gy - m.position[1]) < self.nav.teammate_radius
-            data[r0:r1, c0:c1][near] = OCCUPIED
-        return data
+        return with_bodies(grid, [m.position for m in self.teammates.values()],
+                           radius=self.nav.teammate_radius)
 
     def _arrived(self, xy, now) -> bool:
         plan = self.plan
@@ -547,7 +512,7 @@ class Agent:
                                   f"{why}")
 
     def _still_valid(self, grid: OccupancyGrid, cells: np.ndarray, ahead) -> bool:
-        """Keep the plan while its path ahead (the cells `ahead`, from `_cells_ahead`) is
+        """Keep the plan while its path ahead (the cells `ahead`, from `cells_ahead`) is
         clear on the newer grid and, for a frontier, while the goal is still next to the
         unknown (news of a victim is `decide`'s to weigh); for a victim, until a teammate
         reaches it; a search goal, never."""
@@ -567,34 +532,6 @@ class Agent:
             return False
         rows, cols = ahead
         return not (cells[rows, cols] == OCCUPIED).any()
-
-    def _too_near(self, grid: OccupancyGrid, ahead) -> bool:
-        """Does the plan's path ahead (the cells `ahead`) pass a cell nearer the map's
-        obstacles than it was planned to keep from them (`inflate`)? A face seen from afar
-        only at a grazing angle is mapped late, as the robot comes near: a path planned
-        beside it may then run too close for the body to turn. (A robot that followed one
-        drove into the gap between a victim's torso and legs, and could neither turn nor
-        drive out of it.) One cell nearer is let pass: the cells a wall's edge gains as the
-        robot comes near it would re-route one check in ten, with no wedge to come of it."""
-        plan = self.plan
-        rows, cols = ahead
-        if not len(rows) or plan.inflate <= 0:
-            return False
-        # Only the window around the path can hold obstacles that near it.
-        r = int(math.ceil(plan.inflate / grid.resolution))
-        r0, c0 = max(int(rows.min()) - r, 0), max(int(cols.min()) - r, 0)
-        window = grid.data[r0:int(rows.max()) + r + 1, c0:int(cols.max()) + r + 1] == OCCUPIED
-        near = near_obstacles(window, plan.inflate - grid.resolution, grid.resolution)
-        return bool(near[rows - r0, cols - c0].any())
-
-    def _rerouted(self, plan: Plan, tree) -> Plan | None:
-        """`plan`'s goal by a path of `tree`, or None if it is out of its reach."""
-        cell = tree.nearest(plan.path[-1], within=0.5)
-        if cell is None:
-            return None
-        path, _ = tree.path(cell)
-        return Plan(plan.kind, plan.goal, path, victim=plan.victim, since=plan.since,
-                    inflate=tree.graph.inflate)
 
     def _victim_plan(self, xy, tree, now) -> Plan | None:
         """The nearest victim not yet reached that this robot is the team's closest to, by path."""
@@ -647,7 +584,7 @@ class Agent:
         """Frontiers of the (team) grid, minus given-up ones and those teammates hold (P),
         allocated by the strategy; alone, the nearest reachable one. `together`: the team
         chooses afresh at this moment (see `_allocate`). `parts`: a frontier whose goal no
-        path reaches is the frontier of its cells that one does (`_reachable_part`)."""
+        path reaches is the frontier of its cells that one does (`sim.goals.reachable_part`)."""
         frontiers = find_frontiers(grid.data, resolution=grid.resolution, origin=grid.origin,
                                    min_size=self.nav.frontier_min_cells,
                                    sensor_range=self.nav.sensor_range)
@@ -671,7 +608,8 @@ class Agent:
                 # cells wide that the 2D LiDAR saw through a door, far into the unknown, when
                 # the frontier runs on along it from the doorway. The doorway is a frontier
                 # still: the frontier's reachable cells, with their own goal.
-                f = self._reachable_part(grid, f, tree)
+                f = reachable_part(grid, f, tree, min_cells=self.nav.frontier_min_cells,
+                                   sensor_range=self.nav.sensor_range)
                 if f is None or not open_(f) or \
                         math.dist(f.goal, xy) <= self.nav.goal_tolerance:   # reached already
                     continue
@@ -691,69 +629,26 @@ class Agent:
         path, _ = tree.path(cell)
         return Plan("frontier", f.goal, path, since=now, inflate=tree.graph.inflate)
 
-    def _reachable_part(self, grid: OccupancyGrid, f: Frontier, tree) -> Frontier | None:
-        """The frontier of `f`'s cells that `tree` reaches (a path keeps `inflate` clear),
-        with its goal and value from them; None if it reaches fewer than a frontier's least
-        (`frontier_min_cells`)."""
-        cells = f.cells[np.isfinite(tree.distance[f.cells[:, 0], f.cells[:, 1]])]
-        if len(cells) < self.nav.frontier_min_cells:
-            return None
-        return frontier_of(grid.data, cells, resolution=grid.resolution, origin=grid.origin,
-                           sensor_range=self.nav.sensor_range)
-
     def _look_plan(self, grid: OccupancyGrid, xy, tree, now) -> Plan | None:
-        """The nearest reachable free cell that no camera of the team has looked at, in a patch
-        of at least `look_min_area`, away from given-up and visited goals and from teammates'
-        goals (they look there). Without a camera, nothing: it could not see a victim."""
+        """The nearest patch no camera of the team has looked at (`sim.goals.look_plan`),
+        away from given-up and visited goals and from teammates' goals. Without a camera,
+        nothing: it could not see a victim."""
         if not self.resources["camera"]:
             return None
-        free = grid.data == FREE
-        rows, cols = np.nonzero(free)
-        xs, ys = grid.centers()
-        centres = np.stack([xs[cols], ys[rows]], axis=1)
-        unviewed = np.zeros(grid.shape, bool)
-        unviewed[rows, cols] = ~self._team_viewed(centres)
-        _, labels, stats, _ = cv2.connectedComponentsWithStats(
-            unviewed.astype(np.uint8), connectivity=8)
-        big = stats[:, cv2.CC_STAT_AREA] * grid.resolution ** 2 >= self.nav.look_min_area
-        big[0] = False
-        target = big[labels] & np.isfinite(tree.distance)
-        rows, cols = np.nonzero(target)
-        if not len(rows):
-            return None
-        at = np.stack([xs[cols], ys[rows]], axis=1)
-        keep = np.ones(len(at), bool)
-        for b in (*self.blacklist, *self.visited):
-            keep &= np.hypot(*(at - b).T) >= self.nav.blacklist_radius
-        for m in self.teammates.values():
-            if m.goal is not None:
-                keep &= np.hypot(*(at - m.goal).T) >= self.nav.look_range
-        if not keep.any():
-            return None
-        k = np.flatnonzero(keep)[np.argmin(tree.distance[rows[keep], cols[keep]])]
-        path, _ = tree.path((int(rows[k]), int(cols[k])))
-        return Plan("look", tuple(at[k]), path, since=now, inflate=tree.graph.inflate)
+        return look_plan(grid, tree, now, viewed=self._team_viewed,
+                         avoid=(*self.blacklist, *self.visited),
+                         avoid_radius=self.nav.blacklist_radius,
+                         teammate_goals=[m.goal for m in self.teammates.values()
+                                         if m.goal is not None],
+                         look_range=self.nav.look_range, min_area=self.nav.look_min_area)
 
     def _away_plan(self, xy, tree, now) -> Plan | None:
-        """With nothing to do and a teammate within `make_way`: the nearest reachable cell
-        at least `make_way` + 0.2 m from every teammate (where they last said they were).
-        An idle robot that stays put may block the one doorway a teammate needs."""
-        if not self.collab or not self.teammates:
+        """With nothing to do, out of the way of a teammate within `make_way`
+        (`sim.goals.away_plan`; where they last said they were)."""
+        if not self.collab:
             return None
-        mates = np.array([m.position for m in self.teammates.values()])
-        if np.hypot(*(mates - xy).T).min() >= self.nav.make_way:
-            return None
-        rows, cols = np.nonzero(np.isfinite(tree.distance))
-        g = tree.graph
-        at = np.stack([g.origin[0] + (cols + 0.5) * g.resolution,
-                       g.origin[1] + (rows + 0.5) * g.resolution], axis=1)
-        gap = np.hypot(at[:, None, 0] - mates[None, :, 0], at[:, None, 1] - mates[None, :, 1])
-        clear = np.flatnonzero(gap.min(axis=1) >= self.nav.make_way + 0.2)
-        if not len(clear):
-            return None
-        k = clear[np.argmin(tree.distance[rows[clear], cols[clear]])]
-        path, _ = tree.path((int(rows[k]), int(cols[k])))
-        return Plan("away", tuple(at[k]), path, since=now, inflate=tree.graph.inflate)
+        return away_plan(tree, xy, [m.position for m in self.teammates.values()], now,
+                         make_way=self.nav.make_way)
 
     def _team_viewed(self, xy: np.ndarray) -> np.ndarray:
         """(N,) bool: which world points (N, 2) this robot's camera, or a teammate's (as last
@@ -819,34 +714,3 @@ def to_planar_xyyaw(T: np.ndarray) -> tuple[float, float, float]:
     """(x, y, yaw) of `to_planar(T)`, in Python floats (its yaw from its own cos and sin)."""
     yaw = math.atan2(T[1, 0], T[0, 0])
     return float(T[0, 3]), float(T[1, 3]), math.atan2(math.sin(yaw), math.cos(yaw))
-
-
-def _fill_specks(grid: OccupancyGrid, max_cells: int) -> OccupancyGrid:
-    """Unknown specks in open space (gaps between the diverging rays of a far scan) are free:
-    otherwise every gap between two rays is a frontier, and a wall to the planner. A speck
-    that touches an obstacle may be part of it and stays unknown."""
-    unknown = grid.data == -1
-    labels, count = ndimage.label(unknown)
-    if count == 0:
-        return grid
-    sizes = np.bincount(labels.ravel(), minlength=count + 1)
-    sizes[0] = max_cells + 1
-    speck = (sizes <= max_cells)[labels]
-    near_obstacle = dilate(grid.data == OCCUPIED, np.ones((3, 3)))
-    speck &= ~np.isin(labels, np.unique(labels[near_obstacle & speck]))
-    if not speck.any():
-        return grid
-    data = grid.data.copy()
-    data[speck] = FREE
-    return OccupancyGrid(data, grid.resolution, grid.origin)
-
-
-def _cells_ahead(grid: OccupancyGrid, path: np.ndarray, xy) -> tuple[np.ndarray, np.ndarray]:
-    """(rows, cols) of the grid cells of `path`, on from its waypoint nearest to `xy`."""
-    if len(path):
-        path = path[int(np.argmin(np.hypot(*(path - xy).T))):]
-    on_path = grid.cell_of(path)
-    h, w = grid.shape
-    inside = (on_path[:, 0] >= 0) & (on_path[:, 0] < h) & (on_path[:, 1] >= 0) & \
-        (on_path[:, 1] < w)
-    return on_path[inside, 0], on_path[inside, 1]

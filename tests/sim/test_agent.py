@@ -92,7 +92,7 @@ def test_a_robot_that_gives_its_goal_up_backs_off_for_a_second_and_a_retired_one
     """Giving its goal up for want of progress drops the plan, and the robot backs off for a
     second all the same; then, with no plan, it stands. Retired at home, it stands with a
     plan too. (Driving itself: tests/sim/test_driving.py.)"""
-    from sim.agent import Plan
+    from sim.goals import Plan
 
     agent = _agent([])
     pose, path = (0.0, 0.0, 0.0), np.array([[0.0, 0.0], [2.0, 0.0]])
@@ -398,7 +398,7 @@ def test_a_robot_that_gave_up_for_want_of_progress_holds_no_frontier_until_it_mo
     """Its goal, told to the team, holds the frontiers round it (P). Stalled where it gave a
     goal up (wedged, or held up by a teammate), it tells of none: its next goal is no nearer
     its reach. Once it is `stalled_reach` on, it tells of its goal again."""
-    from sim.agent import Plan
+    from sim.goals import Plan
 
     agent = _agent([], collab=True)
     xy = np.array([0.5, 1.5])
