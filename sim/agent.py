@@ -40,23 +40,11 @@ from sim.goals import (
 )
 from sim.guard import DrivingGuard, nearest_dist2
 from sim.teammap import team_grid, with_bodies
+from sim.victims import KnownVictims
 
 log = logging.getLogger(__name__)
 
 Fidelity = Literal["full", "fast"]
-
-
-@dataclass
-class VictimTrack:
-    """A victim as this robot knows it: world (x, y), from its own sightings or a report."""
-
-    id: int
-    position: np.ndarray
-    weight: float
-    seen_at: float
-    seen_by: int
-    reached: bool = False
-    reached_by: int | None = None
 
 
 @dataclass
@@ -116,7 +104,7 @@ class Agent:
         self.guard = DrivingGuard(nav=nav, robot=sim.robot, lidar=sim.lidar_2d,
                                   motion=motion, where=self.pose, collab=collab)
         self.driver = Driver(id, nav=nav, robot=sim.robot, guard=self.guard)
-        self.victims: list[VictimTrack] = []
+        self.victims = KnownVictims(id, merge_radius=nav.victim_merge)
         # Where this robot's camera has looked (free cells): one look is enough.
         self.viewed = LogOddsGrid(resolution=0.1, miss=-1.0)
         self._viewed_dirty = False
@@ -136,8 +124,6 @@ class Agent:
         self._last_state = -math.inf
         self._last_map = -math.inf
         self._map_known = 0   # known cells of the last map sent
-        self._victims_dirty = False
-        self._victim_news = False     # a victim this robot has not planned for yet
         self._map_news = False        # a teammate's map much grown, since the last decision
         self.last_allocation = None
         self.last_grid: OccupancyGrid | None = None
@@ -205,19 +191,11 @@ class Agent:
         for d in detections:
             p = np.array([x + c * d.position[0] - s * d.position[1],
                           y + s * d.position[0] + c * d.position[1]])
-            track = self._track_near(p)
-            if track is None:
-                track = VictimTrack(len(self.victims), p, float(d.pixels), stamp, self.id)
-                self.victims.append(track)
+            track = self.victims.sighted(p, d.pixels, stamp)
+            if track is not None:
                 new.append(track.id)
-                self._victim_news = True
                 self.status.events.append(f"{stamp:.1f} s: victim seen at "
                                           f"({p[0]:.2f}, {p[1]:.2f})")
-            else:
-                w = track.weight + d.pixels
-                track.position = (track.position * track.weight + p * d.pixels) / w
-                track.weight = w
-            self._victims_dirty = True
         return new
 
     def on_view(self, stamp: float, sight: Sight) -> None:
@@ -241,11 +219,6 @@ class Agent:
                                   np.broadcast_to((x, y), (len(body), 2))])
         self.viewed.update(origins, ends, hits=np.zeros(len(ends), bool))
         self._viewed_dirty = True
-
-    def _track_near(self, p: np.ndarray) -> VictimTrack | None:
-        near = [v for v in self.victims
-                if np.linalg.norm(v.position - p) < self.nav.victim_merge]
-        return min(near, key=lambda v: np.linalg.norm(v.position - p)) if near else None
 
     # --- Radio --------------------------------------------------------------------------------
 
@@ -273,11 +246,9 @@ class Agent:
                                   "battery": self.battery, "link": self.link,
                                   "resources": dict(self.resources), "goal": goal,
                                   "task": task, "retired": self.status.retired}, 96))
-        if self._victims_dirty:
-            self._victims_dirty = False
-            out.append(("victims", [(v.position.copy(), v.weight, v.seen_at, v.seen_by,
-                                     v.reached, v.reached_by) for v in self.victims],
-                        32 * len(self.victims) + 16))
+        if self.victims.changed:
+            report = self.victims.report()
+            out.append(("victims", report, 32 * len(report) + 16))
         # The first sweeps make few cells known (a cell takes two rays to be called free):
         # while the map grows fast, as at the start, it goes out more often.
         since = now - self._last_map
@@ -318,15 +289,7 @@ class Agent:
         elif kind == "viewed" and src in self.teammates:
             self.teammates[src].viewed = payload
         elif kind == "victims":
-            for position, weight, seen_at, seen_by, reached, reached_by in payload:
-                track = self._track_near(position)
-                if track is None:
-                    track = VictimTrack(len(self.victims), np.asarray(position), weight,
-                                        seen_at, seen_by)
-                    self.victims.append(track)
-                    self._victim_news = True
-                if reached and not track.reached:
-                    track.reached, track.reached_by = True, reached_by
+            self.victims.heard(payload)
 
     def forget_stale(self, now: float) -> None:
         for k in [k for k, m in self.teammates.items() if now - m.heard > self.nav.stale_s]:
@@ -364,7 +327,7 @@ class Agent:
         # path (a fresh allocation from where it stands now would send it elsewhere, and a
         # robot heading for the far end of the house back). A victim out of reach is weighed
         # again at every check: the map may have opened the way.
-        news, self._victim_news = self._victim_news, False
+        news = self.victims.take_news()
         ahead = cells_ahead(grid, self.plan.path, xy) if self.plan is not None else None
         keep = self.plan if ahead is not None and self._still_valid(grid, cells, ahead) else None
         # A teammate's map much grown: a frontier goal chosen without it is chosen again. At
@@ -460,9 +423,7 @@ class Agent:
             if plan.kind != "victim" or not self._victim_close(xy, plan.victim):
                 return False
         if plan.kind == "victim":
-            v = self.victims[plan.victim]
-            v.reached, v.reached_by = True, self.id
-            self._victims_dirty = True
+            v = self.victims.reached(plan.victim)
             self.status.events.append(f"{now:.1f} s: reached victim at "
                                       f"({v.position[0]:.2f}, {v.position[1]:.2f})")
         elif plan.kind == "home":

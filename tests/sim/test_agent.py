@@ -204,14 +204,13 @@ def test_a_victim_is_left_to_the_teammate_nearer_to_it_by_path_not_through_awall
     a straight line kept its frontier goal, and the teammates left the victim to it: a victim
     seen at 2 s was reached at 27 s.) Without the teammate, the robot goes itself."""
     from allocation.planning import GridGraph
-    from sim.agent import VictimTrack
 
     grid = _room_with((slice(0, 0), slice(0, 0)))
     grid.data[2:45, 29:31] = 100                         # x = 1.45-1.55, y up to 2.25
     xy = np.array([1.2, 1.0])
     tree = GridGraph(grid.data, resolution=0.05, origin=grid.origin, inflate=0.22).tree(xy)
     agent = _agent([], collab=True)
-    agent.victims.append(VictimTrack(0, np.array([2.3, 1.0]), 50.0, 1.0, 1))
+    agent.victims.heard([((2.3, 1.0), 50.0, 1.0, 1, False, None)])
     agent.teammates[1] = Teammate(1, 0.0, (2.4, 2.6), 1.0, 1.0, {"camera": True}, None)
     assert agent._victim_plan(xy, tree, 1.0) is None
     agent.teammates[1] = Teammate(1, 0.0, (2.4, 2.6), 1.0, 1.0, {"camera": False}, None)
