@@ -87,6 +87,17 @@ class OccupancyGrid:
         ys = self.origin[1] + (np.arange(h) + 0.5) * self.resolution
         return xs, ys
 
+    def around(self, xy, reach: float) -> tuple[tuple[slice, slice], np.ndarray]:
+        """The cells whose centres lie within `reach` of the world point `xy` = (x, y) along
+        each axis: their window, as (rows, cols) slices of `data`, and each one's centre
+        distance to `xy`, (h, w). Only that window can hold the cells within `reach` of it."""
+        x, y = xy
+        xs, ys = self.centers()
+        c0, c1 = np.searchsorted(xs, [x - reach, x + reach])
+        r0, r1 = np.searchsorted(ys, [y - reach, y + reach])
+        gx, gy = np.meshgrid(xs[c0:c1], ys[r0:r1])
+        return (slice(r0, r1), slice(c0, c1)), np.hypot(gx - x, gy - y)
+
     def save(self, folder: str | os.PathLike, *, stem: str = "map") -> tuple[Path, Path]:
         """Write `stem`.pgm and `stem`.yaml (nav2 map_server format) into `folder`."""
         folder = Path(folder)

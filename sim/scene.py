@@ -405,13 +405,10 @@ def start_poses(scene: Scene, n: int, *, radius: float, seed: int
 
 def _pieces_near(pieces: np.ndarray, grid: OccupancyGrid, points, reach: float) -> set[int]:
     """The labels of `pieces` (`Reachability.pieces`) within `reach` m of any of `points`."""
-    xs, ys = grid.centers()
     out = set()
-    for x, y in points:
-        c0, c1 = np.searchsorted(xs, [x - reach, x + reach])
-        r0, r1 = np.searchsorted(ys, [y - reach, y + reach])
-        gx, gy = np.meshgrid(xs[c0:c1], ys[r0:r1])
-        patch = pieces[r0:r1, c0:c1][np.hypot(gx - x, gy - y) <= reach]
+    for xy in points:
+        window, distance = grid.around(xy, reach)
+        patch = pieces[window][distance <= reach]
         out.update(int(k) for k in np.unique(patch[patch > 0]))
     return out
 

@@ -58,13 +58,7 @@ def with_bodies(grid: OccupancyGrid, positions: Sequence[tuple[float, float]], *
     """A copy of `grid`'s cells with those whose centres lie within `radius` of a position
     (a teammate's body, where it last said it was) made obstacles."""
     data = grid.data.copy()
-    xs, ys = grid.centers()
-    reach = radius + grid.resolution
-    for x, y in positions:
-        # Only the cells around the teammate can lie within its radius.
-        c0, c1 = np.searchsorted(xs, [x - reach, x + reach])
-        r0, r1 = np.searchsorted(ys, [y - reach, y + reach])
-        gx, gy = np.meshgrid(xs[c0:c1], ys[r0:r1])
-        near = np.hypot(gx - x, gy - y) < radius
-        data[r0:r1, c0:c1][near] = OCCUPIED
+    for xy in positions:
+        window, distance = grid.around(xy, radius + grid.resolution)
+        data[window][distance < radius] = OCCUPIED
     return data

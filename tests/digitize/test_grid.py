@@ -190,6 +190,19 @@ def test_a_grid_crops_to_its_known_cells_with_a_margin_kept_within_its_bounds():
     assert nothing.cropped(margin=2) is nothing and nothing.count_known() == 0
 
 
+def test_the_cells_around_a_point_are_every_cell_within_reach_each_with_its_distance():
+    grid = OccupancyGrid(np.zeros((40, 60), np.int8), 0.05, (-1.0, -0.5))
+    xs, ys = grid.centers()
+    gx, gy = np.meshgrid(xs, ys)
+    every = np.hypot(gx - 0.31, gy - 0.02)
+    window, distance = grid.around((0.31, 0.02), 0.2)
+    assert np.array_equal(distance, every[window])
+    assert (every <= 0.2).sum() == (distance <= 0.2).sum() > 0   # none outside the window
+    window, distance = grid.around((-0.99, 1.4), 0.2)              # by a corner, clipped
+    assert distance.shape == every[window].shape and (distance <= 0.2).sum() == \
+        (np.hypot(gx + 0.99, gy - 1.4) <= 0.2).sum()
+
+
 def test_rays_from_one_origin_trace_as_rays_from_many_do():
     # A scan from one origin takes a shortcut (the origin added once); two scans far apart,
     # each from its own origin, traced in one update and in two, must mark the same cells.
