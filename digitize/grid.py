@@ -56,10 +56,14 @@ class OccupancyGrid:
     def at(self, xy: np.ndarray) -> np.ndarray:
         """(N,) the grid's values at world points (N, 2); UNKNOWN off the grid."""
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
+        # `cell_of` and `contains` in one pass, on the floats (whole numbers, so compared
+        # exactly): a teammate's camera record is read at every free cell of the team's grid.
+        col = np.floor((xy[:, 0] - self.origin[0]) / self.resolution)
+        row = np.floor((xy[:, 1] - self.origin[1]) / self.resolution)
+        h, w = self.data.shape
+        inside = (row >= 0) & (row < h) & (col >= 0) & (col < w)
         out = np.full(len(xy), UNKNOWN, dtype=np.int8)
-        inside = self.contains(xy)
-        rows, cols = self.cell_of(xy[inside]).T
-        out[inside] = self.data[rows, cols]
+        out[inside] = self.data[row[inside].astype(np.intp), col[inside].astype(np.intp)]
         return out
 
     def count_known(self) -> int:

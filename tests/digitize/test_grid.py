@@ -164,8 +164,9 @@ def test_a_grid_reads_its_value_at_world_points_and_unknown_off_it():
 
     data = np.array([[FREE, OCCUPIED], [UNKNOWN, FREE]], np.int8)
     grid = OccupancyGrid(data, 0.5, (1.0, 2.0))
-    xy = [(1.2, 2.2), (1.7, 2.2), (1.2, 2.7), (1.7, 2.9), (0.9, 2.2), (2.1, 2.2), (1.2, 3.1)]
-    assert grid.at(xy).tolist() == [FREE, OCCUPIED, UNKNOWN, FREE, UNKNOWN, UNKNOWN, UNKNOWN]
+    xy = [(1.2, 2.2), (1.7, 2.2), (1.2, 2.7), (1.7, 2.9), (0.9, 2.2), (2.1, 2.2), (1.2, 3.1),
+          (np.nan, 2.2), (1e300, 2.2), (1.2, -1e300)]
+    assert grid.at(xy).tolist() == [FREE, OCCUPIED, UNKNOWN, FREE] + [UNKNOWN] * 6
 
 
 def test_a_grid_crops_to_its_known_cells_with_a_margin_kept_within_its_bounds():
