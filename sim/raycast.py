@@ -143,24 +143,37 @@ def _ray_boxes(world: World, robots: list, origins: np.ndarray, directions: np.n
     origins = np.asarray(origins, dtype=np.float64)
     directions = np.asarray(directions, dtype=np.float64)
     planes = _fan_planes(origins, directions, fan) if fan > 1 else None
+    poses = [world.client.getBasePositionAndOrientation(robot.body) for robot in robots]
+    centres = np.array([position for position, _ in poses], dtype=np.float64).reshape(-1, 3)
+    halves = np.array([[r.config.length, r.config.width, r.config.height] for r in robots],
+                      dtype=np.float64).reshape(-1, 3) / 2
+    radii = np.sqrt(np.einsum("ij,ij->i", halves, halves))      # the bounding spheres'
+    if planes is None:
+        # Every ray against every robot's sphere at once: a 2D sweep's rays are not in fans,
+        # and one pass over them per robot was most of the test's cost with a few teammates.
+        offsets = origins[None] - centres[:, None]
+        along = np.einsum("rij,ij->ri", offsets, directions)   # directions are unit
+        reach = radii[:, None]
+        near_lines = (np.einsum("rij,rij->ri", offsets, offsets) - along ** 2 <= reach ** 2) \
+            & (along < reach)
     out = []
-    for robot in robots:
-        position, quat = world.client.getBasePositionAndOrientation(robot.body)
-        centre = np.asarray(position)
-        half = np.array([robot.config.length, robot.config.width, robot.config.height]) / 2
-        radius = math.sqrt(half @ half)                           # the bounding sphere's
+    for k in range(len(robots)):
+        quat, half, radius = poses[k][1], halves[k], radii[k]
         if planes is None:
-            rays_in, o, d = np.arange(len(origins)), origins - centre, directions
+            rays_in = np.flatnonzero(near_lines[k])
+            o, d = np.take(offsets[k], rays_in, axis=0), np.take(directions, rays_in, axis=0)
         else:
             normal, offset = planes
+            centre = centres[k]
             fans = np.flatnonzero(np.abs(normal @ centre - offset) <= radius)
             rays_in = (fans[:, None] * fan + np.arange(fan)).reshape(-1)
             o = np.repeat(np.take(origins[::fan], fans, axis=0) - centre, fan, axis=0)
             d = np.take(directions.reshape(-1, fan, 3), fans, axis=0).reshape(-1, 3)
-        along = np.einsum("ij,ij->i", o, d)       # directions are unit
-        near_line = (np.einsum("ij,ij->i", o, o) - along ** 2 <= radius ** 2) & (along < radius)
-        rays_in = rays_in[near_line]
-        o, d = np.compress(near_line, o, axis=0), np.compress(near_line, d, axis=0)
+            along = np.einsum("ij,ij->i", o, d)
+            near_line = (np.einsum("ij,ij->i", o, o) - along ** 2 <= radius ** 2) & \
+                (along < radius)
+            rays_in = rays_in[near_line]
+            o, d = np.compress(near_line, o, axis=0), np.compress(near_line, d, axis=0)
         if len(rays_in) == 0:
             out.append((rays_in, np.zeros(0), np.zeros(0)))
             continue
