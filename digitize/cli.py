@@ -224,7 +224,9 @@ def _robot_map(path: Path):
 
 @app.command()
 def mission(
-    scene: Path = typer.Option(..., "--scene", help="scene YAML file"),
+    ctx: typer.Context,
+    scene: Path = typer.Option(None, "--scene",
+                               help="scene YAML file (default: the one --config names)"),
     robots: int = typer.Option(3, "--robots", help="how many robots (numbered from 0)"),
     collab: bool = typer.Option(True, "--collab/--no-collab",
                                 help="share maps, bids and victims, or each robot alone"),
@@ -239,7 +241,9 @@ def mission(
                                    help="ROBOT@SECONDS[:camera]: kill a robot (or its camera)"),
     explore_all: bool = typer.Option(False, "--explore-all",
                                      help="keep exploring after every victim is reached"),
-    config: Path = typer.Option(None, "--config", help="YAML overriding the simulation config"),
+    config: Path = typer.Option(None, "--config",
+                                help="a mission's config.yaml, to run it again (the options "
+                                     "given here win), or YAML overriding the simulation config"),
     mcap: bool = typer.Option(False, "--mcap", help="also record OUT/run.mcap (ROS 2 messages)"),
     view: bool = typer.Option(False, "--view", help="watch it live in the browser"),
     host: str = typer.Option("127.0.0.1", "--host", help="with --view: address to bind"),
@@ -250,21 +254,34 @@ def mission(
     with _bad_input_is_one_line():
         from pydantic import ValidationError
 
-        from sim.config import load_config
         from sim.errors import ConfigError
-        from sim.mission import Failure, MissionConfig, run_mission
+        from sim.mission import Failure, MissionConfig, load_mission_file, run_mission
         from sim.scene import load_scene
+        from sim.yamlio import describe
 
-        cfg = load_config(config)
-        failures = [Failure.parse(f) for f in fail]
+        given = load_mission_file(config)
+        cfg = given.sim
+        if scene is None:
+            if given.scene is None:
+                raise ConfigError("--scene is required (or a --config that names the scene, "
+                                  "as a mission's config.yaml does)")
+            scene = Path(given.scene)
+        options = {"robots": robots, "collab": collab, "seed": seed, "fidelity": fidelity,
+                   "strategy": strategy, "max_minutes": max_minutes, "explore_all": explore_all,
+                   "failures": [Failure.parse(f) for f in fail]}
+        # The file's mission fields over the options' defaults, the options given over both.
+        flags = {"failures": "fail"}
+        typed = {k for k in options
+                 if ctx.get_parameter_source(flags.get(k, k)).name != "DEFAULT"}
+        fields = {**options, **given.mission, **{k: options[k] for k in typed}}
         try:
-            plan = MissionConfig(robots=robots, collab=collab, seed=seed, fidelity=fidelity,
-                                 strategy=strategy, max_minutes=max_minutes,
-                                 explore_all=explore_all, failures=failures)
+            plan = MissionConfig.model_validate(fields)
         except ValidationError as exc:
             error = exc.errors()[0]
-            flag = "--" + str(error["loc"][0]).replace("_", "-")
-            raise ConfigError(f"{flag}: {error['msg']}") from None
+            if error["loc"][0] not in typed and error["loc"][0] in given.mission:
+                raise ConfigError(f"{config}: mission.{describe(exc)}") from None
+            flag = "--" + flags.get(str(error["loc"][0]), str(error["loc"][0])).replace("_", "-")
+            raise ConfigError(f"{flag}: {error['msg'].removeprefix('Value error, ')}") from None
         the_scene = load_scene(scene, robot_radius=cfg.robot.radius)
         watch = server = None
         if view:

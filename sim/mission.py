@@ -22,16 +22,24 @@ from typing import Literal
 import cv2
 import numpy as np
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    ValidationInfo,
+    field_validator,
+)
 
 from allocation import STRATEGIES, CostWeights
 from digitize.atomic import atomic_open, ensure_output_dir, write_text
 from digitize.grid import OccupancyGrid
 from digitize.merge import merge_grids
 from digitize.trajectory import PoseHistory, Trajectory, planar_matrix, poses_from_planar
+from digitize.yamlio import load_yaml
 from sim.agent import Agent, Fidelity
 from sim.camera import Camera
-from sim.config import NavConfig, SimConfig
+from sim.config import NavConfig, SimConfig, load_config
 from sim.errors import ConfigError, SceneError
 from sim.evaluation import Evaluator
 from sim.lidar import DualLidar
@@ -40,6 +48,7 @@ from sim.raycast import make_caster
 from sim.robot import DiffDriveRobot, WheelOdometry
 from sim.scene import Scene, load_scene, start_poses
 from sim.world import MAX_ROBOTS, World, connect
+from sim.yamlio import describe
 
 log = logging.getLogger(__name__)
 
@@ -102,6 +111,68 @@ class MissionConfig(BaseModel):
             raise ValueError(f"must be one of {', '.join(STRATEGIES)}")
         return v
 
+    @field_validator("failures")
+    @classmethod
+    def _of_robots(cls, v, info: ValidationInfo):
+        robots = info.data.get("robots")
+        for f in v:
+            if robots is not None and f.robot >= robots:
+                raise ValueError(f"{f.robot}@{f.at_s:g} names no robot_{f.robot} (robots are "
+                                 f"numbered 0-{robots - 1})")
+        return v
+
+    @field_validator("start_battery")
+    @classmethod
+    def _one_each(cls, v, info: ValidationInfo):
+        robots = info.data.get("robots")
+        if v is not None and robots is not None and len(v) != robots:
+            raise ValueError(f"{len(v)} values for {robots} robots")
+        if v is not None and not all(0 <= b <= 1 for b in v):
+            raise ValueError("each must be within [0, 1]")
+        return v
+
+
+@dataclass
+class MissionFile:
+    """What a `mission --config` file holds: the simulation config, the mission's own fields
+    (a mapping, for the command's flags to override before it is validated) and the scene
+    it names, if any."""
+
+    sim: SimConfig
+    mission: dict
+    scene: str | None = None
+
+
+_SECTIONS = ("mission", "sim", "scene")
+
+
+def load_mission_file(path: str | Path | None) -> MissionFile:
+    """A `mission --config` file: a mission's own config.yaml (its `mission:` and `sim:`
+    sections and the `scene:` it ran on, each optional), or, as `scan --config` takes, the
+    simulation config's fields alone. None: the defaults. Problems raise `ConfigError` with
+    the file and the field."""
+    if path is None:
+        return MissionFile(SimConfig(), {})
+    raw = load_yaml(path, ConfigError)
+    if raw is None:
+        raw = {}
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{path}: expected a mapping of fields, got {type(raw).__name__}")
+    if not raw or not set(raw) <= set(_SECTIONS):
+        return MissionFile(load_config(path), {})
+    mission, scene = raw.get("mission") or {}, raw.get("scene")
+    if not isinstance(mission, dict):
+        raise ConfigError(f"{path}: mission: expected a mapping of MissionConfig's fields, got "
+                          f"{type(mission).__name__}")
+    if scene is not None and not isinstance(scene, str):
+        raise ConfigError(f"{path}: scene: expected the scene file's path, got "
+                          f"{type(scene).__name__}")
+    try:
+        sim = SimConfig.model_validate(raw.get("sim") or {})
+    except ValidationError as exc:
+        raise ConfigError(f"{path}: sim.{describe(exc)}") from None
+    return MissionFile(sim, mission, scene)
+
 
 @dataclass
 class MissionResult:
@@ -157,6 +228,7 @@ def run_mission(*, scene: Scene | str | Path, out: str | Path,
     _check(scene, mission)
     out = ensure_output_dir(out)
     wall_start = time.perf_counter()
+    given_sim = sim
     if mission.fidelity == "fast":
         sim = sim.model_copy(update={
             "dt": mission.fast_dt,
@@ -188,7 +260,7 @@ def run_mission(*, scene: Scene | str | Path, out: str | Path,
         if rec is not None:
             rec.team(run.sim_time_s, robots)   # the recording ends as the mission did
     summary = evaluator.summary(run, bus, starts, wall_start, sources)
-    files = _write_outputs(out, robots, evaluator, summary, replay, mission, sim, sources)
+    files = _write_outputs(out, robots, evaluator, summary, replay, mission, given_sim, sources)
     if rec is not None:
         files.append(out / "run.mcap")
     summary["wall_time_s"] = round(time.perf_counter() - wall_start, 2)
@@ -221,16 +293,6 @@ def _check(scene: Scene, mission: MissionConfig) -> None:
     if not scene.victims and not mission.explore_all:
         raise SceneError(f"scene {scene.name!r} has no victims to search for (map it with "
                          "--explore-all)")
-    if mission.start_battery is not None:
-        if len(mission.start_battery) != mission.robots:
-            raise ConfigError(f"start_battery: {len(mission.start_battery)} values for "
-                              f"{mission.robots} robots")
-        if not all(0 <= b <= 1 for b in mission.start_battery):
-            raise ConfigError("start_battery: each must be within [0, 1]")
-    for f in mission.failures:
-        if f.robot >= mission.robots:
-            raise ConfigError(f"--fail {f.robot}@{f.at_s:g}: there is no robot_{f.robot} "
-                              f"(robots are numbered 0-{mission.robots - 1})")
 
 
 def _make_robot(k, world, start, scene, mission: MissionConfig, sim: SimConfig) -> _Robot:
@@ -549,13 +611,14 @@ class _Recording:
 
 def _first_error(exc: Exception) -> str:
     errors = getattr(exc, "errors", None)
-    return errors()[0]["msg"] if callable(errors) else str(exc)
+    return errors()[0]["msg"].removeprefix("Value error, ") if callable(errors) else str(exc)
 
 
 def _write_outputs(out: Path, robots: list[_Robot], evaluator: Evaluator, summary: dict,
                    replay: _Replay, mission: MissionConfig, sim: SimConfig, sources
                    ) -> list[Path]:
-    """Every file of DESIGN.md's list; each written to a temporary name, then renamed."""
+    """Every file of DESIGN.md's list; each written to a temporary name, then renamed. sim:
+    the simulation config as given to `run_mission`."""
     from digitize.pcd import write_pcd
     from digitize.trajectory import write_tum
     from sim.picture import draw_partition
@@ -594,6 +657,8 @@ def _write_outputs(out: Path, robots: list[_Robot], evaluator: Evaluator, summar
         for r in robots:
             for event in r.agent.status.events:
                 f.write(json.dumps({"robot": r.index, "event": event}) + "\n")
+    # The simulation config as given, not as the fast fidelity changes it (the mission's
+    # fast_* fields say how): `mission --config` takes the file back to repeat the run.
     used = {"mission": mission.model_dump(mode="json"), **(sources or {}),
             "sim": sim.model_dump(mode="json")}
     write_text(out / "config.yaml", yaml.safe_dump(used, sort_keys=False))

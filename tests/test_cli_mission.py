@@ -3,7 +3,9 @@
 import json
 
 import pytest
+import yaml
 
+from sim.config import SimConfig
 from sim.scene import Victim
 from tests.helpers import HOUSE, box_room, write_yaml
 from tests.test_cli_scan import assert_replay_hint, mustaksheef
@@ -30,6 +32,50 @@ def test_mission_reaches_the_victim_and_prints_where_the_outputs_are(tmp_path, r
     assert summary["victims"][0]["time_s"] is not None
     for k in range(3):
         assert (out / f"robot_{k}.pcd").is_file() and (out / f"trajectory_{k}_gt.tum").is_file()
+
+
+def test_a_missions_config_yaml_runs_it_again_and_the_options_given_win(tmp_path, room):
+    first = tmp_path / "first"
+    run = mustaksheef("mission", "--scene", room, "--robots", 2, "--fidelity", "fast",
+                      "--max-minutes", 0.3, "--seed", 3, "--out", first)
+    assert run.returncode == 0, run.stderr
+    used = first / "config.yaml"
+    # The simulation config as given: the fast fidelity's changes are the mission's fast_*.
+    assert yaml.safe_load(used.read_text())["sim"]["camera"]["width"] == \
+        SimConfig().camera.width
+    again = tmp_path / "again"
+    run = mustaksheef("mission", "--config", used, "--out", again)   # the scene from the file
+    assert run.returncode == 0, run.stderr
+    a, b = (json.loads((d / "summary.json").read_text()) for d in (first, again))
+    timing = {"wall_time_s", "real_time_factor", "wall_time_by_phase_s"}
+    assert {k: v for k, v in a.items() if k not in timing} == \
+        {k: v for k, v in b.items() if k not in timing}
+    assert (again / "config.yaml").read_text() == used.read_text()
+    other = tmp_path / "other"
+    run = mustaksheef("mission", "--config", used, "--seed", 4, "--out", other)
+    assert run.returncode == 0, run.stderr
+    c = json.loads((other / "summary.json").read_text())
+    assert (c["seed"], c["robots"], c["fidelity"]) == (4, 2, "fast")
+    assert yaml.safe_load((other / "config.yaml").read_text())["mission"]["max_minutes"] == 0.3
+
+
+@pytest.mark.parametrize("text, message", [
+    ("mission:\n  nav:\n    inflate: -1\n", "bad.yaml: mission.nav.inflate: Input should be"),
+    ("mission:\n  robts: 2\n", "bad.yaml: mission.robts: Extra inputs"),
+    ("mission:\n  failures: [{robot: 5, at_s: 1}]\n", "mission.failures: 5@1 names no robot_5"),
+    ("mission: 3\n", "bad.yaml: mission: expected a mapping"),
+    ("sim:\n  dt: 1\n", "bad.yaml: sim.dt: Input should be"),
+    ("mission: {robots: 1}\n", "--scene is required (or a --config that names the scene"),
+])
+def test_a_bad_config_file_gets_one_line_naming_it_and_the_field(tmp_path, text, message):
+    bad, out = tmp_path / "bad.yaml", tmp_path / "out"
+    bad.write_text(text)
+    scene = [] if "robots: 1" in text else ["--scene", HOUSE]
+    run = mustaksheef("mission", *scene, "--config", bad, "--out", out)
+    assert run.returncode == 2, run.stdout + run.stderr
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], run.stderr
+    assert not out.exists() or not any(out.iterdir())
 
 
 @pytest.mark.parametrize("args, message", [

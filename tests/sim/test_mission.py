@@ -7,6 +7,7 @@ import math
 import cv2
 import numpy as np
 import pytest
+from pydantic import ValidationError
 
 from digitize.grid import OccupancyGrid
 from digitize.pcd import read_pcd
@@ -300,7 +301,6 @@ def test_a_scene_without_victims_is_refused_unless_asked_to_map_it(tmp_path):
 
 
 def test_a_negative_seed_is_refused_before_anything_runs(tmp_path):
-    from pydantic import ValidationError
 
     with pytest.raises(ValidationError, match="seed"):   # numpy's ValueError mid-run before
         MissionConfig(seed=-1)
@@ -350,9 +350,14 @@ def test_the_configs_may_be_mappings_and_their_errors_name_the_field(tmp_path):
 
 
 def test_failures_name_robots_that_exist(house, tmp_path):
-    with pytest.raises(ConfigError, match="no robot_4"):
-        run_mission(scene=house, mission=MissionConfig(robots=2, failures=[
-            Failure(robot=4, at_s=1)]), sim=SimConfig(), out=tmp_path)
+    with pytest.raises(ValidationError, match="no robot_4"):
+        MissionConfig(robots=2, failures=[Failure(robot=4, at_s=1)])
+    with pytest.raises(ConfigError, match=r"mission\.failures: 4@1 names no robot_4"):
+        run_mission(scene=house, mission={"robots": 2, "failures": [{"robot": 4, "at_s": 1}]},
+                    sim=SimConfig(), out=tmp_path)
+    with pytest.raises(ConfigError, match=r"mission\.start_battery: 1 values for 2 robots"):
+        run_mission(scene=house, mission={"robots": 2, "start_battery": [0.5]}, out=tmp_path)
+    assert not any(tmp_path.iterdir())
     assert Failure.parse("1@60") == Failure(robot=1, at_s=60)
     assert Failure.parse("0@2.5:camera").what == "camera"
     for bad in ("1", "x@3", "1@-2", "1@3:wheels"):
