@@ -64,12 +64,15 @@ def _root(verbose: bool = typer.Option(False, "--verbose", "-v", help="log what 
 
 @app.command()
 def scan(
+    ctx: typer.Context,
     scene: Path = typer.Option(None, "--scene", help="scene YAML file"),
     route: Path = typer.Option(None, "--route", help="route YAML file (speed, waypoints)"),
     out: Path = typer.Option(..., "--out", help="output folder"),
     seed: int = typer.Option(0, "--seed", min=0, help="noise seed: same seed, same frames"),
     frames: bool = typer.Option(False, "--frames", help="also write each 3D frame to OUT/frames/"),
-    config: Path = typer.Option(None, "--config", help="YAML overriding the simulation config"),
+    config: Path = typer.Option(None, "--config",
+                                help="a scan's config.yaml, to run it again (the options given "
+                                     "here win), or YAML overriding the simulation config"),
     raycast: str = typer.Option(None, "--raycast", help="ray-cast backend: embree or pybullet"),
     pose: str = typer.Option("lidar", "--pose",
                              help="poses the map is built at: lidar (odometry), wheel or truth"),
@@ -88,20 +91,42 @@ def scan(
                          "--frames": frames or None})
         return
     with _bad_input_is_one_line():
-        from sim.config import load_config
+        from pydantic import ValidationError
+
+        from digitize.odometry import OdometryConfig
+        from sim.config import SimConfig, read_run_config
         from sim.errors import ConfigError
         from sim.route import load_route
         from sim.scan import run_scan
         from sim.scene import load_scene
+        from sim.yamlio import describe
 
+        given = read_run_config(config, ("seed", "pose", "scene", "route", "sim", "odometry"))
+
+        def from_file(name: str, value, kind: type):
+            """The option's value; where it is not given, the file's, if it has one."""
+            if name not in given or ctx.get_parameter_source(name).name != "DEFAULT":
+                return value
+            if not isinstance(given[name], kind) or isinstance(given[name], bool):
+                raise ConfigError(f"{config}: {name}: expected {kind.__name__}, got "
+                                  f"{type(given[name]).__name__}")
+            return given[name]
+
+        scene, route = from_file("scene", scene, str), from_file("route", route, str)
+        seed, pose = from_file("seed", seed, int), from_file("pose", pose, str)
         for flag, value in (("--scene", scene), ("--route", route)):
             if value is None:
                 raise ConfigError(f"{flag} is required (or --bag to digitize a recording)")
+        scene, route = Path(scene), Path(route)
         for flag, value in (("--points-topic", points_topic), ("--scan-topic", scan_topic),
                             ("--odom-topic", odom_topic)):
             if value is not None:
                 raise ConfigError(f"{flag} goes with --bag")
-        cfg = load_config(config)
+        cfg = given.get("sim", SimConfig())
+        try:
+            odometry = OdometryConfig.model_validate(given.get("odometry") or {})
+        except ValidationError as exc:
+            raise ConfigError(f"{config}: odometry.{describe(exc)}") from None
         if raycast is not None:
             if raycast not in ("embree", "pybullet"):
                 raise ConfigError(f"--raycast: {raycast!r} is not one of embree, pybullet")
@@ -112,7 +137,8 @@ def scan(
         the_route = load_route(route)
         with _progress("scanning") as progress:
             result = run_scan(scene=the_scene, route=the_route, config=cfg, out=out, seed=seed,
-                              pose=pose, frames=frames, mcap=mcap, progress=progress,
+                              pose=pose, odometry=odometry, frames=frames, mcap=mcap,
+                              progress=progress,
                               sources={"scene": str(scene), "route": str(route)})
     print(f"{result.points} points from {result.frames_3d} 3D and {result.frames_2d} 2D frames, "
           f"{result.path_length_m:.1f} m in {result.sim_time_s:.1f} s simulated "

@@ -10,10 +10,12 @@ import math
 import os
 from typing import Literal
 
+import pydantic
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from digitize.yamlio import load_yaml
 from sim.errors import ConfigError
-from sim.yamlio import load_model
+from sim.yamlio import describe, load_model
 
 
 class _Section(BaseModel):
@@ -239,3 +241,24 @@ def load_config(path: str | os.PathLike | None) -> SimConfig:
     if path is None:
         return SimConfig()
     return load_model(path, SimConfig, ConfigError, empty_ok=True)
+
+
+def read_run_config(path: str | os.PathLike | None, keys: tuple[str, ...]) -> dict:
+    """A `--config` file of a command that writes a config.yaml holding `keys` (a scan's:
+    seed, pose, scene, route, sim, odometry): that file's mapping, its `sim:` validated as a
+    `SimConfig`; or, as `load_config` reads, the simulation config's fields alone, as
+    {"sim": SimConfig}. None: {}. Problems raise `ConfigError` with the file and the field;
+    the other parts are the command's to check."""
+    if path is None:
+        return {}
+    raw = load_yaml(path, ConfigError)
+    if raw is None:
+        raw = {}
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{path}: expected a mapping of fields, got {type(raw).__name__}")
+    if not raw or not set(raw) <= set(keys):
+        return {"sim": load_config(path)}
+    try:
+        return {**raw, "sim": SimConfig.model_validate(raw.get("sim") or {})}
+    except pydantic.ValidationError as exc:
+        raise ConfigError(f"{path}: sim.{describe(exc)}") from None

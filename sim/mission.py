@@ -26,7 +26,6 @@ from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
-    ValidationError,
     ValidationInfo,
     field_validator,
 )
@@ -36,10 +35,9 @@ from digitize.atomic import atomic_open, ensure_output_dir, write_text
 from digitize.grid import OccupancyGrid
 from digitize.merge import merge_grids
 from digitize.trajectory import PoseHistory, Trajectory, planar_matrix, poses_from_planar
-from digitize.yamlio import load_yaml
 from sim.agent import Agent, Fidelity
 from sim.camera import Camera
-from sim.config import NavConfig, SimConfig, load_config
+from sim.config import NavConfig, SimConfig, read_run_config
 from sim.errors import ConfigError, SceneError
 from sim.evaluation import Evaluator
 from sim.lidar import DualLidar
@@ -48,7 +46,6 @@ from sim.raycast import make_caster
 from sim.robot import DiffDriveRobot, WheelOdometry
 from sim.scene import Scene, load_scene, start_poses
 from sim.world import MAX_ROBOTS, World, connect
-from sim.yamlio import describe
 
 log = logging.getLogger(__name__)
 
@@ -143,35 +140,21 @@ class MissionFile:
     scene: str | None = None
 
 
-_SECTIONS = ("mission", "sim", "scene")
-
-
 def load_mission_file(path: str | Path | None) -> MissionFile:
     """A `mission --config` file: a mission's own config.yaml (its `mission:` and `sim:`
     sections and the `scene:` it ran on, each optional), or, as `scan --config` takes, the
     simulation config's fields alone. None: the defaults. Problems raise `ConfigError` with
     the file and the field."""
-    if path is None:
-        return MissionFile(SimConfig(), {})
-    raw = load_yaml(path, ConfigError)
-    if raw is None:
-        raw = {}
-    if not isinstance(raw, dict):
-        raise ConfigError(f"{path}: expected a mapping of fields, got {type(raw).__name__}")
-    if not raw or not set(raw) <= set(_SECTIONS):
-        return MissionFile(load_config(path), {})
-    mission, scene = raw.get("mission") or {}, raw.get("scene")
+    raw = read_run_config(path, ("mission", "sim", "scene"))
+    mission, scene = raw.get("mission"), raw.get("scene")
+    mission = {} if mission is None else mission
     if not isinstance(mission, dict):
         raise ConfigError(f"{path}: mission: expected a mapping of MissionConfig's fields, got "
                           f"{type(mission).__name__}")
     if scene is not None and not isinstance(scene, str):
         raise ConfigError(f"{path}: scene: expected the scene file's path, got "
                           f"{type(scene).__name__}")
-    try:
-        sim = SimConfig.model_validate(raw.get("sim") or {})
-    except ValidationError as exc:
-        raise ConfigError(f"{path}: sim.{describe(exc)}") from None
-    return MissionFile(sim, mission, scene)
+    return MissionFile(raw.get("sim", SimConfig()), mission, scene)
 
 
 @dataclass

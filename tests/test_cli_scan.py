@@ -166,6 +166,28 @@ def test_a_route_through_furniture_is_refused(tmp_path):
                                tmp_path / "o"), "waypoints[0] -> waypoints[1]", "does not fit")
 
 
+def test_a_scans_config_yaml_runs_it_again_and_the_options_given_win(tmp_path, room):
+    scene, route = room
+    first, again, other = tmp_path / "first", tmp_path / "again", tmp_path / "other"
+    run = mustaksheef("scan", "--scene", scene, "--route", route, "--out", first,
+                      "--seed", 2, "--pose", "wheel")
+    assert run.returncode == 0, run.stderr
+    used = first / "config.yaml"
+    run = mustaksheef("scan", "--config", used, "--out", again)   # scene and route from it
+    assert run.returncode == 0, run.stderr
+    assert (again / "config.yaml").read_text() == used.read_text()
+    for name in ("scan.pcd", "trajectory_est.tum", "map.pgm"):
+        assert (again / name).read_bytes() == (first / name).read_bytes(), name
+    run = mustaksheef("scan", "--config", used, "--seed", 3, "--out", other)
+    assert run.returncode == 0, run.stderr
+    assert yaml.safe_load((other / "config.yaml").read_text())["seed"] == 3
+    assert (other / "scan.pcd").read_bytes() != (first / "scan.pcd").read_bytes()
+    bad = write_yaml(tmp_path / "bad.yaml", {**yaml.safe_load(used.read_text()),
+                                             "odometry": {"max_range": -1}})
+    run = mustaksheef("scan", "--config", bad, "--out", tmp_path / "o")
+    _fails_cleanly(run, "bad.yaml: odometry.max_range: ")
+
+
 def test_default_house_and_loop_are_consistent():
     from sim.config import RobotConfig
     from sim.route import check_route, load_route
