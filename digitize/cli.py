@@ -102,15 +102,19 @@ def scan(
         from sim.yamlio import describe
 
         given = read_run_config(config, ("seed", "pose", "scene", "route", "sim", "odometry"))
+        taken: set[str] = set()   # the options the file gave
 
         def from_file(name: str, value, kind: type):
             """The option's value; where it is not given, the file's, if it has one."""
             if name not in given or ctx.get_parameter_source(name).name != "DEFAULT":
                 return value
-            if not isinstance(given[name], kind) or isinstance(given[name], bool):
-                raise ConfigError(f"{config}: {name}: expected {kind.__name__}, got "
-                                  f"{type(given[name]).__name__}")
-            return given[name]
+            value = given[name]
+            if not isinstance(value, kind) or isinstance(value, bool) or \
+                    (kind is int and value < 0):
+                what = "a whole number >= 0" if kind is int else "a file's path or a name"
+                raise ConfigError(f"{config}: {name}: expected {what}, got {value!r}")
+            taken.add(name)
+            return value
 
         scene, route = from_file("scene", scene, str), from_file("route", route, str)
         seed, pose = from_file("seed", seed, int), from_file("pose", pose, str)
@@ -126,13 +130,14 @@ def scan(
         try:
             odometry = OdometryConfig.model_validate(given.get("odometry") or {})
         except ValidationError as exc:
-            raise ConfigError(f"{config}: odometry.{describe(exc)}") from None
+            raise ConfigError(f"{config}: {describe(exc, 'odometry')}") from None
         if raycast is not None:
             if raycast not in ("embree", "pybullet"):
                 raise ConfigError(f"--raycast: {raycast!r} is not one of embree, pybullet")
             cfg = cfg.model_copy(update={"raycast": raycast})
         if pose not in ("lidar", "wheel", "truth"):
-            raise ConfigError(f"--pose: {pose!r} is not one of lidar, wheel, truth")
+            where = f"{config}: pose" if "pose" in taken else "--pose"
+            raise ConfigError(f"{where}: {pose!r} is not one of lidar, wheel, truth")
         the_scene = load_scene(scene, robot_radius=cfg.robot.radius)
         the_route = load_route(route)
         with _progress("scanning") as progress:
@@ -305,7 +310,7 @@ def mission(
         except ValidationError as exc:
             error = exc.errors()[0]
             if error["loc"][0] not in typed and error["loc"][0] in given.mission:
-                raise ConfigError(f"{config}: mission.{describe(exc)}") from None
+                raise ConfigError(f"{config}: {describe(exc, 'mission')}") from None
             flag = "--" + flags.get(str(error["loc"][0]), str(error["loc"][0])).replace("_", "-")
             raise ConfigError(f"{flag}: {error['msg'].removeprefix('Value error, ')}") from None
         the_scene = load_scene(scene, robot_radius=cfg.robot.radius)

@@ -261,4 +261,4 @@ def read_run_config(path: str | os.PathLike | None, keys: tuple[str, ...]) -> di
     try:
         return {**raw, "sim": SimConfig.model_validate(raw.get("sim") or {})}
     except pydantic.ValidationError as exc:
-        raise ConfigError(f"{path}: sim.{describe(exc)}") from None
+        raise ConfigError(f"{path}: {describe(exc, 'sim')}") from None

@@ -22,11 +22,14 @@ def field_path(loc: tuple) -> str:
     return out or "(top level)"
 
 
-def describe(exc: pydantic.ValidationError) -> str:
-    """The first problem of a validation error as 'field: message'."""
+def describe(exc: pydantic.ValidationError, within: str = "") -> str:
+    """The first problem of a validation error as 'field: message'; `within`: the section of
+    a file the validated mapping was ('sim.dt: ...', or 'sim: ...' for the section itself)."""
     err = exc.errors()[0]
     msg = err["msg"].removeprefix("Value error, ")
-    return f"{field_path(err['loc'])}: {msg}"
+    where = field_path(err["loc"]) if err["loc"] or not within else ""
+    where = ".".join(part for part in (within, where) if part)
+    return f"{where}: {msg}"
 
 
 def load_model(path: str | os.PathLike, model: type[M], error: type[MustaksheefError], *,

@@ -182,10 +182,14 @@ def test_a_scans_config_yaml_runs_it_again_and_the_options_given_win(tmp_path, r
     assert run.returncode == 0, run.stderr
     assert yaml.safe_load((other / "config.yaml").read_text())["seed"] == 3
     assert (other / "scan.pcd").read_bytes() != (first / "scan.pcd").read_bytes()
-    bad = write_yaml(tmp_path / "bad.yaml", {**yaml.safe_load(used.read_text()),
-                                             "odometry": {"max_range": -1}})
-    run = mustaksheef("scan", "--config", bad, "--out", tmp_path / "o")
-    _fails_cleanly(run, "bad.yaml: odometry.max_range: ")
+    for change, message in (({"odometry": {"max_range": -1}}, "bad.yaml: odometry.max_range: "),
+                            ({"seed": -1}, "bad.yaml: seed: expected a whole number >= 0"),
+                            ({"pose": "magic"}, "bad.yaml: pose: 'magic' is not one of"),
+                            ({"sim": 3}, "bad.yaml: sim: Input should be")):
+        bad = write_yaml(tmp_path / "bad.yaml", {**yaml.safe_load(used.read_text()), **change})
+        run = mustaksheef("scan", "--config", bad, "--out", tmp_path / "o")
+        _fails_cleanly(run, message)
+        assert not (tmp_path / "o").exists()
 
 
 def test_default_house_and_loop_are_consistent():
