@@ -86,9 +86,12 @@ def scan(
 ):
     """Drive one robot along a route (or read a bag); write OUT/scan.pcd, trajectory, map."""
     if bag is not None:
+        typed = {name: ctx.get_parameter_source(name).name != "DEFAULT" or None
+                 for name in ("seed", "pose")}
         _scan_bag(bag, out, points_topic, scan_topic, odom_topic,
                   given={"--scene": scene, "--route": route, "--mcap": mcap or None,
-                         "--frames": frames or None})
+                         "--frames": frames or None, "--config": config, "--raycast": raycast,
+                         "--seed": typed["seed"], "--pose": typed["pose"]})
         return
     with _bad_input_is_one_line():
         from pydantic import ValidationError

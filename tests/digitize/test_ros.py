@@ -373,6 +373,11 @@ def test_the_cli_answers_bad_bag_input_in_one_line(recorded, tmp_path):
          "--points-topic /nope: no such topic"),
         (["--bag", bag, "--points-topic", "/robot_0/points", "--scene", "x.yaml", "--out",
           tmp_path / "c"], "--scene does not go with --bag"),
+        # Taken and ignored before: a bag's run has its own odometry and no simulation.
+        (["--bag", bag, "--points-topic", "/robot_0/points", "--config", "sim.yaml", "--out",
+          tmp_path / "f"], "--config does not go with --bag"),
+        (["--bag", bag, "--points-topic", "/robot_0/points", "--seed", 0, "--out",
+          tmp_path / "g"], "--seed does not go with --bag"),
         (["--out", tmp_path / "d"], "--scene is required (or --bag"),
     ]:
         result = run(*args)
