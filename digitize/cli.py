@@ -316,6 +316,9 @@ def mission(
                 raise ConfigError(f"{config}: {describe(exc, 'mission')}") from None
             flag = "--" + flags.get(str(error["loc"][0]), str(error["loc"][0])).replace("_", "-")
             raise ConfigError(f"{flag}: {error['msg'].removeprefix('Value error, ')}") from None
+        for flag in ("host", "port"):
+            if not view and ctx.get_parameter_source(flag).name != "DEFAULT":
+                raise ConfigError(f"--{flag} goes with --view")
         the_scene = load_scene(scene, robot_radius=cfg.robot.radius)
         watch = server = None
         if view:
@@ -337,6 +340,7 @@ def mission(
 
 @app.command("scene")
 def make_scene(
+    ctx: typer.Context,
     out: Path = typer.Option(..., "--out", help="the scene file to write (YAML)"),
     map_file: Path = typer.Option(None, "--map",
                                   help="a nav2 map.yaml: its walls, victims placed, starts chosen"),
@@ -365,7 +369,9 @@ def make_scene(
 
         if (map_file is None) == (not generated):
             raise ConfigError("give one of --map MAP.yaml and --generated")
-        only = (("--start", start), ("--access-point", access_point), ("--apart", apart)) \
+        typed_height = ctx.get_parameter_source("wall_height").name != "DEFAULT" or None
+        only = (("--start", start), ("--access-point", access_point), ("--apart", apart),
+                ("--wall-height", typed_height)) \
             if generated else (("--width", width), ("--depth", depth))
         for flag, value in only:
             if value is not None:

@@ -90,6 +90,7 @@ def test_a_bad_config_file_gets_one_line_naming_it_and_the_field(tmp_path, text,
     # A port or host the viewer cannot serve on: viser would wait for its server forever.
     (["--view", "--port", "70000"], "--port"),
     (["--view", "--host", "192.0.2.1"], "host '192.0.2.1': cannot listen there"),
+    (["--port", "9000"], "--port goes with --view"),   # was taken and ignored
 ])
 def test_bad_mission_input_gets_one_line_and_exit_code_2(tmp_path, args, message):
     out = tmp_path / "out"

@@ -151,6 +151,7 @@ def test_the_scene_command_writes_a_scene_that_loads_from_anywhere(tmp_path, mon
     (["--map", "MAP", "--wall-height", "0"], "--wall-height must be above 0"),
     (["--map", "MAP", "--apart", "nan"], "--apart must be above 0"),
     (["--generated", "--apart", "3"], "--apart goes with --map"),
+    (["--generated", "--wall-height", "2"], "--wall-height goes with --map"),   # was ignored
     (["--map", "MAP", "--start", "7.5,0"], "start (7.5, 0): not on the map's largest"),
     (["--map", "nowhere.yaml"], "nowhere.yaml: cannot read"),
     (["--generated", "--width", "3"], "width and depth must be 6-200 m"),
