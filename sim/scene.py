@@ -369,11 +369,17 @@ def reachable_from(grid: OccupancyGrid, radius: float, starts) -> tuple[np.ndarr
     return drivable, near
 
 
+_START_TRIES = 50   # places tested for shutting a robot in, per start placed
+
+
 def start_poses(scene: Scene, n: int, *, radius: float, seed: int
                 ) -> list[tuple[float, float, float]]:
     """The scene's start poses, and for more robots, free places near them: at least 0.5 m
     from every other start, with room to turn, nearest to the given ones first, on the floor
-    the given ones can turn on (not behind a wall, on floor they cannot get to)."""
+    the given ones can turn on (not behind a wall, on floor they cannot get to), and where the
+    robot's body shuts no robot in: placed nearest, two robots had shut a third into the
+    corner it started in for 7 s (`_shut_in`). Where none of the next `_START_TRIES` places
+    keeps every way open, the next one is taken all the same."""
     seed = check_seed(seed)
     given = [tuple(map(float, p)) for p in scene.robots[:n]]
     if n <= len(given):
@@ -394,13 +400,50 @@ def start_poses(scene: Scene, n: int, *, radius: float, seed: int
     anchor = np.array([p[:2] for p in given])
     order = np.argsort(np.min(np.linalg.norm(candidates[:, None] - anchor[None], axis=2),
                               axis=1), kind="stable")
+    turn = (room >= radius) & (np.isin(pieces, list(theirs)) if theirs else True)
     out = list(given)
+    shut, tries = _shut_in(turn, grid, out, radius), 0
     for c in candidates[order]:
-        if all(math.dist(c, p[:2]) >= 0.5 for p in out):
-            out.append((float(c[0]), float(c[1]), given[len(out) % len(given)][2]))
-            if len(out) == n:
-                return out
+        if not all(math.dist(c, p[:2]) >= 0.5 for p in out):
+            continue
+        if tries < _START_TRIES and _shut_in(turn, grid, [*out, tuple(c)], radius) - shut:
+            tries += 1
+            continue
+        out.append((float(c[0]), float(c[1]), given[len(out) % len(given)][2]))
+        if len(out) == n:
+            return out
+        shut, tries = _shut_in(turn, grid, out, radius), 0
     raise SceneError(f"scene {scene.name!r}: no room for {n} robots to start")
+
+
+def _shut_in(turn: np.ndarray, grid: OccupancyGrid, starts, radius: float) -> set[int]:
+    """Which of `starts` the others' bodies shut in: where a robot can turn (`turn`), less a
+    disk of twice `radius` round every start (no other centre comes nearer), the largest
+    piece left does not border a start's own disk (less the others')."""
+    gap = 2 * radius
+    xs, ys = grid.centers()
+    near = [grid.around(p[:2], gap + 2 * grid.resolution)[0] for p in starts]
+    def distance(window, p):
+        rows, cols = window
+        return np.hypot(*np.meshgrid(xs[cols] - p[0], ys[rows] - p[1]))
+    free = turn.copy()
+    for window, p in zip(near, starts, strict=True):
+        free[window] &= distance(window, p) > gap
+    labels, count = ndimage.label(free, structure=np.ones((3, 3)))
+    if count == 0:
+        return set(range(len(starts)))
+    sizes = np.bincount(labels.ravel())
+    sizes[0] = 0
+    main = labels == int(np.argmax(sizes))
+    shut = set()
+    for k, (window, p) in enumerate(zip(near, starts, strict=True)):
+        own = turn[window] & (distance(window, p) <= gap)
+        for q in starts:
+            if q is not p and math.dist(q[:2], p[:2]) < 2 * gap + grid.resolution:
+                own &= distance(window, q) > gap
+        if not (ndimage.binary_dilation(own, np.ones((3, 3), bool)) & main[window]).any():
+            shut.add(k)
+    return shut
 
 
 def _pieces_near(pieces: np.ndarray, grid: OccupancyGrid, points, reach: float) -> set[int]:

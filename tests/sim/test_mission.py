@@ -11,6 +11,7 @@ from pydantic import ValidationError
 
 from digitize.grid import OccupancyGrid
 from digitize.pcd import read_pcd
+from digitize.trajectory import read_tum
 from sim.config import BatteryConfig, RadioConfig, SimConfig
 from sim.errors import ConfigError, SceneError
 from sim.mission import (
@@ -377,6 +378,23 @@ def test_extra_robots_start_in_free_space_near_the_given_starts(house):
             assert math.dist((x, y), other[:2]) >= 0.5
         assert min(math.dist((x, y), p[:2]) for p in house.robots) < 2.0
     assert start_poses(house, 6, radius=radius, seed=0) == starts
+
+
+def test_extra_robots_start_where_they_shut_no_robot_in(tmp_path):
+    # Placed nearest robot 0, in the corner of the house's map it starts in, robots 1 and 2
+    # shut it in: no way out past their bodies, no goal, for 7 s (the last of the three off
+    # its start at 9.5 s at the median of 20 such scenes, at 4.0 s since).
+    from sim.authoring import map_scene, write_scene
+
+    path = tmp_path / "corner.yaml"
+    write_scene(path, map_scene(HOUSE.parents[1] / "maps" / "house.yaml", path, seed=11,
+                                apart=5.0))
+    out = tmp_path / "out"
+    run_mission(scene=path, mission=MissionConfig(robots=3, fidelity="fast", seed=11,
+                                                  max_minutes=5 / 60), out=out)
+    for k in range(3):
+        poses = read_tum(out / f"trajectory_{k}_gt.tum").poses[:, :2, 3]
+        assert np.hypot(*(poses - poses[0]).T).max() >= 0.3, k   # off its start within 5 s
 
 
 def test_extra_robots_start_where_the_given_start_can_drive():
