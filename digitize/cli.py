@@ -94,15 +94,13 @@ def scan(
                          "--seed": typed["seed"], "--pose": typed["pose"]})
         return
     with _bad_input_is_one_line():
-        from pydantic import ValidationError
-
         from digitize.odometry import OdometryConfig
         from sim.config import SimConfig, read_run_config
         from sim.errors import ConfigError
         from sim.route import load_route
         from sim.scan import run_scan
         from sim.scene import load_scene
-        from sim.yamlio import describe
+        from sim.yamlio import as_model
 
         given = read_run_config(config, ("seed", "pose", "scene", "route", "sim", "odometry"))
         taken: set[str] = set()   # the options the file gave
@@ -130,10 +128,8 @@ def scan(
             if value is not None:
                 raise ConfigError(f"{flag} goes with --bag")
         cfg = given.get("sim", SimConfig())
-        try:
-            odometry = OdometryConfig.model_validate(given.get("odometry") or {})
-        except ValidationError as exc:
-            raise ConfigError(f"{config}: {describe(exc, 'odometry')}") from None
+        odometry = as_model(given.get("odometry") or {}, OdometryConfig, ConfigError, config,
+                            "odometry")
         if raycast is not None:
             if raycast not in ("embree", "pybullet"):
                 raise ConfigError(f"--raycast: {raycast!r} is not one of embree, pybullet")
@@ -291,7 +287,7 @@ def mission(
         from sim.errors import ConfigError
         from sim.mission import Failure, MissionConfig, load_mission_file, run_mission
         from sim.scene import load_scene
-        from sim.yamlio import describe
+        from sim.yamlio import describe, message
 
         given = load_mission_file(config)
         cfg = given.sim
@@ -315,7 +311,7 @@ def mission(
             if error["loc"][0] not in typed and error["loc"][0] in given.mission:
                 raise ConfigError(f"{config}: {describe(exc, 'mission')}") from None
             flag = "--" + flags.get(str(error["loc"][0]), str(error["loc"][0])).replace("_", "-")
-            raise ConfigError(f"{flag}: {error['msg'].removeprefix('Value error, ')}") from None
+            raise ConfigError(f"{flag}: {message(exc)}") from None
         for flag in ("host", "port"):
             if not view and ctx.get_parameter_source(flag).name != "DEFAULT":
                 raise ConfigError(f"--{flag} goes with --view")

@@ -10,12 +10,10 @@ import math
 import os
 from typing import Literal
 
-import pydantic
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from digitize.yamlio import load_yaml
 from sim.errors import ConfigError
-from sim.yamlio import describe, load_model
+from sim.yamlio import as_model, load_mapping, load_model
 
 
 class _Section(BaseModel):
@@ -251,14 +249,7 @@ def read_run_config(path: str | os.PathLike | None, keys: tuple[str, ...]) -> di
     the other parts are the command's to check."""
     if path is None:
         return {}
-    raw = load_yaml(path, ConfigError)
-    if raw is None:
-        raw = {}
-    if not isinstance(raw, dict):
-        raise ConfigError(f"{path}: expected a mapping of fields, got {type(raw).__name__}")
+    raw = load_mapping(path, ConfigError, empty_ok=True)
     if not raw or not set(raw) <= set(keys):
-        return {"sim": load_config(path)}
-    try:
-        return {**raw, "sim": SimConfig.model_validate(raw.get("sim") or {})}
-    except pydantic.ValidationError as exc:
-        raise ConfigError(f"{path}: {describe(exc, 'sim')}") from None
+        return {"sim": as_model(raw, SimConfig, ConfigError, path)}
+    return {**raw, "sim": as_model(raw.get("sim") or {}, SimConfig, ConfigError, path, "sim")}

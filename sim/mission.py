@@ -46,6 +46,7 @@ from sim.raycast import make_caster
 from sim.robot import DiffDriveRobot, WheelOdometry
 from sim.scene import Scene, load_scene, start_poses
 from sim.world import MAX_ROBOTS, World, connect
+from sim.yamlio import message as first_message
 
 log = logging.getLogger(__name__)
 
@@ -593,8 +594,7 @@ class _Recording:
 
 
 def _first_error(exc: Exception) -> str:
-    errors = getattr(exc, "errors", None)
-    return errors()[0]["msg"].removeprefix("Value error, ") if callable(errors) else str(exc)
+    return first_message(exc) if callable(getattr(exc, "errors", None)) else str(exc)
 
 
 def _write_outputs(out: Path, robots: list[_Robot], evaluator: Evaluator, summary: dict,

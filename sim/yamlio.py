@@ -22,20 +22,24 @@ def field_path(loc: tuple) -> str:
     return out or "(top level)"
 
 
+def message(exc: pydantic.ValidationError) -> str:
+    """The first problem's message, without pydantic's 'Value error, ' before it."""
+    return exc.errors()[0]["msg"].removeprefix("Value error, ")
+
+
 def describe(exc: pydantic.ValidationError, within: str = "") -> str:
     """The first problem of a validation error as 'field: message'; `within`: the section of
     a file the validated mapping was ('sim.dt: ...', or 'sim: ...' for the section itself)."""
-    err = exc.errors()[0]
-    msg = err["msg"].removeprefix("Value error, ")
-    where = field_path(err["loc"]) if err["loc"] or not within else ""
+    loc = exc.errors()[0]["loc"]
+    where = field_path(loc) if loc or not within else ""
     where = ".".join(part for part in (within, where) if part)
-    return f"{where}: {msg}"
+    return f"{where}: {message(exc)}"
 
 
-def load_model(path: str | os.PathLike, model: type[M], error: type[MustaksheefError], *,
-               prepare: Callable[[dict], dict] | None = None, empty_ok: bool = False) -> M:
-    """The file's mapping, through `prepare` if given (which raises `error` itself), as
-    `model`; with `empty_ok`, an empty file (or only comments) is the empty mapping."""
+def load_mapping(path: str | os.PathLike, error: type[MustaksheefError], *,
+                 empty_ok: bool = False) -> dict:
+    """The file's mapping of fields; with `empty_ok`, an empty file (or only comments) is the
+    empty mapping."""
     raw = load_yaml(path, error)
     if raw is None and empty_ok:
         raw = {}
@@ -43,9 +47,24 @@ def load_model(path: str | os.PathLike, model: type[M], error: type[MustaksheefE
         raise error(f"{path}: the file is empty (expected a mapping of fields)")
     if not isinstance(raw, dict):
         raise error(f"{path}: expected a mapping of fields, got {type(raw).__name__}")
-    if prepare is not None:
-        raw = prepare(raw)
+    return raw
+
+
+def as_model(raw, model: type[M], error: type[MustaksheefError], path: str | os.PathLike,
+             within: str = "") -> M:
+    """`raw` (a file's mapping, or its section `within`) validated as `model`; a problem
+    raises `error` naming the file and the field."""
     try:
         return model.model_validate(raw)
     except pydantic.ValidationError as exc:
-        raise error(f"{path}: {describe(exc)}") from None
+        raise error(f"{path}: {describe(exc, within)}") from None
+
+
+def load_model(path: str | os.PathLike, model: type[M], error: type[MustaksheefError], *,
+               prepare: Callable[[dict], dict] | None = None, empty_ok: bool = False) -> M:
+    """The file's mapping, through `prepare` if given (which raises `error` itself), as
+    `model`; with `empty_ok`, an empty file (or only comments) is the empty mapping."""
+    raw = load_mapping(path, error, empty_ok=empty_ok)
+    if prepare is not None:
+        raw = prepare(raw)
+    return as_model(raw, model, error, path)
