@@ -86,12 +86,11 @@ def scan(
 ):
     """Drive one robot along a route (or read a bag); write OUT/scan.pcd, trajectory, map."""
     if bag is not None:
-        typed = {name: ctx.get_parameter_source(name).name != "DEFAULT" or None
-                 for name in ("seed", "pose")}
         _scan_bag(bag, out, points_topic, scan_topic, odom_topic,
                   given={"--scene": scene, "--route": route, "--mcap": mcap or None,
                          "--frames": frames or None, "--config": config, "--raycast": raycast,
-                         "--seed": typed["seed"], "--pose": typed["pose"]})
+                         "--seed": _given(ctx, "seed") or None,
+                         "--pose": _given(ctx, "pose") or None})
         return
     with _bad_input_is_one_line():
         from digitize.odometry import OdometryConfig
@@ -107,7 +106,7 @@ def scan(
 
         def from_file(name: str, value, kind: type):
             """The option's value; where it is not given, the file's, if it has one."""
-            if name not in given or ctx.get_parameter_source(name).name != "DEFAULT":
+            if name not in given or _given(ctx, name):
                 return value
             value = given[name]
             if not isinstance(value, kind) or isinstance(value, bool) or \
@@ -156,6 +155,11 @@ def scan(
     if mcap:
         print(f"ROS 2 recording: {result.out / 'run.mcap'}")
     _print_replay(result.out)
+
+
+def _given(ctx: typer.Context, name: str) -> bool:
+    """Was option `name` (its parameter's name) given on the command line, not defaulted?"""
+    return ctx.get_parameter_source(name).name != "DEFAULT"
 
 
 def _scan_bag(bag: Path, out: Path, points_topic, scan_topic, odom_topic, *, given: dict) -> None:
@@ -302,7 +306,7 @@ def mission(
         # The file's mission fields over the options' defaults, the options given over both.
         flags = {"failures": "fail"}
         typed = {k for k in options
-                 if ctx.get_parameter_source(flags.get(k, k)).name != "DEFAULT"}
+                 if _given(ctx, flags.get(k, k))}
         fields = {**options, **given.mission, **{k: options[k] for k in typed}}
         try:
             plan = MissionConfig.model_validate(fields)
@@ -313,7 +317,7 @@ def mission(
             flag = "--" + flags.get(str(error["loc"][0]), str(error["loc"][0])).replace("_", "-")
             raise ConfigError(f"{flag}: {message(exc)}") from None
         for flag in ("host", "port"):
-            if not view and ctx.get_parameter_source(flag).name != "DEFAULT":
+            if not view and _given(ctx, flag):
                 raise ConfigError(f"--{flag} goes with --view")
         the_scene = load_scene(scene, robot_radius=cfg.robot.radius)
         watch = server = None
@@ -365,9 +369,8 @@ def make_scene(
 
         if (map_file is None) == (not generated):
             raise ConfigError("give one of --map MAP.yaml and --generated")
-        typed_height = ctx.get_parameter_source("wall_height").name != "DEFAULT" or None
         only = (("--start", start), ("--access-point", access_point), ("--apart", apart),
-                ("--wall-height", typed_height)) \
+                ("--wall-height", _given(ctx, "wall_height") or None)) \
             if generated else (("--width", width), ("--depth", depth))
         for flag, value in only:
             if value is not None:
