@@ -406,13 +406,15 @@ def start_poses(scene: Scene, n: int, *, radius: float, seed: int
     for c in candidates[order]:
         if not all(math.dist(c, p[:2]) >= 0.5 for p in out):
             continue
-        if tries < _START_TRIES and _shut_in(turn, grid, [*out, tuple(c)], radius) - shut:
+        pose = (float(c[0]), float(c[1]), given[len(out) % len(given)][2])
+        after = _shut_in(turn, grid, [*out, pose], radius) if tries < _START_TRIES else None
+        if after is not None and after - shut:
             tries += 1
             continue
-        out.append((float(c[0]), float(c[1]), given[len(out) % len(given)][2]))
+        out.append(pose)
         if len(out) == n:
             return out
-        shut, tries = _shut_in(turn, grid, out, radius), 0
+        shut, tries = (after if after is not None else _shut_in(turn, grid, out, radius)), 0
     raise SceneError(f"scene {scene.name!r}: no room for {n} robots to start")
 
 
@@ -422,13 +424,13 @@ def _shut_in(turn: np.ndarray, grid: OccupancyGrid, starts, radius: float) -> se
     piece left does not border a start's own disk (less the others')."""
     gap = 2 * radius
     xs, ys = grid.centers()
-    near = [grid.around(p[:2], gap + 2 * grid.resolution)[0] for p in starts]
-    def distance(window, p):
+    near = [grid.around(p[:2], gap + 2 * grid.resolution) for p in starts]
+    def distance(window, p):   # from `p` to the centres of `window`'s cells
         rows, cols = window
         return np.hypot(*np.meshgrid(xs[cols] - p[0], ys[rows] - p[1]))
     free = turn.copy()
-    for window, p in zip(near, starts, strict=True):
-        free[window] &= distance(window, p) > gap
+    for window, own_distance in near:
+        free[window] &= own_distance > gap
     labels, count = ndimage.label(free, structure=np.ones((3, 3)))
     if count == 0:
         return set(range(len(starts)))
@@ -436,8 +438,8 @@ def _shut_in(turn: np.ndarray, grid: OccupancyGrid, starts, radius: float) -> se
     sizes[0] = 0
     main = labels == int(np.argmax(sizes))
     shut = set()
-    for k, (window, p) in enumerate(zip(near, starts, strict=True)):
-        own = turn[window] & (distance(window, p) <= gap)
+    for k, ((window, own_distance), p) in enumerate(zip(near, starts, strict=True)):
+        own = turn[window] & (own_distance <= gap)
         for q in starts:
             if q is not p and math.dist(q[:2], p[:2]) < 2 * gap + grid.resolution:
                 own &= distance(window, q) > gap
