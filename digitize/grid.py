@@ -49,22 +49,25 @@ class OccupancyGrid:
 
     def contains(self, xy: np.ndarray) -> np.ndarray:
         """(N,) bool: which world points (N, 2) fall on a cell of the grid."""
-        cells = self.cell_of(xy)
-        h, w = self.data.shape
-        return (cells[:, 0] >= 0) & (cells[:, 0] < h) & (cells[:, 1] >= 0) & (cells[:, 1] < w)
+        return self._located(xy)[2]
 
     def at(self, xy: np.ndarray) -> np.ndarray:
         """(N,) the grid's values at world points (N, 2); UNKNOWN off the grid."""
+        row, col, inside = self._located(xy)
+        out = np.full(len(inside), UNKNOWN, dtype=np.int8)
+        out[inside] = self.data[row[inside].astype(np.intp), col[inside].astype(np.intp)]
+        return out
+
+    def _located(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The rows and columns of world points (N, 2), as floats (whole numbers, so compared
+        exactly, and no integer overflow far off the grid), and which of them fall on it: one
+        pass, where `at` worked the cells out twice (a teammate's camera record is read at
+        every free cell of the team's grid)."""
         xy = np.asarray(xy, dtype=np.float64).reshape(-1, 2)
-        # `cell_of` and `contains` in one pass, on the floats (whole numbers, so compared
-        # exactly): a teammate's camera record is read at every free cell of the team's grid.
         col = np.floor((xy[:, 0] - self.origin[0]) / self.resolution)
         row = np.floor((xy[:, 1] - self.origin[1]) / self.resolution)
         h, w = self.data.shape
-        inside = (row >= 0) & (row < h) & (col >= 0) & (col < w)
-        out = np.full(len(xy), UNKNOWN, dtype=np.int8)
-        out[inside] = self.data[row[inside].astype(np.intp), col[inside].astype(np.intp)]
-        return out
+        return row, col, (row >= 0) & (row < h) & (col >= 0) & (col < w)
 
     def count_known(self) -> int:
         """How many cells are free or occupied."""
