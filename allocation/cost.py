@@ -58,6 +58,10 @@ class RobotState:
     busy: bool = False
 
     def __post_init__(self):
+        # Ids are ordered (ties go to the lower one): None raised a bare TypeError deep in
+        # the allocation, and a name beside a number would wherever two were compared.
+        if isinstance(self.id, (bool, np.bool_)) or not isinstance(self.id, (int, np.integer)):
+            raise AllocationError(f"robot id must be an integer, got {self.id!r}")
         if finite_point(self.position) is None:
             raise AllocationError(f"robot {self.id}: position must be a finite (x, y)")
         for name in ("battery", "link", "energy_per_m"):

@@ -158,6 +158,9 @@ def test_bad_input_raises_clear_errors():
         CostWeights(0.5, 0.5, 0.5, 0.5)
     with pytest.raises(AllocationError, match="battery"):
         RobotState(0, (1, 1), battery=-0.1)
+    for bad in (None, "robot_0", 1.0, True):
+        with pytest.raises(AllocationError, match="robot id must be an integer"):
+            RobotState(bad, (1, 1))
     with pytest.raises(AllocationError, match="busy must be True or False"):
         RobotState(0, (1, 1), busy="yes")
     with pytest.raises(AllocationError, match="no free cell"):
