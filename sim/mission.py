@@ -60,7 +60,7 @@ class Failure(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
     robot: int = Field(ge=0)
-    at_s: float = Field(ge=0)
+    at_s: float = Field(ge=0, allow_inf_nan=False)   # inf: a failure asked for and never run
     what: Literal["robot", "camera"] = "robot"
 
     @classmethod
@@ -75,7 +75,7 @@ class Failure(BaseModel):
             return cls(robot=int(robot), at_s=float(seconds), what=what or "robot")
         except ValueError as exc:
             raise ConfigError(f"--fail {text!r}: expected ROBOT@SECONDS[:camera] with ROBOT "
-                              f">= 0 and SECONDS >= 0 ({_first_error(exc)})") from None
+                              f">= 0 and SECONDS a time >= 0 ({_first_error(exc)})") from None
 
 
 class MissionConfig(BaseModel):

@@ -84,6 +84,7 @@ def test_a_bad_config_file_gets_one_line_naming_it_and_the_field(tmp_path, text,
     (["--strategy", "random"], "--strategy"),
     (["--fail", "1"], "--fail"),
     (["--fail", "3@10"], "no robot_3"),
+    (["--fail", "0@inf"], "finite"),   # was taken: a failure asked for that never came
     (["--max-minutes", "0"], "--max-minutes"),
     (["--bogus"], "No such option"),
     (["--seed", "-1"], "--seed"),
