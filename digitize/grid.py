@@ -133,28 +133,40 @@ class OccupancyGrid:
 
         meta = Path(meta)
         info = load_yaml(meta, MapFileError)
-        try:
-            image = cv2.imread(str(meta.parent / info["image"]), cv2.IMREAD_GRAYSCALE)
-            resolution, origin = float(info["resolution"]), info["origin"]
-            x0, y0 = float(origin[0]), float(origin[1])
-        except (KeyError, TypeError, ValueError, IndexError) as exc:
-            raise MapFileError(f"{meta}: not a readable map ({exc})") from None
+        missing = [k for k in ("image", "resolution", "origin") if k not in info]
+        if missing:
+            raise MapFileError(f"{meta}: not a nav2 map: no {', '.join(missing)} (a map.yaml "
+                               "names its image, resolution and origin)")
+        origin = info["origin"]
+        if not isinstance(origin, list) or len(origin) not in (2, 3):
+            raise MapFileError(f"{meta}: origin: expected [x, y, yaw], got {origin!r}")
+        resolution = _map_number(meta, "resolution", info["resolution"])
+        x0, y0, *yaw = (_map_number(meta, "origin", v) for v in origin)
+        occupied = _map_number(meta, "occupied_thresh", info.get("occupied_thresh", 0.65))
+        free = _map_number(meta, "free_thresh", info.get("free_thresh", _FREE_THRESH))
         if not (math.isfinite(resolution) and resolution > 0):
             raise MapFileError(f"{meta}: resolution: {resolution:g} is not a positive number")
         if not (math.isfinite(x0) and math.isfinite(y0)):
             raise MapFileError(f"{meta}: origin: ({x0:g}, {y0:g}) is not a finite position")
-        yaw = origin[2] if len(origin) > 2 else 0.0
-        if yaw:   # as most of nav2 does; said, since the map then lies turned in its frame
-            log.warning("%s: origin yaw %s ignored: the map is read unrotated", meta, yaw)
+        if yaw and yaw[0]:   # as most of nav2 does; said, since the map then lies turned
+            log.warning("%s: origin yaw %s ignored: the map is read unrotated", meta, yaw[0])
+        image = cv2.imread(str(meta.parent / str(info["image"])), cv2.IMREAD_GRAYSCALE)
         if image is None:
             raise MapFileError(f"{meta}: image {info['image']!r} cannot be read")
         p = (255 - np.flipud(image).astype(np.float64)) / 255  # occupancy probability
         if info.get("negate"):
             p = 1 - p
         data = np.full(image.shape, UNKNOWN, np.int8)
-        data[p > float(info.get("occupied_thresh", 0.65))] = OCCUPIED
-        data[p < float(info.get("free_thresh", _FREE_THRESH))] = FREE
+        data[p > occupied] = OCCUPIED
+        data[p < free] = FREE
         return cls(data, resolution, (x0, y0))
+
+
+def _map_number(meta: Path, name: str, value) -> float:
+    """A map.yaml's field `name` as a float, or one line naming the file and the field."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise MapFileError(f"{meta}: {name}: {value!r} is not a number")
+    return float(value)
 
 
 class LogOddsGrid:

@@ -230,10 +230,13 @@ def test_rays_from_one_origin_trace_as_rays_from_many_do():
     ("resolution", ".nan", "resolution: nan is not a positive number"),
     ("resolution", "0", "resolution: 0 is not a positive number"),
     ("origin", "[.inf, 0, 0]", r"origin: \(inf, 0\) is not a finite position"),
-    ("origin", "[1.0]", "not a readable map"),
+    ("origin", "[1.0]", r"origin: expected \[x, y, yaw\], got \[1.0\]"),
+    ("origin", "[0, zero, 0]", "origin: 'zero' is not a number"),
+    ("free_thresh", "low", "free_thresh: 'low' is not a number"),   # was numpy's ValueError
+    ("image", None, "not a nav2 map: no image"),                     # was "('image')"
 ])
-def test_a_map_with_a_bad_resolution_or_origin_is_refused_naming_the_field(tmp_path, field,
-                                                                            value, message):
+def test_a_map_file_with_a_bad_or_missing_field_is_refused_naming_it(tmp_path, field, value,
+                                                                      message):
     # NaN had been read as the grid's resolution and failed later as "points hold NaN".
     from digitize.errors import MapFileError
     from digitize.grid import FREE, OccupancyGrid
@@ -241,7 +244,10 @@ def test_a_map_with_a_bad_resolution_or_origin_is_refused_naming_the_field(tmp_p
     OccupancyGrid(np.full((4, 5), FREE, np.int8), 0.05, (0.0, 0.0)).save(tmp_path)
     meta = tmp_path / "map.yaml"
     info = yaml.safe_load(meta.read_text())
-    info[field] = yaml.safe_load(value)
+    if value is None:
+        del info[field]
+    else:
+        info[field] = yaml.safe_load(value)
     meta.write_text(yaml.safe_dump(info))
     with pytest.raises(MapFileError, match=f"map.yaml: {message}"):
         OccupancyGrid.load(meta)
