@@ -232,7 +232,7 @@ def test_rays_from_one_origin_trace_as_rays_from_many_do():
     ("origin", "[.inf, 0, 0]", r"origin: \(inf, 0\) is not a finite position"),
     ("origin", "[1.0]", r"origin: expected \[x, y, yaw\], got \[1.0\]"),
     ("origin", "[0, zero, 0]", "origin: 'zero' is not a number"),
-    ("free_thresh", "low", "free_thresh: 'low' is not a number"),   # was numpy's ValueError
+    ("free_thresh", "low", "free_thresh: 'low' is not a number"),   # was a traceback
     ("image", None, "not a nav2 map: no image"),                     # was "('image')"
 ])
 def test_a_map_file_with_a_bad_or_missing_field_is_refused_naming_it(tmp_path, field, value,
