@@ -185,6 +185,55 @@ class _Robot:
     path_m: float = 0.0
     contacts: int = 0
 
+    def drive(self, t: float, t_next: float, sim: SimConfig) -> None:
+        """One step (`sim.dt`), t to t_next: the command the software gives on its pose
+        estimate, the body's motion, the wheels' and the truth's record of it, the energy it
+        takes."""
+        v, w = self.agent.command(t, self.agent.pose(t))
+        before = self.body.pose
+        moved = self.body.step(v, w, sim.dt)
+        self.wheel_odometry.update(self.body.encoder_ticks())
+        self.truth.append(t_next, self.body.pose)
+        self.wheel.append(t_next, self.wheel_odometry.pose)
+        if self.motion is not self.wheel:
+            self.motion.append(t_next, _relative(self.agent.start, self.body.pose))
+        self.path_m += math.dist(before[:2], self.body.pose[:2])
+        if moved.by_robot is not None:
+            self.contacts += 1
+        battery = sim.battery
+        self.energy_j -= (battery.idle_w + battery.drive_w * abs(v) / sim.robot.max_speed) * sim.dt
+        self.agent.battery = max(self.energy_j, 0.0) / (battery.capacity_wh * 3600)
+
+    def sense(self, t: float, caster, rng, rec: _Recording | None, clock: _Clock, *,
+              sim: SimConfig, look_range: float) -> None:
+        """The LiDAR sweeps finished by `t` and, at the camera's rate, an image, handed to the
+        software (`clock`: the simulated sensors are "sense", its processing "map")."""
+        sweeps = self.lidar.poll(t, self.truth, caster, robot=self.index, rng=rng)
+        clock.lap("sense")
+        for sweep in sweeps:
+            self.agent.on_sweep(sweep)
+        if rec is not None and sweeps:
+            rec.sensed(self, sweeps, t)
+        clock.lap("map")
+        if t >= self.next_image:
+            self.next_image += 1.0 / sim.camera.rate_hz
+            image = self.camera.capture(t, self.body.pose)
+            clock.lap("sense")
+            self.agent.on_detections(t, self.camera.detect(image))
+            self.agent.on_view(t, self.camera.sight(image, look_range))
+            clock.lap("map")
+
+    def decide(self, t: float, bus: MessageBus) -> None:
+        """What the software sends, whom it has lost, and its goal kept or replaced."""
+        pose_est = self.agent.pose(t)
+        for kind, payload, size in self.agent.outbox(t, pose_est):
+            bus.broadcast(t, self.index, kind, payload, size=size)
+        self.agent.forget_stale(t)
+        self.agent.decide(t, pose_est)
+        busy = not self.agent.status.idle or self.agent.status.retired
+        self.idle_since = None if busy else (self.idle_since if self.idle_since is not None
+                                             else t)
+
 
 def run_mission(*, scene: Scene | str | Path, out: str | Path,
                 mission: MissionConfig | Mapping | None = None,
@@ -235,7 +284,7 @@ def run_mission(*, scene: Scene | str | Path, out: str | Path,
     with recording as rec:
         snapshot = MissionSnapshot(robots, evaluator, bus) if watch is not None else None
         clock.lap("setup")
-        run = _loop(robots, world, caster, bus, evaluator, replay, rec, mission, sim, rng,
+        run = _loop(robots, caster, bus, evaluator, replay, rec, mission, sim, rng,
                     progress, None if watch is None else (lambda t: watch(t, snapshot)), clock)
         if watch is not None:
             snapshot.done = True                   # the last look: the mission's end state
@@ -333,79 +382,33 @@ class _Clock:
         self._last = now
 
 
-def _loop(robots: list[_Robot], world, caster, bus: MessageBus, evaluator: Evaluator,
+def _loop(robots: list[_Robot], caster, bus: MessageBus, evaluator: Evaluator,
           replay: _Replay, rec: _Recording | None, mission: MissionConfig, sim: SimConfig, rng,
           progress, watch, clock: _Clock) -> _Run:
     dt, max_time = sim.dt, mission.max_minutes * 60
     failures = sorted(mission.failures, key=lambda f: f.at_s)
-    battery = sim.battery
     step, t = 0, 0.0
     while True:
         # 1. Drive: each robot's software steers on its own pose estimate.
         step += 1
         t_next = step * dt
         for r in robots:
-            if not r.alive:
-                continue
-            pose_est = r.agent.pose(t)
-            v, w = r.agent.command(t, pose_est)
-            before = r.body.pose
-            moved = r.body.step(v, w, dt)
-            r.wheel_odometry.update(r.body.encoder_ticks())
-            r.truth.append(t_next, r.body.pose)
-            r.wheel.append(t_next, r.wheel_odometry.pose)
-            if r.motion is not r.wheel:
-                r.motion.append(t_next, _relative(r.agent.start, r.body.pose))
-            r.path_m += math.dist(before[:2], r.body.pose[:2])
-            if moved.by_robot is not None:
-                r.contacts += 1
-            r.energy_j -= (battery.idle_w + battery.drive_w * abs(v) / sim.robot.max_speed) * dt
-            r.agent.battery = max(r.energy_j, 0.0) / (battery.capacity_wh * 3600)
+            if r.alive:
+                r.drive(t, t_next, sim)
         t = t_next
         clock.lap("drive")
         # 2. Sense: LiDAR sweeps as they finish, camera images at the camera's rate.
         for r in robots:
-            if not r.alive:
-                continue
-            sweeps = r.lidar.poll(t, r.truth, caster, robot=r.index, rng=rng)
-            clock.lap("sense")
-            for sweep in sweeps:
-                r.agent.on_sweep(sweep)
-            if rec is not None and sweeps:
-                rec.sensed(r, sweeps, t)
-            clock.lap("map")
-            if t >= r.next_image:
-                r.next_image += 1.0 / sim.camera.rate_hz
-                image = r.camera.capture(t, r.body.pose)
-                clock.lap("sense")
-                r.agent.on_detections(t, r.camera.detect(image))
-                r.agent.on_view(t, r.camera.sight(image, mission.nav.look_range))
-                clock.lap("map")
-        # 3. Radio: where everyone is, the links they measure, what arrives, what they send.
-        # From the first step: a robot not yet on the network is sent nothing (the first
-        # state and map messages went to no one, and the first goals were chosen without
-        # word of any teammate).
-        if (step - 1) % max(int(round(0.25 / dt)), 1) == 0:
-            for r in robots:
-                if r.alive:
-                    bus.move(r.index, r.body.pose[:2])
-                    r.agent.link = bus.uplink(r.index)
-        for message in bus.receive(t):
-            if isinstance(message.dst, int) and robots[message.dst].alive:
-                robots[message.dst].agent.on_message(message.src, message.kind,
-                                                     message.payload, t)
+            if r.alive:
+                r.sense(t, caster, rng, rec, clock, sim=sim, look_range=mission.nav.look_range)
+        # 3. Radio: where everyone is and the links they measure (from the first step, each
+        # quarter second), what arrives; what they send is step 4's.
+        _radio(robots, bus, t, measure=(step - 1) % max(int(round(0.25 / dt)), 1) == 0)
         clock.lap("radio")
         # 4. Decide: keep or replace each robot's goal.
         for r in robots:
-            if not r.alive:
-                continue
-            pose_est = r.agent.pose(t)
-            for kind, payload, size in r.agent.outbox(t, pose_est):
-                bus.broadcast(t, r.index, kind, payload, size=size)
-            r.agent.forget_stale(t)
-            r.agent.decide(t, pose_est)
-            busy = not r.agent.status.idle or r.agent.status.retired
-            r.idle_since = None if busy else (r.idle_since if r.idle_since is not None else t)
+            if r.alive:
+                r.decide(t, bus)
         clock.lap("decide")
         # 5. The world's events and the evaluation.
         while failures and failures[0].at_s <= t:
@@ -425,6 +428,21 @@ def _loop(robots: list[_Robot], world, caster, bus: MessageBus, evaluator: Evalu
             if progress is not None:
                 progress(evaluator.progress(t, max_time))
             return _Run(t, ended)
+
+
+def _radio(robots: list[_Robot], bus: MessageBus, t: float, *, measure: bool) -> None:
+    """With `measure`, each robot's place on the network and its uplink measured; then the
+    messages due by `t` delivered. Measured from the first step: a robot not yet on the network
+    is sent nothing (the first state and map messages went to no one, and the first goals were
+    chosen without word of any teammate)."""
+    if measure:
+        for r in robots:
+            if r.alive:
+                bus.move(r.index, r.body.pose[:2])
+                r.agent.link = bus.uplink(r.index)
+    for message in bus.receive(t):
+        if isinstance(message.dst, int) and robots[message.dst].alive:
+            robots[message.dst].agent.on_message(message.src, message.kind, message.payload, t)
 
 
 def _fail(failure: Failure, robots: list[_Robot], bus: MessageBus, t: float) -> None:
