@@ -1,12 +1,12 @@
 """One robot's own software in a mission: what it knows, what it decides, how it drives.
 
 An Agent gets only what a real robot would: its LiDAR frames and wheel odometry, its camera
-images, its battery and link readings, and the messages the radio delivers. From them it
-keeps a pose estimate, its maps, what it has heard from teammates and the victims it knows
-of; it picks a goal (a victim to reach, else a frontier by the chosen allocator), plans a path
-on the inflated grid, and its `Driver` (sim/driving.py) follows it. The simulator's truth is
-never handed to it, except as the pose source of the `fast` fidelity, which says so in every
-output.
+images, its battery and link readings, and the messages the radio delivers. From them it keeps
+a pose estimate and its maps (its `Perception`, sim/perception.py), what it has heard from
+teammates and the victims it knows of; it picks a goal (a victim to reach, else a frontier by
+the chosen allocator), plans a path on the inflated grid, and its `Driver` (sim/driving.py)
+follows it. The simulator's truth is never handed to it, except as the pose source of the
+`fast` fidelity, which says so in every output.
 """
 
 from __future__ import annotations
@@ -21,11 +21,8 @@ import numpy as np
 from allocation import CostWeights, RobotState, allocate
 from allocation.frontiers import FREE, OCCUPIED, Frontier, find_frontiers
 from allocation.planning import GridGraph
-from digitize.frames import BaseFrame, FrameAssembler, frame_2d
-from digitize.grid import LogOddsGrid, OccupancyGrid
-from digitize.mapping import RobotMapper
-from digitize.odometry import LidarOdometry, deskew
-from digitize.trajectory import PoseHistory, planar_matrix
+from digitize.grid import OccupancyGrid
+from digitize.trajectory import PoseHistory
 from sim.camera import Detection, Sight
 from sim.config import NavConfig, SimConfig
 from sim.driving import Driver
@@ -38,7 +35,8 @@ from sim.goals import (
     rerouted,
     runs_too_near,
 )
-from sim.guard import DrivingGuard, nearest_dist2
+from sim.guard import DrivingGuard
+from sim.perception import Perception
 from sim.teammap import team_grid, with_bodies
 from sim.victims import KnownVictims
 
@@ -75,39 +73,27 @@ class Status:
 
 
 class Agent:
-    """Robot `id`'s software. T_world_odom: its known start pose in the world."""
+    """Robot `id`'s software. start: its known start pose in the world, (x, y, yaw)."""
 
     def __init__(self, id: int, *, start: tuple[float, float, float], sim: SimConfig,
                  nav: NavConfig, fidelity: Fidelity, collab: bool, strategy: str,
                  weights: CostWeights, access_point: tuple[float, float],
                  energy_per_m: float, motion: PoseHistory):
         self.id = id
-        # Dead reckoning between mapped poses: the wheel odometry (in the fast fidelity, the
-        # true motion, which is also its pose source).
-        self.motion = motion
         self.start = start
         self.sim, self.nav = sim, nav
         self.fidelity, self.collab, self.strategy = fidelity, collab, strategy
         self.weights = weights
         self.access_point = access_point
         self.energy_per_m = energy_per_m
-        T_world_odom = planar_matrix(*start)
-        self.T_world_odom = T_world_odom
-        self.mapper = RobotMapper(robot=id, T_world_odom=T_world_odom, voxel=sim.map_voxel)
-        self.assembler = FrameAssembler()
-        self.odometry = LidarOdometry() if fidelity == "full" else None
-        # The latest pose estimate: T_odom_base at `_pose_stamp`; moved on by the wheels.
-        self._pose_odom = np.eye(4)
-        self._pose_stamp = 0.0
-        self._pose_cache: tuple = (None, None)
+        # Its pose estimate and maps, from its own sensors and its dead reckoning (`motion`:
+        # the wheel odometry; in the fast fidelity, the true motion, its pose source).
+        self.perception = Perception(id, start=start, sim=sim, fidelity=fidelity, motion=motion)
         # What the driving guard allows of the moves it would make (`command`).
         self.guard = DrivingGuard(nav=nav, robot=sim.robot, lidar=sim.lidar_2d,
                                   motion=motion, where=self.pose, collab=collab)
         self.driver = Driver(id, nav=nav, robot=sim.robot, guard=self.guard)
         self.victims = KnownVictims(id, merge_radius=nav.victim_merge)
-        # Where this robot's camera has looked (free cells): one look is enough.
-        self.viewed = LogOddsGrid(resolution=0.1, miss=-1.0)
-        self._viewed_dirty = False
         self.teammates: dict[int, Teammate] = {}
         self.battery = 1.0
         self.link = 1.0
@@ -131,54 +117,20 @@ class Agent:
     # --- Perception -------------------------------------------------------------------------
 
     def on_sweep(self, sweep) -> None:
-        """A finished LiDAR sweep. The full fidelity registers frames with KISS-ICP (wheel
-        prior); the fast one takes its 2D scans at the poses of `motion`."""
-        if sweep.sensor == "lidar_2d":
-            # The guard's scan, deskewed by dead reckoning: taken as measured, a sweep's two
-            # ends (0.18 s apart) disagreed by 5.5 cm at full speed and, at 1 m, by 27 cm
-            # turning at 1.5 rad/s, and could pass for something on the move.
-            flat = frame_2d(sweep)
-            scan = deskew(flat, self.motion)
-            self.guard.take_scan(scan[:, :2], flat.stamp, measured=flat.points[:, :2],
-                                 mates=[m.position for m in self.teammates.values()])
-        if self.fidelity == "full":
-            for frame in self.assembler.add(sweep):
-                step = self.odometry.register(frame, self.motion)
-                self._integrate(frame, step.pose, step.points)
-        else:
-            x, y, yaw = self.motion.at(np.array([flat.stamp]))[0]
-            self._integrate(flat, planar_matrix(x, y, yaw), scan)
-
-    def _integrate(self, frame: BaseFrame, T_odom_base: np.ndarray, points: np.ndarray) -> None:
-        if self.collab and self.teammates and len(points):
-            points = self._without_teammates(frame, T_odom_base, points)
-        self.mapper.integrate(frame, T_odom_base, points)
-        if frame.stamp >= self._pose_stamp:
-            self._pose_odom, self._pose_stamp = T_odom_base, frame.stamp
-
-    def _without_teammates(self, frame, T_odom_base, points):
-        """Drop returns from teammates' bodies, where they said they are: they are not walls."""
-        T = self.T_world_odom @ T_odom_base
-        x = points[:, 0] * T[0, 0] + points[:, 1] * T[0, 1] + T[0, 3]
-        y = points[:, 0] * T[1, 0] + points[:, 1] * T[1, 1] + T[1, 3]
+        """A finished LiDAR sweep: a 2D one is the driving guard's newest scan first, then
+        each is mapped (`Perception.map_sweep`)."""
         mates = [m.position for m in self.teammates.values()]
-        keep = nearest_dist2(x, y, mates) > (self.sim.robot.radius + 0.05) ** 2
-        if keep.all():
-            return points
-        rows = np.flatnonzero(keep)
-        frame.points, frame.times = np.take(frame.points, rows, axis=0), frame.times[rows]
-        frame.intensity, frame.sensor = frame.intensity[rows], frame.sensor[rows]
-        frame.origin = np.take(frame.origin, rows, axis=0)
-        return np.take(points, rows, axis=0)
+        scan = None
+        if sweep.sensor == "lidar_2d":
+            scan = self.perception.scan_2d(sweep)
+            flat, points = scan
+            self.guard.take_scan(points[:, :2], flat.stamp, measured=flat.points[:, :2],
+                                 mates=mates)
+        self.perception.map_sweep(sweep, scan, mates=mates if self.collab else ())
 
     def pose(self, now: float) -> tuple[float, float, float]:
-        """World (x, y, yaw) at `now`: the last mapped pose moved on by dead reckoning."""
-        key = (now, self._pose_stamp, len(self.motion))
-        if self._pose_cache[0] != key:
-            dx, dy, dyaw = self.motion.relative_one(self._pose_stamp, now)
-            T = self.T_world_odom @ self._pose_odom @ planar_matrix(dx, dy, dyaw)
-            self._pose_cache = (key, to_planar_xyyaw(T))
-        return self._pose_cache[1]
+        """World (x, y, yaw) at `now`, as the robot estimates it (`Perception.pose`)."""
+        return self.perception.pose(now)
 
     def on_detections(self, stamp: float, detections: list[Detection]) -> list[int]:
         """Place camera detections in the world with the pose estimate at the image's time;
@@ -201,24 +153,8 @@ class Agent:
     def on_view(self, stamp: float, sight: Sight) -> None:
         """Mark where the camera has looked clear, with the pose estimate at the image's time,
         and the floor under the robot itself: no victim lies there."""
-        if not self.resources["camera"]:
-            return
-        x, y, yaw = self.pose(stamp)
-        c, s = math.cos(yaw), math.sin(yaw)
-        eye = np.array([x + c * sight.origin[0] - s * sight.origin[1],
-                        y + s * sight.origin[0] + c * sight.origin[1]])
-        # One cell further: a ray's samples stop short of the cell its end lies in.
-        reach = sight.range[:, None] + self.viewed.resolution
-        ends = eye + reach * np.stack([np.cos(yaw + sight.bearing),
-                                       np.sin(yaw + sight.bearing)], axis=1)
-        around = np.linspace(0, 2 * math.pi, 8, endpoint=False)
-        body = np.array([x, y]) + self.sim.robot.radius * np.stack([np.cos(around),
-                                                                    np.sin(around)], axis=1)
-        ends = np.concatenate([ends, body])
-        origins = np.concatenate([np.broadcast_to(eye, (len(sight.range), 2)),
-                                  np.broadcast_to((x, y), (len(body), 2))])
-        self.viewed.update(origins, ends, hits=np.zeros(len(ends), bool))
-        self._viewed_dirty = True
+        if self.resources["camera"]:
+            self.perception.look(stamp, sight)
 
     # --- Radio --------------------------------------------------------------------------------
 
@@ -253,15 +189,15 @@ class Agent:
         # while the map grows fast, as at the start, it goes out more often.
         since = now - self._last_map
         due = since >= self.nav.map_period_s
-        if len(self.mapper.grid.log_odds) and (due or since >= self.nav.state_period_s):
-            known = self.mapper.grid.count_known()
+        if len(self.perception.mapper.grid.log_odds) and (due or since >= self.nav.state_period_s):
+            known = self.perception.mapper.grid.count_known()
             if due or known >= self.nav.map_growth * self._map_known:
                 self._last_map, self._map_known = now, known
-                grid = self.mapper.grid.to_grid().cropped()
+                grid = self.perception.mapper.grid.to_grid().cropped()
                 out.append(("map", grid, grid.data.size + 32))
-                if self._viewed_dirty:
-                    self._viewed_dirty = False
-                    viewed = self.viewed.to_grid().cropped()
+                if self.perception.viewed_changed:
+                    self.perception.viewed_changed = False
+                    viewed = self.perception.viewed.to_grid().cropped()
                     out.append(("viewed", viewed, viewed.data.size // 8 + 32))   # a bit a cell
         return out
 
@@ -301,9 +237,9 @@ class Agent:
     def team_grid(self) -> OccupancyGrid | None:
         """This robot's grid merged with its teammates' (`sim.teammap.team_grid`); None
         before it has sensed anything."""
-        if not len(self.mapper.grid.log_odds):
+        if not len(self.perception.mapper.grid.log_odds):
             return None
-        own = self.mapper.grid.to_grid().cropped(margin=3)
+        own = self.perception.mapper.grid.to_grid().cropped(margin=3)
         mates = [m.grid for m in self.teammates.values() if m.grid is not None]
         return team_grid(own, mates, speck_cells=self.nav.speck_cells)
 
@@ -615,7 +551,7 @@ class Agent:
         """(N,) bool: which world points (N, 2) this robot's camera, or a teammate's (as last
         heard), has looked at."""
         out = np.zeros(len(xy), bool)
-        own = self.viewed.to_grid() if len(self.viewed.log_odds) else None
+        own = self.perception.viewed.to_grid() if len(self.perception.viewed.log_odds) else None
         for g in (own, *(m.viewed for m in self.teammates.values())):
             if g is not None:
                 out |= g.at(xy) == FREE
@@ -670,8 +606,3 @@ class Agent:
         path = None if plan is None or self.status.retired else plan.path
         return self.driver.command(now, pose, path)
 
-
-def to_planar_xyyaw(T: np.ndarray) -> tuple[float, float, float]:
-    """(x, y, yaw) of `to_planar(T)`, in Python floats (its yaw from its own cos and sin)."""
-    yaw = math.atan2(T[1, 0], T[0, 0])
-    return float(T[0, 3]), float(T[1, 3]), math.atan2(math.sin(yaw), math.cos(yaw))

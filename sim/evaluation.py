@@ -103,7 +103,7 @@ class Evaluator:
     def _measure_coverage(self, t: float) -> None:
         known = np.zeros(len(self._cells), bool)
         for r in self.robots:
-            grid = r.agent.mapper.grid
+            grid = r.agent.perception.mapper.grid
             if not len(grid.log_odds):
                 continue
             mine = self._known(r.index, grid)
@@ -132,8 +132,8 @@ class Evaluator:
         record of where it looked, `Agent.viewed`)."""
         seen = np.zeros(len(self._cells), bool)
         for r in self.robots:
-            if len(r.agent.viewed.log_odds):
-                seen |= r.agent.viewed.to_grid().at(self._cells) == FREE
+            if len(r.agent.perception.viewed.log_odds):
+                seen |= r.agent.perception.viewed.to_grid().at(self._cells) == FREE
         return float(seen.mean()) if len(seen) else 0.0
 
     def all_reached(self) -> bool:

@@ -538,7 +538,7 @@ class MissionSnapshot:
         out = []
         for r in self._robots:
             plan = r.agent.plan
-            track = r.agent.mapper.trajectory() if trajectories else None
+            track = r.agent.perception.mapper.trajectory() if trajectories else None
             out.append({"id": r.index, "pose": tuple(r.agent.pose(t)), "alive": r.alive,
                         "battery": r.agent.battery,
                         "goal": None if plan is None else tuple(plan.goal),
@@ -554,13 +554,13 @@ class MissionSnapshot:
         return reported_victims(self._robots)
 
     def clouds(self) -> dict[int, tuple[np.ndarray, dict[str, np.ndarray]]]:
-        return {r.index: r.agent.mapper.cloud.cloud() for r in self._robots}
+        return {r.index: r.agent.perception.mapper.cloud.cloud() for r in self._robots}
 
 
 def team_map(robots: list[_Robot]) -> OccupancyGrid | None:
     """The robots' own grids merged: the team's map, as a viewer or a recording shows it."""
-    grids = [r.agent.mapper.grid.to_grid() for r in robots
-             if len(r.agent.mapper.grid.log_odds)]
+    grids = [r.agent.perception.mapper.grid.to_grid() for r in robots
+             if len(r.agent.perception.mapper.grid.log_odds)]
     return merge_grids([(g, np.eye(4)) for g in grids]) if grids else None
 
 
@@ -627,10 +627,10 @@ def _write_outputs(out: Path, robots: list[_Robot], evaluator: Evaluator, summar
     files = []
     clouds = []
     for r in robots:
-        points, fields = r.agent.mapper.cloud.cloud()
+        points, fields = r.agent.perception.mapper.cloud.cloud()
         write_pcd(out / f"robot_{r.index}.pcd", points, fields=fields)
         clouds.append((points, fields))
-        estimate = r.agent.mapper.trajectory()
+        estimate = r.agent.perception.mapper.trajectory()
         truth_xy = r.truth.at(estimate.stamps)
         write_tum(out / f"trajectory_{r.index}_est.tum", estimate)
         write_tum(out / f"trajectory_{r.index}_gt.tum",
@@ -643,8 +643,8 @@ def _write_outputs(out: Path, robots: list[_Robot], evaluator: Evaluator, summar
     write_pcd(out / "merged.pcd", merged_points, fields=merged_fields)
     team = team_map(robots)
     if team is None:   # ended before the first sweep: nothing is known yet
-        team = OccupancyGrid(np.full((1, 1), -1, np.int8), robots[0].agent.mapper.grid.resolution,
-                             (0.0, 0.0))
+        resolution = robots[0].agent.perception.mapper.grid.resolution
+        team = OccupancyGrid(np.full((1, 1), -1, np.int8), resolution, (0.0, 0.0))
     team.save(out)
     draw_partition(out / "partition.png", team, robots, scene=evaluator.scene)
     files += [out / "merged.pcd", out / "map.pgm", out / "map.yaml", out / "partition.png"]

@@ -68,7 +68,7 @@ def draw_partition(path: str | Path, grid: OccupancyGrid, robots, *, scene) -> N
 
     for r in robots:
         colour = COLOURS[r.index % len(COLOURS)]
-        est = r.agent.mapper.trajectory()
+        est = r.agent.perception.mapper.trajectory()
         if len(est):
             cv2.polylines(image, [px(est.poses[:, :2, 3]).reshape(-1, 1, 2)], False, colour, 2)
         if r.agent.plan is not None:

@@ -126,8 +126,9 @@ def test_the_camera_marks_where_it_looked_and_the_floor_under_the_robot():
 def _look(agent, x0, x1):
     """The agent's camera has looked at the band x0 <= x <= x1 of the room."""
     y = np.linspace(0, 3, 61)
-    agent.viewed.update(np.stack([np.full(61, x0), y], axis=1),
-                        np.stack([np.full(61, x1), y], axis=1), hits=np.zeros(61, bool))
+    agent.perception.viewed.update(np.stack([np.full(61, x0), y], axis=1),
+                                   np.stack([np.full(61, x1), y], axis=1),
+                                   hits=np.zeros(61, bool))
 
 
 def test_with_nothing_left_to_map_a_robot_searches_what_no_camera_has_seen():
@@ -354,7 +355,7 @@ def _mapped(agent, arc_deg):
     a = np.radians(np.linspace(0, arc_deg, 4 * arc_deg))
     ends = 1.5 * np.stack([np.cos(a), np.sin(a)], axis=1)
     for _ in range(2):                      # a cell takes two rays to be called free
-        agent.mapper.grid.update(np.zeros_like(ends), ends)
+        agent.perception.mapper.grid.update(np.zeros_like(ends), ends)
 
 
 def test_a_map_that_grows_fast_goes_out_sooner_and_has_teammates_choose_again():
