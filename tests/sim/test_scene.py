@@ -134,6 +134,11 @@ def test_unreadable_and_malformed_files(tmp_path):
     bad.write_text("name: [unclosed\n")
     with pytest.raises(SceneError, match=r"line \d+: invalid YAML"):
         load_scene(bad)
+    # A key given twice: PyYAML kept the last and dropped the first without a word.
+    twice = tmp_path / "twice.yaml"
+    twice.write_text("name: a\nwall_height: 1.2\nwall_height: 2.0\n")
+    with pytest.raises(SceneError, match="line 3: invalid YAML: 'wall_height' is given twice"):
+        load_scene(twice)
     listing = tmp_path / "list.yaml"
     listing.write_text("- 1\n- 2\n")
     with pytest.raises(SceneError, match="expected a mapping"):
