@@ -35,6 +35,18 @@ def _run(code: str, folder: Path, monkeypatch, **names) -> dict:
     return namespace
 
 
+def test_every_link_within_the_readme_names_one_of_its_headings():
+    # GitHub's anchors: the heading in lower case, without punctuation, spaces as hyphens.
+    text = re.sub(r"^```.*?^```", "", README.read_text(), flags=re.M | re.S)
+    anchors = {re.sub(r"[^\w\- ]", "", h.strip().lower()).replace(" ", "-")
+               for h in re.findall(r"^#{1,6} (.+)$", text, flags=re.M)}
+    links = re.findall(r"\]\(#([^)]+)\)", text)
+    assert len(links) >= 10   # the contents
+    assert [link for link in links if link not in anchors] == []
+    files = re.findall(r"\]\(([^)#:]+)\)", text)
+    assert [f for f in files if not (README.parent / f).exists()] == []
+
+
 def test_every_python_block_is_one_of_those_checked_here():
     checked = ("run_mission", "generate_house", "import allocation", "merge_maps")
     assert len(BLOCKS) == len(checked)
