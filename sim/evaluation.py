@@ -129,7 +129,7 @@ class Evaluator:
 
     def camera_coverage(self) -> float:
         """The share of the area some robot's camera has looked at (from each robot's own
-        record of where it looked, `Agent.viewed`)."""
+        record of where it looked, `Perception.viewed`)."""
         seen = np.zeros(len(self._cells), bool)
         for r in self.robots:
             if len(r.agent.perception.viewed.log_odds):
