@@ -102,8 +102,15 @@ class OccupancyGrid:
         xs, ys = self.centers()
         c0, c1 = np.searchsorted(xs, [x - reach, x + reach])
         r0, r1 = np.searchsorted(ys, [y - reach, y + reach])
-        gx, gy = np.meshgrid(xs[c0:c1], ys[r0:r1])
-        return (slice(r0, r1), slice(c0, c1)), np.hypot(gx - x, gy - y)
+        window = (slice(r0, r1), slice(c0, c1))
+        return window, self.distances(window, xy)
+
+    def distances(self, window: tuple[slice, slice], xy) -> np.ndarray:
+        """(h, w): the distance from the world point `xy` to each cell centre of `window`
+        ((rows, cols) slices of `data`, as `around` gives)."""
+        xs, ys = self.centers()
+        gx, gy = np.meshgrid(xs[window[1]], ys[window[0]])
+        return np.hypot(gx - xy[0], gy - xy[1])
 
     def save(self, folder: str | os.PathLike, *, stem: str = "map") -> tuple[Path, Path]:
         """Write `stem`.pgm and `stem`.yaml (nav2 map_server format) into `folder`."""

@@ -423,11 +423,7 @@ def _shut_in(turn: np.ndarray, grid: OccupancyGrid, starts, radius: float) -> se
     disk of twice `radius` round every start (no other centre comes nearer), the largest
     piece left does not border a start's own disk (less the others')."""
     gap = 2 * radius
-    xs, ys = grid.centers()
     near = [grid.around(p[:2], gap + 2 * grid.resolution) for p in starts]
-    def distance(window, p):   # from `p` to the centres of `window`'s cells
-        rows, cols = window
-        return np.hypot(*np.meshgrid(xs[cols] - p[0], ys[rows] - p[1]))
     free = turn.copy()
     for window, own_distance in near:
         free[window] &= own_distance > gap
@@ -442,7 +438,7 @@ def _shut_in(turn: np.ndarray, grid: OccupancyGrid, starts, radius: float) -> se
         own = turn[window] & (own_distance <= gap)
         for q in starts:
             if q is not p and math.dist(q[:2], p[:2]) < 2 * gap + grid.resolution:
-                own &= distance(window, q) > gap
+                own &= grid.distances(window, q[:2]) > gap
         if not (ndimage.binary_dilation(own, np.ones((3, 3), bool)) & main[window]).any():
             shut.add(k)
     return shut
