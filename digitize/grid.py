@@ -108,8 +108,10 @@ class OccupancyGrid:
     def distances(self, window: tuple[slice, slice], xy) -> np.ndarray:
         """(h, w): the distance from the world point `xy` to each cell centre of `window`
         ((rows, cols) slices of `data`, as `around` gives)."""
-        xs, ys = self.centers()
-        gx, gy = np.meshgrid(xs[window[1]], ys[window[0]])
+        h, w = self.data.shape
+        rows, cols = np.arange(*window[0].indices(h)), np.arange(*window[1].indices(w))
+        gx, gy = np.meshgrid(self.origin[0] + (cols + 0.5) * self.resolution,
+                             self.origin[1] + (rows + 0.5) * self.resolution)
         return np.hypot(gx - xy[0], gy - xy[1])
 
     def save(self, folder: str | os.PathLike, *, stem: str = "map") -> tuple[Path, Path]:
