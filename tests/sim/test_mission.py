@@ -302,7 +302,6 @@ def test_a_scene_without_victims_is_refused_unless_asked_to_map_it(tmp_path):
 
 
 def test_a_negative_seed_is_refused_before_anything_runs(tmp_path):
-
     with pytest.raises(ValidationError, match="seed"):   # numpy's ValueError mid-run before
         MissionConfig(seed=-1)
 
