@@ -305,8 +305,7 @@ def mission(
                    "failures": [Failure.parse(f) for f in fail]}
         # The file's mission fields over the options' defaults, the options given over both.
         flags = {"failures": "fail"}
-        typed = {k for k in options
-                 if _given(ctx, flags.get(k, k))}
+        typed = {k for k in options if _given(ctx, flags.get(k, k))}
         fields = {**options, **given.mission, **{k: options[k] for k in typed}}
         try:
             plan = MissionConfig.model_validate(fields)
