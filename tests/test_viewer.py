@@ -129,6 +129,9 @@ def test_a_recorded_run_loads_in_the_browser_with_a_node_per_robot(run, server, 
     end = len(replay.scene._clouds[0].points)
     replay.show(2.0)
     assert len(replay.scene._clouds[0].points) < end
+    # The panel says which run it is, above the time.
+    assert replay.scene._status.content.startswith("**box: 2 robot(s), replay**  \n"
+                                                   "**sim time** 2.0 s")
 
 
 def test_the_grid_is_drawn_the_way_round_the_world_is(server, browser, tmp_path):
@@ -174,6 +177,7 @@ def test_a_recorded_scan_replays_its_cloud_trajectories_map_and_metrics(scan_run
     end = len(replay.scene._clouds[0].points)
     assert end == len(recording.cloud.points)
     status = replay.scene._status.content
+    assert status.startswith(f"**{scan_run.name}: scan, replay**  \n**time** ")
     assert "**ATE**" in status and "**map accuracy**" in status
     assert f"{recording.duration:.1f} s of {recording.duration:.1f} s" in status
     assert "/robot_0/truth" in replay.scene._nodes and "/robot_0/trajectory" in replay.scene._nodes

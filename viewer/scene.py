@@ -79,6 +79,7 @@ class MissionScene:
         self._framed = False
         self.show_merged = False
         gui = server.gui
+        self.title = title
         self._status = gui.add_markdown(f"**{title}**")
         with gui.add_folder("Point clouds"):
             self._colour = gui.add_dropdown("Colour by", ("robot", "height", "intensity"),
@@ -110,8 +111,8 @@ class MissionScene:
             f"**messages lost** {s.messages_lost} of {s.messages_sent}")
 
     def update_text(self, markdown: str) -> None:
-        """The status panel's text."""
-        self._status.content = markdown
+        """The status panel's text, under the run's title (which run this page shows)."""
+        self._status.content = f"**{self.title}**  \n{markdown}"
 
     def update_line(self, name: str, xy: np.ndarray, rgb, *, z: float = 0.02,
                     thickness: float = 0.02) -> None:
