@@ -676,6 +676,15 @@ def _ate(estimate: Trajectory, truth_xy: np.ndarray) -> float | None:
     return round(float(np.sqrt((err ** 2).sum(axis=1).mean())), 4)
 
 
+def _merge_method(evidence: dict) -> str:
+    """What merge_maps did to `merged.pcd`, from its report: the maps it refined (a map it
+    refused stays at its known start pose)."""
+    refined = [m["file"] for m in evidence["inputs"][1:] if m["status"] == "merged"]
+    if not refined:
+        return "known start poses; merge_maps refined none (see pairs)"
+    return f"known start poses, {', '.join(refined)} refined by merge_maps"
+
+
 def _merged_cloud(robots, clouds, mission: MissionConfig):
     """All robots' clouds in the world frame. The maps already share it through the known start
     poses; at full fidelity merge_maps refines each against the others and its evidence is
@@ -695,8 +704,8 @@ def _merged_cloud(robots, clouds, mission: MissionConfig):
             for k, T in zip(usable, result.transforms, strict=True):
                 if T is not None:
                     transforms[k] = T
-            note = {"method": "known start poses, refined by merge_maps",
-                    **report(result, [f"robot_{k}" for k in usable])}
+            evidence = report(result, [f"robot_{k}" for k in usable])
+            note = {"method": _merge_method(evidence), **evidence}
     parts = []
     for k, (points, _) in enumerate(clouds):
         T = transforms[k]

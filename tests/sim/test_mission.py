@@ -22,7 +22,7 @@ from sim.mission import (
     start_poses,
 )
 from sim.picture import COLOURS
-from sim.scene import Scene, Victim, generate_house, load_scene, truth_grid
+from sim.scene import Furniture, Scene, Victim, generate_house, load_scene, truth_grid
 from tests.helpers import HOUSE, box_room
 
 OUTPUTS = ["summary.json", "robot_0.pcd", "robot_1.pcd", "merged.pcd", "map.pgm", "map.yaml",
@@ -423,3 +423,31 @@ def test_a_full_fidelity_mission_maps_with_its_own_odometry(house, tmp_path):
     with BagReader(tmp_path / "run.mcap", points_topic="/robot_0/points") as bag:
         clouds = [sw for sw in bag.sweeps() if sw.sensor == "lidar_3d"]
     assert len(clouds) == pytest.approx(s["sim_time_s"] * SimConfig().lidar_3d.rate_hz, abs=2)
+
+
+def test_the_summary_says_which_clouds_merge_maps_refined():
+    import trimesh
+
+    from sim.mission import _merged_cloud
+    from sim.scene import scene_mesh
+
+    def cloud(scene, seed):
+        points, _ = trimesh.sample.sample_surface(scene_mesh(scene), 60_000, seed=seed)
+        points = points[points[:, 2] > -0.01].astype(np.float32)   # no ground slab below
+        return points, {"intensity": np.ones(len(points), np.float32),
+                        "first_seen": np.zeros(len(points), np.float32)}
+
+    room = box_room(6, 4, furniture=[Furniture(center=(2.0, 1.0), size=(0.8, 0.5, 0.7))])
+    # Two maps of the room in the shared world frame, and one of another room laid over it.
+    other = box_room(3, 8, furniture=[Furniture(center=(1.5, 6.0), size=(0.4, 1.5, 0.7),
+                                                yaw=0.3)])
+    clouds = [cloud(room, 1), cloud(room, 2), cloud(other, 3)]
+    full = MissionConfig(robots=3, fidelity="full")
+    points, fields, note = _merged_cloud([None] * 3, clouds, full)
+    assert len(points) == sum(len(p) for p, _ in clouds)
+    assert [m["status"] for m in note["inputs"]] == ["merged", "merged", "unmerged"]
+    assert note["method"] == "known start poses, robot_1 refined by merge_maps"
+    _, _, note = _merged_cloud([None] * 2, [clouds[0], clouds[2]], full)
+    assert note["method"] == "known start poses; merge_maps refined none (see pairs)"
+    _, _, note = _merged_cloud([None] * 2, clouds[:2], MissionConfig(robots=2, fidelity="fast"))
+    assert note == {"method": "known start poses"}   # fast: no refinement tried
