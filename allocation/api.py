@@ -60,7 +60,8 @@ def allocate(grid: np.ndarray, robots: list[RobotState], *, strategy: Strategy =
     """
     grid = check_grid(grid, resolution, origin)
     _check_arguments(robots, strategy=strategy, distance=distance, min_size=min_size,
-                     sensor_range=sensor_range, link_ref=link_ref, access_point=access_point)
+                     sensor_range=sensor_range, link_ref=link_ref, access_point=access_point,
+                     weights=weights)
     ids = np.array([r.id for r in robots])
     weights = weights or CostWeights()
     _check_inside(grid, robots, resolution, origin)
@@ -109,8 +110,11 @@ def allocate(grid: np.ndarray, robots: list[RobotState], *, strategy: Strategy =
 
 
 def _check_arguments(robots: list[RobotState], *, strategy, distance, min_size, sensor_range,
-                     link_ref, access_point) -> None:
+                     link_ref, access_point, weights) -> None:
     """`allocate`'s options and robots, each refused with an AllocationError naming it."""
+    if weights is not None and not isinstance(weights, CostWeights):
+        raise AllocationError(f"weights must be a CostWeights(k1, k2, k3, k4), got "
+                              f"{type(weights).__name__} {weights!r}")
     if strategy not in STRATEGIES:
         raise AllocationError(f"strategy {strategy!r} is not one of {', '.join(STRATEGIES)}")
     if distance not in ("euclidean", "path"):
@@ -123,6 +127,10 @@ def _check_arguments(robots: list[RobotState], *, strategy, distance, min_size, 
                               f"{access_point!r}")
     if not robots:
         raise AllocationError("no robots to allocate to")
+    for k, r in enumerate(robots):
+        if not isinstance(r, RobotState):
+            raise AllocationError(f"robots[{k}] must be a RobotState(id, (x, y), ...), got "
+                                  f"{type(r).__name__} {r!r}")
     ids = [r.id for r in robots]
     if len(set(ids)) != len(ids):
         raise AllocationError("robot ids must be unique")

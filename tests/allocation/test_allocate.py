@@ -197,6 +197,12 @@ def test_bad_input_raises_clear_errors():
             allocate(g, ok, resolution=RES, origin=(0, 0), access_point=point)
     with pytest.raises(AllocationError, match="origin must be a finite"):
         allocate(g, ok, resolution=RES, origin="00")
+    # Arguments of the wrong kind: a robot as a tuple, weights as four numbers, used to end in
+    # an AttributeError ('tuple' object has no attribute 'id', 'k1').
+    with pytest.raises(AllocationError, match=r"robots\[1\] must be a RobotState"):
+        allocate(g, [*ok, (1, (6.0, 1.5))], resolution=RES, origin=(0, 0))
+    with pytest.raises(AllocationError, match="weights must be a CostWeights"):
+        allocate(g, ok, resolution=RES, origin=(0, 0), weights=(0.25, 0.25, 0.25, 0.25))
 
 
 def test_a_probability_grid_goes_through_trinary():
