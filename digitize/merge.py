@@ -537,6 +537,7 @@ def merge_grids(grids: list[tuple[OccupancyGrid, np.ndarray]], *, evidence: floa
     """Combine grids (each with its T_ref_grid) in log-odds: free and occupied cells add
     -evidence and +evidence, so agreeing maps reinforce and disagreeing ones cancel, unlike a
     per-cell maximum."""
+    _check_posed_grids(grids)
     res = min(g.resolution for g, _ in grids)
     if all(_on_lattice(g, T, res) for g, T in grids):
         return _merge_aligned([g for g, _ in grids], res)
@@ -568,6 +569,25 @@ def merge_grids(grids: list[tuple[OccupancyGrid, np.ndarray]], *, evidence: floa
     data[log_odds < 0] = FREE
     data[log_odds > 0] = OCCUPIED
     return OccupancyGrid(data, res, out.origin)
+
+
+def _check_posed_grids(grids) -> None:
+    """merge_grids' argument: (grid, T) pairs, each refused with a MergeError naming it. (The
+    mission merges the team's grids at every replan: the grids' cells are not scanned.)"""
+    if not isinstance(grids, (list, tuple)) or not grids:
+        raise MergeError("merge_grids needs a non-empty list of (OccupancyGrid, T_ref_grid) "
+                         "pairs")
+    for k, item in enumerate(grids):
+        if not (isinstance(item, (list, tuple)) and len(item) == 2):
+            raise MergeError(f"grids[{k}] must be a pair (OccupancyGrid, T_ref_grid), got "
+                             f"{type(item).__name__}")
+        g, T = item
+        if not isinstance(g, OccupancyGrid):
+            raise MergeError(f"grids[{k}]: expected an OccupancyGrid (digitize.grid), got "
+                             f"{type(g).__name__}")
+        if np.shape(T) != (4, 4) or not np.isfinite(T).all():
+            raise MergeError(f"grids[{k}]: T_ref_grid must be a finite 4x4 matrix, got shape "
+                             f"{np.shape(T)}")
 
 
 def _on_lattice(g: OccupancyGrid, T: np.ndarray, res: float) -> bool:

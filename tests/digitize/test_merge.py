@@ -216,3 +216,15 @@ def test_grids_combine_in_log_odds_not_by_maximum():
     assert merged.data[r, c] == FREE  # two "free" outweigh one "occupied"
     (r, c), = merged.cell_of(np.array([[2.5, 0.5]]))
     assert merged.data[r, c] == OCCUPIED
+
+
+def test_grids_of_the_wrong_kind_are_refused():
+    grid = OccupancyGrid(np.zeros((4, 4), np.int8), 0.1, (0, 0))
+    # Each used to fail deep inside: 'cannot unpack', 'min() arg is an empty sequence', numpy's
+    # broadcast error, "'numpy.ndarray' object has no attribute 'resolution'".
+    for grids, message in (([grid, grid], r"grids\[0\] must be a pair"),
+                           ([], "non-empty list"),
+                           ([(grid, np.eye(4)), (grid, np.eye(3))], r"grids\[1\]: T_ref_grid"),
+                           ([(grid.data, np.eye(4))], r"grids\[0\]: expected an OccupancyGrid")):
+        with pytest.raises(MergeError, match=message):
+            merge_grids(grids)
