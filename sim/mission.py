@@ -256,6 +256,9 @@ def run_mission(*, scene: Scene | str | Path, out: str | Path,
     if isinstance(scene, (str, Path)):
         sources = sources or {"scene": str(scene)}
         scene = load_scene(scene)
+    if not isinstance(scene, Scene):
+        raise SceneError(f"scene must be a Scene or the path of its YAML file, got "
+                         f"{type(scene).__name__}")
     mission = _config("mission", mission, MissionConfig)
     sim = _config("sim", sim, SimConfig)
     _check(scene, mission)

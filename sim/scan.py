@@ -40,7 +40,7 @@ from digitize.trajectory import (
     write_tum,
 )
 from sim.config import SimConfig
-from sim.errors import RouteError, check_seed
+from sim.errors import ConfigError, RouteError, SceneError, check_seed
 from sim.lidar import LidarFrame
 from sim.route import Route, RouteFollower, check_route
 from sim.run import simulate
@@ -78,6 +78,13 @@ def run_scan(*, scene: Scene, route: Route, config: SimConfig, out: str | Path, 
     sources: where the scene and route came from, recorded in config.yaml.
     """
     seed = check_seed(seed)
+    for arg, value, kind, error in (("scene", scene, Scene, SceneError),
+                                    ("route", route, Route, RouteError),
+                                    ("config", config, SimConfig, ConfigError)):
+        if not isinstance(value, kind):
+            raise error(f"run_scan: {arg} must be a {kind.__name__}, got "
+                        f"{type(value).__name__} (load_scene, load_route and load_config "
+                        "read the files)")
     name = (sources or {}).get("route", "route")
     check_route(route, scene, config.robot, name=name)
     existed = Path(out).exists()

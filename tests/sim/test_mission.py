@@ -320,6 +320,24 @@ def test_the_lower_level_calls_refuse_a_negative_seed_with_a_typed_error():
                  on_frame=lambda *a: None, max_time=1.0)
 
 
+def test_the_run_calls_refuse_arguments_of_the_wrong_kind_with_a_typed_error(tmp_path):
+    from sim.errors import RouteError
+    from sim.route import Route
+    from sim.scan import run_scan
+
+    route = Route(speed=0.2, waypoints=[(1.0, 1.5), (3.0, 1.5)])
+    # Each used to end in an AttributeError ('int' object has no attribute 'victims', ...).
+    with pytest.raises(SceneError, match="scene must be a Scene or the path of its YAML"):
+        run_mission(scene=5, out=tmp_path / "m")
+    with pytest.raises(SceneError, match="run_scan: scene must be a Scene, got dict"):
+        run_scan(scene={"name": "box"}, route=route, config=SimConfig(), out=tmp_path / "s")
+    with pytest.raises(RouteError, match="run_scan: route must be a Route, got list"):
+        run_scan(scene=box_room(), route=[(1.0, 1.5)], config=SimConfig(), out=tmp_path / "s")
+    with pytest.raises(ConfigError, match="run_scan: config must be a SimConfig, got NoneType"):
+        run_scan(scene=box_room(), route=route, config=None, out=tmp_path / "s")
+    assert not any(tmp_path.iterdir())   # nothing written
+
+
 @pytest.mark.slow
 def test_a_lone_robot_maps_a_generated_house_to_the_end_without_chasing_flickering_frontiers(
         tmp_path):
