@@ -29,15 +29,21 @@ class RobotMapper:
         self._stamps: list[float] = []
         self._poses: list[np.ndarray] = []
 
-    def integrate(self, frame: BaseFrame, T_odom_base: np.ndarray, points: np.ndarray) -> None:
-        """Add a frame: `points` (N, 3) deskewed to the frame's stamp, in the base frame."""
+    def integrate(self, frame: BaseFrame, T_odom_base: np.ndarray, points: np.ndarray, *,
+                  not_in_cloud: np.ndarray | None = None) -> None:
+        """Add a frame: `points` (N, 3) deskewed to the frame's stamp, in the base frame.
+        not_in_cloud: (N,) bool, points the grid takes and the cloud does not."""
         T = self.T_world_odom @ T_odom_base
         self._stamps.append(frame.stamp)
         self._poses.append(T)
         if len(points) == 0:
             return
         world = points @ T[:3, :3].T + T[:3, 3]
-        self.cloud.add(world, frame.intensity, frame.stamp)
+        if not_in_cloud is None:
+            self.cloud.add(world, frame.intensity, frame.stamp)
+        else:
+            keep = ~not_in_cloud
+            self.cloud.add(world[keep], frame.intensity[keep], frame.stamp)
         z = points[:, 2]
         obstacle = (frame.sensor == SENSOR_2D) | ((z >= self.band[0]) & (z <= self.band[1]))
         floor = (frame.sensor != SENSOR_2D) & (z < self.band[0])

@@ -126,7 +126,11 @@ class Agent:
             flat, points = scan
             self.guard.take_scan(points[:, :2], flat.stamp, measured=flat.points[:, :2],
                                  mates=mates)
-        self.perception.map_sweep(sweep, scan, mates=mates if self.collab else ())
+        if self.collab:
+            self.perception.map_sweep(sweep, scan, mates=mates,
+                                      heard=[m.heard for m in self.teammates.values()])
+        else:
+            self.perception.map_sweep(sweep, scan)
 
     def pose(self, now: float) -> tuple[float, float, float]:
         """World (x, y, yaw) at `now`, as the robot estimates it (`Perception.pose`)."""

@@ -56,26 +56,55 @@ class Perception:
         return flat, deskew(flat, self.motion)
 
     def map_sweep(self, sweep, scan_2d: tuple[BaseFrame, np.ndarray] | None, *,
-                  mates: Sequence[tuple[float, float]] = ()) -> None:
+                  mates: Sequence[tuple[float, float]] = (),
+                  heard: Sequence[float] = ()) -> None:
         """Map a finished sweep: the full fidelity registers its frames with KISS-ICP (wheel
         prior); the fast one maps the 2D scan (`scan_2d`'s answer for the sweep) at the pose of
-        `motion`. mates: where teammates said they are, whose bodies are not walls."""
+        `motion`. mates: where teammates said they are, whose bodies are not walls; heard: when
+        each said so (the cloud leaves out what lies as far from there as it may have driven
+        since: see `_bodies`)."""
         if self.fidelity == "full":
             for frame in self.assembler.add(sweep):
                 step = self.odometry.register(frame, self.motion)
-                self._integrate(frame, step.pose, step.points, mates)
+                self._integrate(frame, step.pose, step.points, mates, heard)
         else:
             flat, scan = scan_2d
             x, y, yaw = self.motion.at(np.array([flat.stamp]))[0]
-            self._integrate(flat, planar_matrix(x, y, yaw), scan, mates)
+            self._integrate(flat, planar_matrix(x, y, yaw), scan, mates, heard)
 
     def _integrate(self, frame: BaseFrame, T_odom_base: np.ndarray, points: np.ndarray,
-                   mates: Sequence[tuple[float, float]]) -> None:
+                   mates: Sequence[tuple[float, float]], heard: Sequence[float]) -> None:
+        bodies = None
         if mates and len(points):
             points = self._without(mates, frame, T_odom_base, points)
-        self.mapper.integrate(frame, T_odom_base, points)
+            if len(heard) and len(points):
+                bodies = self._bodies(mates, heard, frame.stamp, T_odom_base, points)
+        self.mapper.integrate(frame, T_odom_base, points, not_in_cloud=bodies)
         if frame.stamp >= self._pose_stamp:
             self._pose_odom, self._pose_stamp = T_odom_base, frame.stamp
+
+    def _bodies(self, mates, heard, stamp: float, T_odom_base, points) -> np.ndarray | None:
+        """(N,) bool: the points no higher than a body that lie within a body's reach of where
+        a teammate said it was, that reach grown by how far it may have driven between its
+        word and the frame (at most 1 s at full speed): the cloud leaves them out. The grid
+        keeps its narrower cut (`_without`), where free rays clear what a body left; the cloud
+        keeps every return it is given, and a teammate's word is up to half a second old, so
+        a body that drove past a LiDAR left a trail of points along its way (in the demo's
+        mission, each robot's cloud had walls where the others' had floor there)."""
+        robot = self.sim.robot
+        top = robot.ground_clearance + robot.height + 0.05
+        T = self.T_world_odom @ T_odom_base
+        low = points @ T[2, :3] + T[2, 3] <= top
+        if not low.any():
+            return None
+        x = points[:, 0] * T[0, 0] + points[:, 1] * T[0, 1] + T[0, 3]
+        y = points[:, 0] * T[1, 0] + points[:, 1] * T[1, 1] + T[1, 3]
+        near = np.zeros(len(points), bool)
+        for (px, py), t in zip(mates, heard, strict=True):
+            reach = robot.radius + 0.05 + robot.max_speed * min(abs(stamp - t), 1.0)
+            near |= (x - px) ** 2 + (y - py) ** 2 <= reach ** 2
+        drop = low & near
+        return drop if drop.any() else None
 
     def _without(self, mates, frame, T_odom_base, points):
         """Drop returns from teammates' bodies, where they said they are: they are not walls."""

@@ -58,6 +58,24 @@ def test_returns_from_a_teammates_body_are_not_mapped_as_a_wall():
     assert mapped[True][0] != OCCUPIED and mapped[True][1] == OCCUPIED
 
 
+def test_the_cloud_leaves_out_as_far_round_a_teammate_as_it_may_have_driven_since_its_word():
+    near_wall = np.array([[1.02, 0.3]])   # 0.3 m from the teammate: past its body
+    kept = {}
+    for heard in (0.0, -0.5):   # its word as old as the sweep, then half a second older
+        p = _perception((0.0, 0.0, 0.0), [(0.0, (0.0, 0.0, 0.0)), (1.0, (0.0, 0.0, 0.0))])
+        sweep = _wall_sweep()
+        p.map_sweep(sweep, p.scan_2d(sweep), mates=[(1.0, 0.0)], heard=[heard])
+        points, _ = p.mapper.cloud.cloud()
+        # How far along the wall from the teammate the cloud's points lie.
+        kept[heard] = np.abs(points[:, 1])[np.abs(points[:, 0] - 1.0) < 0.05]
+        # The grid is cut as before: the wall there is mapped either way.
+        assert p.mapper.grid.to_grid().at(near_wall)[0] == OCCUPIED
+    body = SimConfig().robot.radius + 0.05
+    assert kept[0.0].size and body - 0.03 < kept[0.0].min() < 0.3
+    # Half a second at full speed (0.15 m) on: the cloud's gap in the wall is that much wider.
+    assert kept[-0.5].min() > body + 0.15 - 0.03
+
+
 def test_where_the_camera_looked_is_marked_with_the_floor_under_the_robot():
     from sim.camera import Sight
 
