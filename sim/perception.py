@@ -76,14 +76,30 @@ class Perception:
                    mates: Sequence[tuple[float, float]], heard: Sequence[float]) -> None:
         bodies = None
         if mates and len(points):
-            points = self._without(mates, frame, T_odom_base, points)
+            T = self.T_world_odom @ T_odom_base
+            x = points[:, 0] * T[0, 0] + points[:, 1] * T[0, 1] + T[0, 3]
+            y = points[:, 0] * T[1, 0] + points[:, 1] * T[1, 1] + T[1, 3]
+            points, x, y = self._without(mates, frame, points, x, y)
             if len(heard) and len(points):
-                bodies = self._bodies(mates, heard, frame.stamp, T_odom_base, points)
+                bodies = self._bodies(mates, heard, frame.stamp, T, points, x, y)
         self.mapper.integrate(frame, T_odom_base, points, not_in_cloud=bodies)
         if frame.stamp >= self._pose_stamp:
             self._pose_odom, self._pose_stamp = T_odom_base, frame.stamp
 
-    def _bodies(self, mates, heard, stamp: float, T_odom_base, points) -> np.ndarray | None:
+    def _without(self, mates, frame, points, x, y):
+        """Drop returns from teammates' bodies, where they said they are: they are not walls.
+        (x, y): the points in the world."""
+        keep = nearest_dist2(x, y, mates) > (self.sim.robot.radius + 0.05) ** 2
+        if keep.all():
+            return points, x, y
+        rows = np.flatnonzero(keep)
+        frame.points, frame.times = np.take(frame.points, rows, axis=0), frame.times[rows]
+        frame.intensity, frame.sensor = frame.intensity[rows], frame.sensor[rows]
+        frame.origin = np.take(frame.origin, rows, axis=0)
+        return np.take(points, rows, axis=0), x[rows], y[rows]
+
+    def _bodies(self, mates, heard, stamp: float, T_world_base, points, x, y
+                ) -> np.ndarray | None:
         """(N,) bool: the points no higher than a body that lie within a body's reach of where
         a teammate said it was, that reach grown by how far it may have driven between its
         word and the frame (at most 1 s at full speed): the cloud leaves them out. The grid
@@ -93,32 +109,15 @@ class Perception:
         mission, each robot's cloud had walls where the others' had floor there)."""
         robot = self.sim.robot
         top = robot.ground_clearance + robot.height + 0.05
-        T = self.T_world_odom @ T_odom_base
-        low = points @ T[2, :3] + T[2, 3] <= top
+        low = points @ T_world_base[2, :3] + T_world_base[2, 3] <= top
         if not low.any():
             return None
-        x = points[:, 0] * T[0, 0] + points[:, 1] * T[0, 1] + T[0, 3]
-        y = points[:, 0] * T[1, 0] + points[:, 1] * T[1, 1] + T[1, 3]
         near = np.zeros(len(points), bool)
         for (px, py), t in zip(mates, heard, strict=True):
             reach = robot.radius + 0.05 + robot.max_speed * min(abs(stamp - t), 1.0)
             near |= (x - px) ** 2 + (y - py) ** 2 <= reach ** 2
         drop = low & near
         return drop if drop.any() else None
-
-    def _without(self, mates, frame, T_odom_base, points):
-        """Drop returns from teammates' bodies, where they said they are: they are not walls."""
-        T = self.T_world_odom @ T_odom_base
-        x = points[:, 0] * T[0, 0] + points[:, 1] * T[0, 1] + T[0, 3]
-        y = points[:, 0] * T[1, 0] + points[:, 1] * T[1, 1] + T[1, 3]
-        keep = nearest_dist2(x, y, mates) > (self.sim.robot.radius + 0.05) ** 2
-        if keep.all():
-            return points
-        rows = np.flatnonzero(keep)
-        frame.points, frame.times = np.take(frame.points, rows, axis=0), frame.times[rows]
-        frame.intensity, frame.sensor = frame.intensity[rows], frame.sensor[rows]
-        frame.origin = np.take(frame.origin, rows, axis=0)
-        return np.take(points, rows, axis=0)
 
     def pose(self, now: float) -> tuple[float, float, float]:
         """World (x, y, yaw) at `now`: the last mapped pose moved on by dead reckoning."""
