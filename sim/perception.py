@@ -26,6 +26,11 @@ from sim.camera import Sight
 from sim.config import SimConfig
 from sim.guard import nearest_dist2
 
+# How far past a teammate's body (its circumscribed radius) the cloud's cut reaches, m. At 5 cm,
+# as the grid's, a fast mission of two robots in a box room kept 130-239 returns from the
+# teammate's body in a robot's cloud; at 10 cm, none.
+_CLOUD_MARGIN = 0.1
+
 
 class Perception:
     """Robot `robot`'s pose estimate and maps. T_world_odom: its known start pose in the
@@ -114,7 +119,7 @@ class Perception:
             return None
         near = np.zeros(len(points), bool)
         for (px, py), t in zip(mates, heard, strict=True):
-            reach = robot.radius + 0.05 + robot.max_speed * min(abs(stamp - t), 1.0)
+            reach = robot.radius + _CLOUD_MARGIN + robot.max_speed * min(abs(stamp - t), 1.0)
             near |= (x - px) ** 2 + (y - py) ** 2 <= reach ** 2
         drop = low & near
         return drop if drop.any() else None

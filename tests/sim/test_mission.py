@@ -43,6 +43,21 @@ def team_run(house, tmp_path_factory):
                        out=out, mcap=True)
 
 
+def test_a_robots_cloud_holds_no_return_from_its_teammates_body(team_run):
+    # A teammate's word of where it is is up to half a second old: cut round it alone, each
+    # body that drove past a LiDAR left a trail of points in the other's cloud (on this
+    # mission, 45 points of robot 0's cloud lay within robot 1's body as it truly was).
+    for k, mate in ((0, 1), (1, 0)):
+        cloud = read_pcd(team_run.out / f"robot_{k}.pcd")
+        truth = read_tum(team_run.out / f"trajectory_{mate}_gt.tum")
+        seen = cloud.fields["first_seen"]
+        x = np.interp(seen, truth.stamps, truth.poses[:, 0, 3])
+        y = np.interp(seen, truth.stamps, truth.poses[:, 1, 3])
+        body = np.hypot(cloud.points[:, 0] - x, cloud.points[:, 1] - y) < \
+            SimConfig().robot.radius + 0.02
+        assert body.sum() == 0, k
+
+
 def test_two_collaborating_robots_reach_every_victim(team_run, house):
     s = team_run.summary
     assert s["ended_because"] == "all_victims_reached"

@@ -59,7 +59,7 @@ def test_returns_from_a_teammates_body_are_not_mapped_as_a_wall():
 
 
 def test_the_cloud_leaves_out_as_far_round_a_teammate_as_it_may_have_driven_since_its_word():
-    near_wall = np.array([[1.02, 0.3]])   # 0.3 m from the teammate: past its body
+    near_wall = np.array([[1.02, 0.3]])   # 0.3 m from the teammate: past the grid's cut
     kept = {}
     for heard in (0.0, -0.5):   # its word as old as the sweep, then half a second older
         p = _perception((0.0, 0.0, 0.0), [(0.0, (0.0, 0.0, 0.0)), (1.0, (0.0, 0.0, 0.0))])
@@ -70,10 +70,11 @@ def test_the_cloud_leaves_out_as_far_round_a_teammate_as_it_may_have_driven_sinc
         kept[heard] = np.abs(points[:, 1])[np.abs(points[:, 0] - 1.0) < 0.05]
         # The grid is cut as before: the wall there is mapped either way.
         assert p.mapper.grid.to_grid().at(near_wall)[0] == OCCUPIED
-    body = SimConfig().robot.radius + 0.05
-    assert kept[0.0].size and body - 0.03 < kept[0.0].min() < 0.3
-    # Half a second at full speed (0.15 m) on: the cloud's gap in the wall is that much wider.
-    assert kept[-0.5].min() > body + 0.15 - 0.03
+    # The cloud's gap in the wall: the body's reach and a margin (10 cm) round where the
+    # teammate said it was, and half a second at full speed (0.15 m) wider for a word that old.
+    reach = SimConfig().robot.radius + 0.1
+    assert kept[0.0].min() == pytest.approx(reach, abs=0.02)
+    assert kept[-0.5].min() == pytest.approx(reach + 0.15, abs=0.02)
 
 
 def test_where_the_camera_looked_is_marked_with_the_floor_under_the_robot():
