@@ -77,6 +77,15 @@ def test_the_cloud_leaves_out_as_far_round_a_teammate_as_it_may_have_driven_sinc
     assert kept[-0.5].min() == pytest.approx(reach + 0.15, abs=0.02)
 
 
+def test_the_clouds_cut_round_a_teammate_leaves_what_stands_above_its_body():
+    p = _perception((0.0, 0.0, 0.0), [(0.0, (0.0, 0.0, 0.0))])
+    # Three returns 0.25 m from a teammate at (1, 0): at its body's height, above it (a wall
+    # or a table's top over it), and one 1 m off; the frame's base at the world's origin.
+    points = np.array([[1.25, 0.0, 0.1], [1.25, 0.0, 0.6], [1.0, 1.0, 0.1]])
+    cut = p._bodies([(1.0, 0.0)], [0.0], 0.0, np.eye(4), points, points[:, 0], points[:, 1])
+    assert cut.tolist() == [True, False, False]
+
+
 def test_where_the_camera_looked_is_marked_with_the_floor_under_the_robot():
     from sim.camera import Sight
 
