@@ -26,6 +26,7 @@ from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
+    ValidationError,
     ValidationInfo,
     field_validator,
 )
@@ -46,6 +47,7 @@ from sim.raycast import make_caster
 from sim.robot import DiffDriveRobot, WheelOdometry
 from sim.scene import Scene, load_scene, start_poses
 from sim.world import MAX_ROBOTS, World, connect
+from sim.yamlio import describe
 from sim.yamlio import message as first_message
 
 log = logging.getLogger(__name__)
@@ -317,10 +319,8 @@ def _config(name: str, value, kind: type[BaseModel]):
     if isinstance(value, Mapping):
         try:
             return kind.model_validate(value)
-        except ValueError as exc:
-            where = ".".join(map(str, exc.errors()[0]["loc"])) if hasattr(exc, "errors") else ""
-            raise ConfigError(f"{name}{'.' + where if where else ''}: {_first_error(exc)}"
-                              ) from None
+        except ValidationError as exc:
+            raise ConfigError(describe(exc, name)) from None
     raise ConfigError(f"{name} must be a {kind.__name__} or a mapping of its fields, got "
                       f"{type(value).__name__}")
 
