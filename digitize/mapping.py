@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
+from scipy import ndimage
 
 from digitize.frames import SENSOR_2D, BaseFrame
 from digitize.fusion import VoxelMap
-from digitize.grid import LogOddsGrid
+from digitize.grid import FREE, LogOddsGrid
 from digitize.trajectory import Trajectory
 
 
@@ -17,14 +18,22 @@ class RobotMapper:
     The grid takes the 2D scan and the 3D points in the obstacle band [band_low, band_high]
     (base frame heights) as obstacles, and floor returns as free space; one ray per distinct
     end cell keeps the tracing cheap.
+
+    With `plane`, a second grid (`plane`) takes the 2D scan alone: where it is free, the 2D
+    LiDAR has seen through its own height, which `static_cloud` uses to leave out what moved.
+    (The grid's free space cannot tell: a 3D ray to the floor beyond a victim lying there
+    passes over it, and calls its cells free.)
     """
 
     def __init__(self, *, robot: int = 0, T_world_odom: np.ndarray | None = None,
                  voxel: float = 0.03, grid_resolution: float = 0.05,
-                 band: tuple[float, float] = (0.05, 0.5)):
+                 band: tuple[float, float] = (0.05, 0.5), plane: bool = False):
         self.T_world_odom = np.eye(4) if T_world_odom is None else T_world_odom
         self.cloud = VoxelMap(voxel, robot=robot)
         self.grid = LogOddsGrid(resolution=grid_resolution)
+        self.plane = LogOddsGrid(resolution=grid_resolution) if plane else None
+        self._plane_z = [0.0, 0]   # the 2D returns' world heights: sum, count
+        self._only_2d = True       # no 3D return yet: `grid` is then a plane grid too
         self.band = band
         self._stamps: list[float] = []
         self._poses: list[np.ndarray] = []
@@ -55,6 +64,66 @@ class RobotMapper:
         ray = use[_first_of_each(key)]
         origins = np.take(frame.origin, ray, axis=0) @ T[:3, :3].T + T[:3, 3]
         self.grid.update(origins[:, :2], np.take(world[:, :2], ray, axis=0), hits=obstacle[ray])
+        flat = np.flatnonzero(frame.sensor == SENSOR_2D)
+        self._only_2d &= len(flat) == len(points)
+        if len(flat):
+            ends = world if self._only_2d else np.take(world, flat, axis=0)
+            self._plane_z[0] += float(ends[:, 2].sum())
+            self._plane_z[1] += len(flat)
+            if self.plane is not None:
+                self._update_plane(frame, T, flat, ends)
+
+    def _update_plane(self, frame: BaseFrame, T: np.ndarray, flat: np.ndarray,
+                      ends: np.ndarray) -> None:
+        """The 2D returns (`flat`: their rows; `ends`: in the world) into `plane`, one ray per
+        distinct end cell."""
+        cell = np.floor(ends[:, :2] / self.plane.resolution).astype(np.int64) + (1 << 24)
+        ray = _first_of_each((cell[:, 0] << 26) | cell[:, 1])
+        origins = np.take(frame.origin, np.take(flat, ray), axis=0) @ T[:3, :3].T + T[:3, 3]
+        self.plane.update(origins[:, :2], np.take(ends[:, :2], ray, axis=0))
+
+    def static_cloud(self, *, clearance: float = 0.1, tolerance: float = 0.03
+                     ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """`cloud.cloud()` without what has moved away: a body (a teammate driving past) leaves
+        its returns in the cloud, which keeps every return. Where the 2D LiDAR later saw
+        through a point's height (within `tolerance`, m) at a cell `plane` holds free, with
+        every cell within `clearance` (m: a wall's face falls either side of its cells), that
+        point was not there to stay; nor was anything in the obstacle band that joins it over
+        such free cells (the body's top and foot). What stands lower or higher than the 2D
+        LiDAR where it sees through (a low box, a table's top) stays. Heights are the
+        world's (a level floor at z = 0); the 2D LiDAR's is its returns' mean. A mapper given
+        2D scans alone has that grid in `grid`; one given 3D returns too, without `plane`,
+        gives the whole cloud."""
+        points, fields = self.cloud.cloud()
+        seeing = self.grid if self._only_2d else self.plane
+        if seeing is None or self._plane_z[1] == 0 or len(points) == 0:
+            return points, fields
+        grid = seeing.to_grid()
+        reach = int(np.ceil(clearance / grid.resolution))
+        free = ndimage.binary_erosion(grid.data == FREE, np.ones((2 * reach + 1,) * 2, bool),
+                                      border_value=False)
+        z = points[:, 2]
+        band = np.flatnonzero((z >= self.band[0]) & (z <= self.band[1]))
+        row, col = grid.cell_of(points[band, :2]).T
+        on = (row >= 0) & (row < free.shape[0]) & (col >= 0) & (col < free.shape[1])
+        band, row, col = band[on], row[on], col[on]
+        on = free[row, col]
+        band, row, col = band[on], row[on], col[on]
+        if len(band) == 0:
+            return points, fields
+        held = np.zeros(free.shape, bool)
+        held[row, col] = True
+        parts, _ = ndimage.label(held, structure=np.ones((3, 3), bool))
+        seen = np.abs(z[band] - self._plane_z[0] / self._plane_z[1]) <= tolerance
+        gone = np.zeros(parts.max() + 1, bool)
+        gone[parts[row[seen], col[seen]]] = True
+        gone[0] = False
+        drop = np.zeros(len(points), bool)
+        drop[band[gone[parts[row, col]]]] = True
+        if not drop.any():
+            return points, fields
+        keep = ~drop
+        return points[keep], {name: value[keep] for name, value in fields.items()}
 
     def trajectory(self) -> Trajectory:
         return Trajectory(np.asarray(self._stamps), np.asarray(self._poses).reshape(-1, 4, 4))

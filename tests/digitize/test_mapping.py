@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from digitize.mapping import _first_of_each
+from digitize.frames import SENSOR_2D, SENSOR_3D, BaseFrame
+from digitize.mapping import RobotMapper, _first_of_each
 
 
 @pytest.mark.parametrize("span", [2, 1 << 40, 1 << 62])   # the last does not pack: np.unique
@@ -11,3 +12,76 @@ def test_each_keys_first_index_is_numpys(n, span):
     first occurrences give, in the same order: the same grid."""
     key = np.random.default_rng(n).integers(-span, span, n)
     assert np.array_equal(_first_of_each(key), np.unique(key, return_index=True)[1])
+
+
+def _room_frame(t: float, *, body: bool) -> BaseFrame:
+    """A robot standing at the origin, its 2D LiDAR at 0.15 m, looking at a wall at x = 2:
+    with `body`, a teammate's body (x 1-1.3, |y| < 0.15, 0.2 m high) stands in the way. Also,
+    always there, a low box (0.1 m high) and a table's top (at 0.3 m) the 2D LiDAR sees under
+    or over. 3D returns are laid on each surface, 2D returns where the rays end."""
+    bearing = np.radians(np.linspace(-50, 50, 400))
+    x = np.full(len(bearing), 2.0)
+    if body:
+        x = np.where(np.abs(np.tan(bearing)) <= 0.15, 1.0, x)
+    flat = np.column_stack([x, x * np.tan(bearing), np.full(len(x), 0.15)])
+    g = np.linspace(0, 1, 12)
+    u, v = (a.ravel() for a in np.meshgrid(g, g))
+    surfaces = [np.column_stack([np.full(len(u), 1.99), -1 + 2 * u, 0.05 + 0.45 * v]),    # wall
+                np.column_stack([1.4 + 0.2 * u, 0.5 + 0.2 * v, np.full(len(u), 0.1)]),  # low box
+                np.column_stack([1.4 + 0.3 * u, -0.8 + 0.3 * v, np.full(len(u), 0.3)])]  # table
+    if body:
+        surfaces += [np.column_stack([np.full(len(u), 1.0), -0.15 + 0.3 * u, 0.05 + 0.15 * v]),
+                     np.column_stack([1 + 0.3 * u, -0.15 + 0.3 * v, np.full(len(u), 0.2)])]
+    solid = np.concatenate(surfaces)
+    points = np.concatenate([flat, solid])
+    sensor = np.r_[np.full(len(flat), SENSOR_2D), np.full(len(solid), SENSOR_3D)].astype(np.uint8)
+    origin = np.where(sensor[:, None] == SENSOR_2D, [0.0, 0.0, 0.15], [0.0, 0.0, 0.25])
+    return BaseFrame(stamp=t, period=0.1, points=points, times=np.full(len(points), t),
+                     intensity=np.ones(len(points), np.float32), sensor=sensor, origin=origin)
+
+
+def _in_box(points, lo, hi) -> np.ndarray:
+    return np.all((points >= np.array(lo) - 0.02) & (points <= np.array(hi) + 0.02), axis=1)
+
+
+@pytest.mark.parametrize("plane", [True, False])
+def test_the_static_cloud_leaves_out_a_body_that_drove_away(plane):
+    """A teammate's body seen for 2 s, then gone: the 2D LiDAR sees through where it stood, so
+    the static cloud leaves it out, its top with it; the wall, and what stands lower or higher
+    than the 2D LiDAR where it sees through (a low box, a table's top), stay. Without the
+    plane grid, the whole cloud."""
+    mapper = RobotMapper(plane=plane)
+    for i in range(40):
+        mapper.integrate(_room_frame(0.1 * i, body=i < 20), np.eye(4),
+                         _room_frame(0.1 * i, body=i < 20).points)
+    raw, _ = mapper.cloud.cloud()
+    points, fields = mapper.static_cloud()
+    body = ([0.98, -0.15, 0.05], [1.3, 0.15, 0.2])
+    assert _in_box(raw, *body).sum() > 50
+    if not plane:
+        assert len(points) == len(raw)
+        return
+    assert _in_box(points, *body).sum() == 0
+    for lo, hi in (([1.99, -1, 0.05], [1.99, 1, 0.5]), ([1.4, 0.5, 0.1], [1.6, 0.7, 0.1]),
+                   ([1.4, -0.8, 0.3], [1.7, -0.5, 0.3])):
+        assert _in_box(points, lo, hi).sum() == _in_box(raw, lo, hi).sum() > 50
+    assert len(points) == len(raw) - _in_box(raw, *body).sum()
+    assert all(len(f) == len(points) for f in fields.values())
+
+
+def test_a_mapper_of_2d_scans_alone_sees_through_with_its_own_grid():
+    """The fast fidelity maps 2D scans alone: its grid is the plane grid, and the body's
+    returns go as they do at the full fidelity."""
+    mapper = RobotMapper()
+    for i in range(40):
+        frame = _room_frame(0.1 * i, body=i < 20)
+        flat = np.flatnonzero(frame.sensor == SENSOR_2D)
+        frame = BaseFrame(frame.stamp, frame.period, frame.points[flat], frame.times[flat],
+                          frame.intensity[flat], frame.sensor[flat], frame.origin[flat])
+        mapper.integrate(frame, np.eye(4), frame.points)
+    raw, _ = mapper.cloud.cloud()
+    points, _ = mapper.static_cloud()
+    body = ([0.98, -0.15, 0.05], [1.3, 0.15, 0.2])
+    assert _in_box(raw, *body).sum() > 5
+    assert _in_box(points, *body).sum() == 0
+    assert len(points) == len(raw) - _in_box(raw, *body).sum()
