@@ -557,7 +557,7 @@ class MissionSnapshot:
         return reported_victims(self._robots)
 
     def clouds(self) -> dict[int, tuple[np.ndarray, dict[str, np.ndarray]]]:
-        return {r.index: r.agent.perception.mapper.cloud.cloud() for r in self._robots}
+        return {r.index: r.agent.perception.mapper.static_cloud() for r in self._robots}
 
 
 def team_map(robots: list[_Robot]) -> OccupancyGrid | None:
@@ -630,7 +630,7 @@ def _write_outputs(out: Path, robots: list[_Robot], evaluator: Evaluator, summar
     files = []
     clouds = []
     for r in robots:
-        points, fields = r.agent.perception.mapper.cloud.cloud()
+        points, fields = r.agent.perception.mapper.static_cloud()
         write_pcd(out / f"robot_{r.index}.pcd", points, fields=fields)
         clouds.append((points, fields))
         estimate = r.agent.perception.mapper.trajectory()

@@ -18,6 +18,7 @@ from sim.mission import (
     PHASES,
     Failure,
     MissionConfig,
+    MissionResult,
     run_mission,
     start_poses,
 )
@@ -43,19 +44,31 @@ def team_run(house, tmp_path_factory):
                        out=out, mcap=True)
 
 
+def _in_teammates_body(run: MissionResult, k: int, mate: int) -> int:
+    """How many points of robot k's cloud lie within robot `mate`'s body as it truly was when
+    they were first seen."""
+    cloud = read_pcd(run.out / f"robot_{k}.pcd")
+    truth = read_tum(run.out / f"trajectory_{mate}_gt.tum")
+    seen = cloud.fields["first_seen"]
+    x = np.interp(seen, truth.stamps, truth.poses[:, 0, 3])
+    y = np.interp(seen, truth.stamps, truth.poses[:, 1, 3])
+    return int((np.hypot(cloud.points[:, 0] - x, cloud.points[:, 1] - y) <
+                SimConfig().robot.radius + 0.02).sum())
+
+
 def test_a_robots_cloud_holds_no_return_from_its_teammates_body(team_run):
     # A teammate's word of where it is is up to half a second old: cut round it alone, each
     # body that drove past a LiDAR left a trail of points in the other's cloud (on this
     # mission, 45 points of robot 0's cloud lay within robot 1's body as it truly was).
-    for k, mate in ((0, 1), (1, 0)):
-        cloud = read_pcd(team_run.out / f"robot_{k}.pcd")
-        truth = read_tum(team_run.out / f"trajectory_{mate}_gt.tum")
-        seen = cloud.fields["first_seen"]
-        x = np.interp(seen, truth.stamps, truth.poses[:, 0, 3])
-        y = np.interp(seen, truth.stamps, truth.poses[:, 1, 3])
-        body = np.hypot(cloud.points[:, 0] - x, cloud.points[:, 1] - y) < \
-            SimConfig().robot.radius + 0.02
-        assert body.sum() == 0, k
+    assert _in_teammates_body(team_run, 0, 1) == _in_teammates_body(team_run, 1, 0) == 0
+
+
+def test_a_robot_alone_leaves_out_of_its_cloud_the_teammates_it_saw_drive_away(alone_run):
+    # Not told where its teammate is, a robot maps its body; its 2D LiDAR later sees through
+    # where it stood, and the cloud leaves it out (`RobotMapper.static_cloud`). On this
+    # mission, 1117 and 666 points of each robot's cloud lay within the other's body before;
+    # what is left lies by a wall, or where a body stood long enough to stay an obstacle.
+    assert _in_teammates_body(alone_run, 0, 1) + _in_teammates_body(alone_run, 1, 0) < 400
 
 
 def test_two_collaborating_robots_reach_every_victim(team_run, house):
@@ -172,10 +185,15 @@ def test_robots_setting_off_side_by_side_do_not_touch(seed, collab, tmp_path):
     assert s["robot_contacts"] == 0
 
 
-def test_robots_alone_share_nothing(house, tmp_path):
-    s = run_mission(scene=house, mission=MissionConfig(robots=2, collab=False, fidelity="fast",
-                                                       seed=3), sim=SimConfig(), out=tmp_path
-                    ).summary
+@pytest.fixture(scope="module")
+def alone_run(house, tmp_path_factory):
+    return run_mission(scene=house, mission=MissionConfig(robots=2, collab=False,
+                                                          fidelity="fast", seed=3),
+                       sim=SimConfig(), out=tmp_path_factory.mktemp("alone"))
+
+
+def test_robots_alone_share_nothing(alone_run):
+    s = alone_run.summary
     assert s["messages"]["sent"] == 0
     assert s["collab"] is False and s["ended_because"] == "all_victims_reached"
     assert s["robot_contacts"] == 0
