@@ -79,6 +79,35 @@ def discard_if_empty(path: Path, existed: bool) -> None:
             path.rmdir()
 
 
+@contextlib.contextmanager
+def parent_folders(*paths: str | os.PathLike | None) -> Iterator[None]:
+    """Create the missing folders above each of `paths` (files to be written; None for none),
+    as `mission --out` creates its folder; if the block fails, remove those it created that
+    are still empty."""
+    made: list[Path] = []
+    try:
+        for path in paths:
+            if path is None:
+                continue
+            for folder in reversed(Path(path).parents):
+                if folder.is_dir():
+                    continue
+                if folder.exists():
+                    raise OutputError(f"{path}: cannot write: {folder} is not a folder")
+                try:
+                    folder.mkdir()
+                except OSError as exc:
+                    raise OutputError(f"{path}: cannot create its folder {folder}: "
+                                      f"{exc.strerror}") from exc
+                made.append(folder)
+        yield
+    except BaseException:
+        for folder in reversed(made):
+            with contextlib.suppress(OSError):
+                folder.rmdir()
+        raise
+
+
 def check_writable(path: str | os.PathLike) -> Path:
     """That a file can be written at `path` (its folder exists and is writable, and it is not
     a folder itself): checked before a long run that would write it at the end."""

@@ -202,7 +202,7 @@ def merge(
     import json
 
     with _bad_input_is_one_line():
-        from digitize.atomic import check_writable, write_text
+        from digitize.atomic import check_writable, parent_folders, write_text
         from digitize.merge import MergeError, merge_maps, report
         from digitize.pcd import write_pcd
 
@@ -211,20 +211,22 @@ def merge(
         as_grid = output.suffix.lower() in (".yaml", ".yml")
         if not as_grid and output.suffix.lower() != ".pcd":
             raise MergeError(f"{output}: the output is a .pcd cloud or a .yaml grid")
-        # Both before the merge: a report it could not write had left the merged map behind.
-        for path in (output, output.with_suffix(".pgm") if as_grid else None, report_path):
-            if path is not None:
-                check_writable(path)
-        maps = [_robot_map(path) for path in inputs]
-        initial = _load_poses(init, len(inputs)) if init is not None else None
-        names = [str(p) for p in inputs]
-        result = merge_maps(maps, initial=initial, names=names)
-        if as_grid:
-            result.grid.cropped(margin=2).save(output.parent, stem=output.stem)
-        else:
-            write_pcd(output, result.points, fields=result.fields)
-        if report_path is not None:
-            write_text(report_path, json.dumps(report(result, names), indent=2) + "\n")
+        with parent_folders(output, report_path):
+            # Both before the merge: a report it could not write had left the merged map
+            # behind.
+            for path in (output, output.with_suffix(".pgm") if as_grid else None, report_path):
+                if path is not None:
+                    check_writable(path)
+            maps = [_robot_map(path) for path in inputs]
+            initial = _load_poses(init, len(inputs)) if init is not None else None
+            names = [str(p) for p in inputs]
+            result = merge_maps(maps, initial=initial, names=names)
+            if as_grid:
+                result.grid.cropped(margin=2).save(output.parent, stem=output.stem)
+            else:
+                write_pcd(output, result.points, fields=result.fields)
+            if report_path is not None:
+                write_text(report_path, json.dumps(report(result, names), indent=2) + "\n")
     unmerged = [k for k, ok in enumerate(result.merged) if not ok]
     size = f"{result.grid.count_known()} known cells" if as_grid else \
         f"{len(result.points)} points"
@@ -363,6 +365,7 @@ def make_scene(
     """Write a scene file (and a picture of it): a building's occupancy map with victims and
     starts, or a generated house, to run with mission, scan and cases, and to edit."""
     with _bad_input_is_one_line():
+        from digitize.atomic import parent_folders
         from sim.authoring import generated_scene, map_scene, write_scene
         from sim.errors import ConfigError
 
@@ -386,7 +389,8 @@ def make_scene(
                             access_point=_numbers("--access-point", access_point, (2,)),
                             seed=seed, name=name, wall_height=wall_height,
                             apart=2.0 if apart is None else apart)
-        write_scene(out, doc, made_by="mustaksheef " + " ".join(sys.argv[1:]), picture=True)
+        with parent_folders(out):
+            write_scene(out, doc, made_by="mustaksheef " + " ".join(sys.argv[1:]), picture=True)
     v, r = len(doc["victims"]), len(doc["robots"])
     print(f"{out}: {doc['name']}, {v} victim{'s' * (v != 1)}, {r} start pose{'s' * (r != 1)} "
           f"(picture: {out.with_suffix('.png')}); run it with: mustaksheef mission "

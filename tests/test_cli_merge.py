@@ -148,7 +148,17 @@ def test_bad_input_is_one_line_and_exit_2(maps, tmp_path):
     (tmp_path / "taken.pcd").mkdir()
     _fails_cleanly(mustaksheef("merge", files["a"], files["b"], "-o", tmp_path / "taken.pcd"),
                    "taken.pcd: is a folder, not a file")
+    (tmp_path / "a_file").write_text("")
     _fails_cleanly(mustaksheef("merge", files["a"], files["b"], "-o", out, "--report",
-                               tmp_path / "nowhere" / "report.json"),
-                   "report.json: cannot write:", "is not a folder")
+                               tmp_path / "a_file" / "report.json"),
+                   "report.json: cannot write:", "a_file is not a folder")
     assert not out.exists()
+    # Into folders not there yet, the merge makes them, as `mission --out` does; one that
+    # fails leaves none behind.
+    _fails_cleanly(mustaksheef("merge", files["a"], tmp_path / "missing.pcd", "-o",
+                               tmp_path / "new" / "deeper" / "m.pcd"), "cannot read")
+    assert not (tmp_path / "new").exists()
+    run = mustaksheef("merge", files["a"], files["b"], "-o", tmp_path / "new" / "m.pcd",
+                      "--report", tmp_path / "reports" / "r.json")
+    assert run.returncode == 0, run.stderr
+    assert (tmp_path / "new" / "m.pcd").is_file() and (tmp_path / "reports" / "r.json").is_file()

@@ -139,6 +139,21 @@ def test_the_scene_command_writes_a_scene_that_loads_from_anywhere(tmp_path, mon
     assert load_scene(tmp_path / "g.yaml") == generate_house(3)
 
 
+def test_the_scene_command_makes_the_folders_its_file_goes_in(tmp_path):
+    # As `mission --out` makes its folder; a scene that fails makes none.
+    out = tmp_path / "scenes" / "new" / "g.yaml"
+    run = mustaksheef("scene", "--generated", "--seed", 3, "--width", 3, "--out", out)
+    assert run.returncode == 2 and not (tmp_path / "scenes").exists()
+    run = mustaksheef("scene", "--generated", "--seed", 3, "--out", out)
+    assert run.returncode == 0, run.stderr
+    assert load_scene(out) == generate_house(3) and out.with_suffix(".png").is_file()
+    (tmp_path / "a_file").write_text("")
+    run = mustaksheef("scene", "--generated", "--out", tmp_path / "a_file" / "g.yaml")
+    assert run.returncode == 2
+    assert run.stderr.strip().endswith("cannot write: " + str(tmp_path / "a_file") +
+                                       " is not a folder"), run.stderr
+
+
 @pytest.mark.parametrize("args, message", [
     ([], "give one of --map MAP.yaml and --generated"),
     (["--map", "MAP", "--generated"], "give one of"),
