@@ -556,8 +556,12 @@ class MissionSnapshot:
     def victims(self) -> np.ndarray:
         return reported_victims(self._robots)
 
-    def clouds(self) -> dict[int, tuple[np.ndarray, dict[str, np.ndarray]]]:
-        return {r.index: r.agent.perception.mapper.static_cloud() for r in self._robots}
+    def clouds(self, *, static: bool = True
+               ) -> dict[int, tuple[np.ndarray, dict[str, np.ndarray]]]:
+        """Each robot's cloud: static, as its file has it (without what its 2D LiDAR later saw
+        through: `RobotMapper.static_cloud`); or every return it fused."""
+        return {r.index: (r.agent.perception.mapper.static_cloud() if static else
+                          r.agent.perception.mapper.cloud.cloud()) for r in self._robots}
 
 
 def team_map(robots: list[_Robot]) -> OccupancyGrid | None:

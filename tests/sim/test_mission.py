@@ -69,6 +69,12 @@ def test_a_robot_alone_leaves_out_of_its_cloud_the_teammates_it_saw_drive_away(a
     # mission, 1117 and 666 points of each robot's cloud lay within the other's body before;
     # what is left lies by a wall, or where a body stood long enough to stay an obstacle.
     assert _in_teammates_body(alone_run, 0, 1) + _in_teammates_body(alone_run, 1, 0) < 400
+    # The live viewer's snapshot gives the clouds as the files have them, or every return.
+    for k in (0, 1):
+        written = read_pcd(alone_run.out / f"robot_{k}.pcd")
+        static, every = alone_run.clouds["static"][k][0], alone_run.clouds["every"][k][0]
+        assert np.array_equal(static, written.points)
+        assert len(every) > len(static) + 300
 
 
 def test_two_collaborating_robots_reach_every_victim(team_run, house):
@@ -187,9 +193,18 @@ def test_robots_setting_off_side_by_side_do_not_touch(seed, collab, tmp_path):
 
 @pytest.fixture(scope="module")
 def alone_run(house, tmp_path_factory):
-    return run_mission(scene=house, mission=MissionConfig(robots=2, collab=False,
-                                                          fidelity="fast", seed=3),
-                       sim=SimConfig(), out=tmp_path_factory.mktemp("alone"))
+    """Two robots alone; `.clouds` the last snapshot's clouds, static and every return."""
+    clouds = {}
+
+    def watch(t, snapshot):
+        if snapshot.done:
+            clouds.update(static=snapshot.clouds(), every=snapshot.clouds(static=False))
+
+    run = run_mission(scene=house, mission=MissionConfig(robots=2, collab=False,
+                                                         fidelity="fast", seed=3),
+                      sim=SimConfig(), out=tmp_path_factory.mktemp("alone"), watch=watch)
+    run.clouds = clouds
+    return run
 
 
 def test_robots_alone_share_nothing(alone_run):

@@ -1,0 +1,147 @@
+"""The mission's clouds against the house: every return each robot fused, and its static cloud.
+
+    .venv/bin/python benchmarks/bench_clouds.py [--seeds 1] [--robots 3]
+
+Runs the default house at the full fidelity, three collaborating robots and three alone (the
+demo's mission is seed 0 with collaboration), and scores, in the same process, both clouds of
+each mission: every return the robots fused (the baseline), and what `robot_<k>.pcd` holds, the
+static cloud (`RobotMapper.static_cloud`: without what a robot's 2D LiDAR later saw through).
+Each row is the robots' clouds together in the world frame (their known start poses): points,
+those within a teammate's body as it truly was when they were first seen (at a body's height),
+those on a victim, a wall or furniture (within 3 cm of its surface), the mean distance to the
+house's surfaces and the share of them within 5 cm. Then `merged.pcd` as written, and how many
+clouds merge_maps refined into it. Truth is read here, for scoring only.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from digitize.metrics import map_scores  # noqa: E402
+from digitize.pcd import read_pcd  # noqa: E402
+from digitize.trajectory import read_tum  # noqa: E402
+from sim.config import SimConfig  # noqa: E402
+from sim.mission import MissionConfig, run_mission  # noqa: E402
+from sim.scene import MATERIALS, load_scene, scene_mesh  # noqa: E402
+
+REPO = Path(__file__).resolve().parent.parent
+ON_SURFACE = 0.03   # m: a point this near a surface lies on it
+
+
+class _House:
+    """The default house's surfaces, sampled, each sample with its material."""
+
+    def __init__(self, scene):
+        import trimesh
+        from scipy.spatial import cKDTree
+
+        self.mesh = scene_mesh(scene)
+        self.samples, faces = trimesh.sample.sample_surface(self.mesh, 400_000, seed=0)
+        self.material = self.mesh.face_attributes["material"][faces]
+        self.tree = cKDTree(self.samples)
+
+    def on(self, points: np.ndarray) -> dict[str, int]:
+        d, nearest = self.tree.query(points)
+        on = d < ON_SURFACE
+        counts = np.bincount(self.material[nearest[on]], minlength=len(MATERIALS))
+        return {name: int(counts[k]) for k, name in enumerate(MATERIALS)}
+
+
+def _in_bodies(clouds, truths, robot) -> int:
+    """Points of each robot's cloud within a teammate's body as it truly was when first seen,
+    no higher than a body."""
+    top = robot.ground_clearance + robot.height + 0.05
+    count = 0
+    for k, (points, fields) in clouds.items():
+        low = (points[:, 2] >= 0.05) & (points[:, 2] <= top)
+        seen = fields["first_seen"]
+        for mate, truth in truths.items():
+            if mate == k:
+                continue
+            x = np.interp(seen, truth.stamps, truth.poses[:, 0, 3])
+            y = np.interp(seen, truth.stamps, truth.poses[:, 1, 3])
+            near = np.hypot(points[:, 0] - x, points[:, 1] - y) < robot.radius + 0.02
+            count += int((low & near).sum())
+    return count
+
+
+def _score(house: _House, points: np.ndarray) -> dict:
+    s = map_scores(points.astype(np.float64), house.mesh, house.samples)
+    return {"points": len(points), "accuracy_mm": 1000 * s["map_accuracy_m"],
+            "completeness_5cm": s["map_completeness_5cm"], **house.on(points)}
+
+
+def _mission(house: _House, scene, robots: int, collab: bool, seed: int, out: Path) -> dict:
+    raw = {}
+
+    def watch(t, snapshot):
+        if snapshot.done:
+            raw.update(snapshot.clouds(static=False))
+
+    summary = run_mission(scene=scene, out=out, watch=watch,
+                          mission=MissionConfig(robots=robots, collab=collab, seed=seed)).summary
+    static = {}
+    for k in range(robots):
+        cloud = read_pcd(out / f"robot_{k}.pcd")
+        static[k] = (cloud.points, cloud.fields)
+    truths = {k: read_tum(out / f"trajectory_{k}_gt.tum") for k in range(robots)}
+    row = {}
+    for name, clouds in (("every return", raw), ("static", static)):
+        together = np.concatenate([p for p, _ in clouds.values()])
+        row[name] = {**_score(house, together),
+                     "in_bodies": _in_bodies(clouds, truths, SimConfig().robot)}
+    merged = read_pcd(out / "merged.pcd").points
+    refined = [m["file"] for m in summary["merge"].get("inputs", [])[1:]
+               if m["status"] == "merged"]
+    row["merged.pcd"] = {**_score(house, merged), "refined": len(refined)}
+    row["max_duration_s"] = summary["max_duration_s"]
+    return row
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=1)
+    parser.add_argument("--robots", type=int, default=3)
+    parser.add_argument("--json", type=Path, help="also write the figures here")
+    args = parser.parse_args()
+    scene = load_scene(REPO / "data" / "scenes" / "house.yaml")
+    house = _House(scene)
+    results = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for collab in (True, False):
+            case = f"{args.robots} {'collaborating' if collab else 'alone'}"
+            results[case] = [_mission(house, scene, args.robots, collab, seed,
+                                      Path(tmp) / f"{case}_{seed}".replace(" ", "_"))
+                             for seed in range(args.seeds)]
+    print(f"default house, full fidelity, seeds 0-{args.seeds - 1} (medians over the seeds)\n")
+    print("| case | cloud | points | in a teammate's body | on a victim | on walls | on furniture "
+          "| mean distance | within 5 cm | every return / static: distance |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for case, rows in results.items():
+        def med(cloud, key, rows=rows):
+            return statistics.median(r[cloud][key] for r in rows)
+
+        for cloud in ("every return", "static", "merged.pcd"):
+            bodies = f"{med(cloud, 'in_bodies'):.0f}" if cloud != "merged.pcd" else \
+                f"({med(cloud, 'refined'):.0f} refined)"
+            ratio = f"{med('every return', 'accuracy_mm') / med('static', 'accuracy_mm'):.2f}x" \
+                if cloud == "static" else ""
+            print(f"| {case} | {cloud} | {med(cloud, 'points'):.0f} | {bodies} | "
+                  f"{med(cloud, 'victim'):.0f} | {med(cloud, 'wall'):.0f} | "
+                  f"{med(cloud, 'furniture'):.0f} | {med(cloud, 'accuracy_mm'):.1f} mm | "
+                  f"{100 * med(cloud, 'completeness_5cm'):.2f} % | {ratio} |")
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=1))
+
+
+if __name__ == "__main__":
+    main()
