@@ -23,7 +23,7 @@ map's frame; maps that no accepted pair joins to it are reported unmerged.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import ndimage
@@ -71,6 +71,7 @@ class PairEvidence:
     constraint: float
     accepted: bool
     reason: str = ""
+    refined: bool = True   # False: T_i_j is the known poses', which passed every check
 
 
 @dataclass
@@ -109,10 +110,13 @@ class MergeConfig:
 
 
 def merge_maps(maps: list[RobotMap], *, initial: list[np.ndarray | None] | None = None,
-               config: MergeConfig | None = None, names: list[str] | None = None
-               ) -> MergeResult:
+               config: MergeConfig | None = None, names: list[str] | None = None,
+               keep_initial: bool = False) -> MergeResult:
     """Merge `maps` into the first one's frame. initial: known T_ref_input per map (None for
-    unknown); names: what to call each map in error messages (default "map k")."""
+    unknown); names: what to call each map in error messages (default "map k").
+    keep_initial: a pair whose known poses pass every check keeps them, and ICP refines only
+    the others. It is for poses known exactly (a mission's starts), which refining only fits
+    to the reference's drift; the checks pass poses 12 cm off."""
     cfg = config or MergeConfig()
     if len(maps) < 2:
         raise MergeError("merging needs at least two maps")
@@ -128,6 +132,11 @@ def merge_maps(maps: list[RobotMap], *, initial: list[np.ndarray | None] | None 
             guess = None
             if initial is not None and initial[i] is not None and initial[j] is not None:
                 guess = np.linalg.inv(initial[i]) @ initial[j]
+            if guess is not None and keep_initial:
+                known = _evidence(prepared[i], prepared[j], guess, cfg)
+                if known.accepted:
+                    pairs.append(replace(known, refined=False))
+                    continue
             pairs.append(_pair(prepared[i], prepared[j], guess, cfg))
     transforms = _spanning_tree(len(maps), pairs)
     return _assemble(maps, prepared, transforms, pairs)
@@ -632,6 +641,6 @@ def report(result: MergeResult, names: list[str]) -> dict:
                    "fitness": round(p.fitness, 4), "inlier_rmse_m": round(p.inlier_rmse, 4),
                    "overlap": round(p.overlap, 4), "conflicts": round(p.conflicts, 4),
                    "shared_area": round(p.shared, 4), "constraint": round(p.constraint, 4),
-                   "reason": p.reason,
+                   "reason": p.reason, "refined": p.refined,
                    "T_i_j": matrix(p.T_i_j)} for p in result.pairs],
     }

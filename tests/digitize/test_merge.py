@@ -158,6 +158,24 @@ def test_known_poses_are_refined(house_points):
     assert result.merged == [True, True] and dt < 0.03 and dyaw < 0.5
 
 
+def test_known_poses_that_pass_every_check_are_kept_when_asked(house_points):
+    T_a, T_b = planar(0.5, 4.7, 0.0), planar(9.0, 1.0, 2.0)
+    a = _part(house_points, -1, 7.5, T_a)
+    b = _part(house_points, 4.0, 13, T_b)
+    exact = merge_maps([a, b], initial=[T_a, T_b], keep_initial=True)
+    assert np.allclose(exact.transforms[1], np.linalg.inv(T_a) @ T_b, atol=1e-12)
+    assert exact.pairs[0].accepted and not exact.pairs[0].refined
+    # Refined, the same maps land a little off the exact poses; the rough ones fail the
+    # checks where they are, and are refined.
+    moved = merge_maps([a, b], initial=[T_a, T_b])
+    assert moved.pairs[0].refined and not np.allclose(moved.transforms[1], exact.transforms[1],
+                                                      atol=1e-6)
+    rough = planar(*(np.array([9.0, 1.0, 2.0]) + [0.08, -0.06, math.radians(2)]))
+    result = merge_maps([a, b], initial=[T_a, rough], keep_initial=True)
+    dt, dyaw = _error(result.transforms[1], np.linalg.inv(T_a) @ T_b)
+    assert result.pairs[0].refined and dt < 0.03 and dyaw < 0.5
+
+
 def test_three_maps_join_through_the_middle_one(house_points):
     T = [planar(0.5, 4.7, 0.0), planar(6.0, 4.7, 1.2), planar(11.0, 4.7, -2.0)]
     maps = [_part(house_points, -1, 5.0, T[0]), _part(house_points, 3.0, 9.0, T[1]),
