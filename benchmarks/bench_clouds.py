@@ -10,7 +10,8 @@ Each row is the robots' clouds together in the world frame (their known start po
 those within a teammate's body as it truly was when they were first seen (at a body's height),
 those on a victim, a wall or furniture (within 3 cm of its surface), the mean distance to the
 house's surfaces and the share of them within 5 cm. Then `merged.pcd` as written, and how many
-clouds merge_maps refined into it. Truth is read here, for scoring only.
+clouds merge_maps confirmed at their known start poses and refined. Truth is read here, for
+scoring only.
 """
 
 from __future__ import annotations
@@ -100,9 +101,11 @@ def _mission(house: _House, scene, robots: int, collab: bool, seed: int, out: Pa
         row[name] = {**_score(house, together),
                      "in_bodies": _in_bodies(clouds, truths, SimConfig().robot)}
     merged = read_pcd(out / "merged.pcd").points
-    refined = [m["file"] for m in summary["merge"].get("inputs", [])[1:]
-               if m["status"] == "merged"]
-    row["merged.pcd"] = {**_score(house, merged), "refined": len(refined)}
+    placed = [np.array(m["T_ref_input"]) for m in summary["merge"].get("inputs", [])[1:]
+              if m["status"] == "merged"]
+    kept = sum(np.allclose(T, np.eye(4), atol=1e-9) for T in placed)
+    row["merged.pcd"] = {**_score(house, merged), "confirmed": kept,
+                         "refined": len(placed) - kept}
     row["max_duration_s"] = summary["max_duration_s"]
     return row
 
@@ -132,7 +135,7 @@ def main() -> None:
 
         for cloud in ("every return", "static", "merged.pcd"):
             bodies = f"{med(cloud, 'in_bodies'):.0f}" if cloud != "merged.pcd" else \
-                f"({med(cloud, 'refined'):.0f} refined)"
+                f"({med(cloud, 'confirmed'):.0f} confirmed, {med(cloud, 'refined'):.0f} refined)"
             ratio = f"{med('every return', 'accuracy_mm') / med('static', 'accuracy_mm'):.2f}x" \
                 if cloud == "static" else ""
             print(f"| {case} | {cloud} | {med(cloud, 'points'):.0f} | {bodies} | "

@@ -684,18 +684,25 @@ def _ate(estimate: Trajectory, truth_xy: np.ndarray) -> float | None:
 
 
 def _merge_method(evidence: dict) -> str:
-    """What merge_maps did to `merged.pcd`, from its report: the maps it refined (a map it
-    refused stays at its known start pose)."""
-    refined = [m["file"] for m in evidence["inputs"][1:] if m["status"] == "merged"]
-    if not refined:
-        return "known start poses; merge_maps refined none (see pairs)"
-    return f"known start poses, {', '.join(refined)} refined by merge_maps"
+    """What merge_maps did to `merged.pcd`, from its report: the clouds whose known start poses
+    it confirmed, and those it refined (a cloud it refused stays at its known pose)."""
+    placed = [m for m in evidence["inputs"][1:] if m["status"] == "merged"]
+    kept = [m["file"] for m in placed if np.allclose(m["T_ref_input"], np.eye(4), atol=1e-9)]
+    refined = [m["file"] for m in placed if m["file"] not in kept]
+    if not placed:
+        return "known start poses; merge_maps placed none (see pairs)"
+    method = "known start poses"
+    if kept:
+        method += f", confirmed by merge_maps for {', '.join(kept)}"
+    if refined:
+        method += f"; {', '.join(refined)} refined by merge_maps"
+    return method
 
 
 def _merged_cloud(robots, clouds, mission: MissionConfig):
     """All robots' clouds in the world frame. The maps already share it through the known start
-    poses; at full fidelity merge_maps refines each against the others and its evidence is
-    kept (a map it cannot place stays at its known pose)."""
+    poses; at full fidelity merge_maps checks each pair there, refines those that fail the
+    checks, and its evidence is kept (a map it cannot place stays at its known pose)."""
     transforms = [np.eye(4) for _ in robots]
     note = {"method": "known start poses"}
     usable = [k for k, (p, _) in enumerate(clouds) if len(p) >= 100]
@@ -704,7 +711,7 @@ def _merged_cloud(robots, clouds, mission: MissionConfig):
         try:
             result = merge_maps([RobotMap(clouds[k][0], clouds[k][1]["intensity"])
                                  for k in usable], initial=[np.eye(4)] * len(usable),
-                                names=[f"robot_{k}" for k in usable])
+                                names=[f"robot_{k}" for k in usable], keep_initial=True)
         except MergeError as exc:
             note["refinement"] = f"not refined: {exc}"
         else:

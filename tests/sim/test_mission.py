@@ -512,8 +512,17 @@ def test_the_summary_says_which_clouds_merge_maps_refined():
     points, fields, note = _merged_cloud([None] * 3, clouds, full)
     assert len(points) == sum(len(p) for p, _ in clouds)
     assert [m["status"] for m in note["inputs"]] == ["merged", "merged", "unmerged"]
-    assert note["method"] == "known start poses, robot_1 refined by merge_maps"
+    # The first two agree at their known poses, which merge_maps keeps.
+    assert note["method"] == "known start poses, confirmed by merge_maps for robot_1"
+    assert np.array_equal(points[:len(clouds[0][0]) + len(clouds[1][0])],
+                          np.concatenate([clouds[0][0], clouds[1][0]]))
+    # One whose known pose is 30 cm off fails the checks there, and is refined (at 12 cm it
+    # passes them: `keep_initial` is for poses known exactly).
+    off = (clouds[1][0] + np.float32([0.3, 0.0, 0.0]), clouds[1][1])
+    _, _, note = _merged_cloud([None] * 2, [clouds[0], off], full)
+    assert note["method"] == "known start poses; robot_1 refined by merge_maps"
+    assert note["inputs"][1]["T_ref_input"][0][3] == pytest.approx(-0.3, abs=0.02)
     _, _, note = _merged_cloud([None] * 2, [clouds[0], clouds[2]], full)
-    assert note["method"] == "known start poses; merge_maps refined none (see pairs)"
+    assert note["method"] == "known start poses; merge_maps placed none (see pairs)"
     _, _, note = _merged_cloud([None] * 2, clouds[:2], MissionConfig(robots=2, fidelity="fast"))
     assert note == {"method": "known start poses"}   # fast: no refinement tried
