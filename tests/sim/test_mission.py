@@ -44,15 +44,18 @@ def team_run(house, tmp_path_factory):
                        out=out, mcap=True)
 
 
-def _in_teammates_body(run: MissionResult, k: int, mate: int) -> int:
-    """How many points of robot k's cloud lie within robot `mate`'s body as it truly was when
-    they were first seen."""
-    cloud = read_pcd(run.out / f"robot_{k}.pcd")
+def _in_teammates_body(run: MissionResult, k: int, mate: int, cloud=None) -> int:
+    """How many points of robot k's cloud (its file's, or `cloud`: points and fields) lie
+    within robot `mate`'s body as it truly was when they were first seen."""
+    if cloud is None:
+        written = read_pcd(run.out / f"robot_{k}.pcd")
+        cloud = (written.points, written.fields)
+    points, fields = cloud
     truth = read_tum(run.out / f"trajectory_{mate}_gt.tum")
-    seen = cloud.fields["first_seen"]
+    seen = fields["first_seen"]
     x = np.interp(seen, truth.stamps, truth.poses[:, 0, 3])
     y = np.interp(seen, truth.stamps, truth.poses[:, 1, 3])
-    return int((np.hypot(cloud.points[:, 0] - x, cloud.points[:, 1] - y) <
+    return int((np.hypot(points[:, 0] - x, points[:, 1] - y) <
                 SimConfig().robot.radius + 0.02).sum())
 
 
@@ -66,15 +69,17 @@ def test_a_robots_cloud_holds_no_return_from_its_teammates_body(team_run):
 def test_a_robot_alone_leaves_out_of_its_cloud_the_teammates_it_saw_drive_away(alone_run):
     # Not told where its teammate is, a robot maps its body; its 2D LiDAR later sees through
     # where it stood, and the cloud leaves it out (`RobotMapper.static_cloud`). On this
-    # mission, 1117 and 666 points of each robot's cloud lay within the other's body before;
-    # what is left lies by a wall, or where a body stood long enough to stay an obstacle.
-    assert _in_teammates_body(alone_run, 0, 1) + _in_teammates_body(alone_run, 1, 0) < 400
-    # The live viewer's snapshot gives the clouds as the files have them, or every return.
+    # mission, 1783 of the points every return held lay within the other's body, 140 of the
+    # file's; what is left lies by a wall, or where a body stood long enough to stay an
+    # obstacle. The live viewer's snapshot gives the clouds as the files have them, or every
+    # return.
+    every = sum(_in_teammates_body(alone_run, k, 1 - k, alone_run.clouds["every"][k])
+                for k in (0, 1))
+    kept = sum(_in_teammates_body(alone_run, k, 1 - k) for k in (0, 1))
+    assert every > 500 and kept < every / 4
     for k in (0, 1):
         written = read_pcd(alone_run.out / f"robot_{k}.pcd")
-        static, every = alone_run.clouds["static"][k][0], alone_run.clouds["every"][k][0]
-        assert np.array_equal(static, written.points)
-        assert len(every) > len(static) + 300
+        assert np.array_equal(alone_run.clouds["static"][k][0], written.points)
 
 
 def test_two_collaborating_robots_reach_every_victim(team_run, house):
