@@ -1,9 +1,10 @@
 """The mission's clouds against the house: every return each robot fused, and its static cloud.
 
-    .venv/bin/python benchmarks/bench_clouds.py [--seeds 1] [--robots 3]
+    .venv/bin/python benchmarks/bench_clouds.py [--seeds 1] [--robots 3] [--generated]
 
 Runs the default house at the full fidelity, three collaborating robots and three alone (the
-demo's mission is seed 0 with collaboration), and scores, in the same process, both clouds of
+demo's mission is seed 0 with collaboration), or with --generated generated house k with seed
+k, for k below --seeds, and scores, in the same process, both clouds of
 each mission: every return the robots fused (the baseline), and what `robot_<k>.pcd` holds, the
 static cloud (`RobotMapper.static_cloud`: without what a robot's 2D LiDAR later saw through).
 Each row is the robots' clouds together in the world frame (their known start poses): points,
@@ -32,14 +33,14 @@ from digitize.pcd import read_pcd  # noqa: E402
 from digitize.trajectory import read_tum  # noqa: E402
 from sim.config import SimConfig  # noqa: E402
 from sim.mission import MissionConfig, run_mission  # noqa: E402
-from sim.scene import MATERIALS, load_scene, scene_mesh  # noqa: E402
+from sim.scene import MATERIALS, generate_house, load_scene, scene_mesh  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 ON_SURFACE = 0.03   # m: a point this near a surface lies on it
 
 
 class _House:
-    """The default house's surfaces, sampled, each sample with its material."""
+    """A house's surfaces, sampled, each sample with its material."""
 
     def __init__(self, scene):
         import trimesh
@@ -114,18 +115,26 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=1)
     parser.add_argument("--robots", type=int, default=3)
+    parser.add_argument("--generated", action="store_true",
+                        help="generated houses 0 to seeds - 1, not the default house")
     parser.add_argument("--json", type=Path, help="also write the figures here")
     args = parser.parse_args()
-    scene = load_scene(REPO / "data" / "scenes" / "house.yaml")
-    house = _House(scene)
+    if args.generated:
+        scenes = [generate_house(seed) for seed in range(args.seeds)]
+    else:
+        scenes = [load_scene(REPO / "data" / "scenes" / "house.yaml")] * args.seeds
+    houses = {}
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
         for collab in (True, False):
             case = f"{args.robots} {'collaborating' if collab else 'alone'}"
-            results[case] = [_mission(house, scene, args.robots, collab, seed,
-                                      Path(tmp) / f"{case}_{seed}".replace(" ", "_"))
-                             for seed in range(args.seeds)]
-    print(f"default house, full fidelity, seeds 0-{args.seeds - 1} (medians over the seeds)\n")
+            results[case] = []
+            for seed, scene in enumerate(scenes):
+                house = houses.setdefault(id(scene), _House(scene))
+                results[case].append(_mission(house, scene, args.robots, collab, seed,
+                                              Path(tmp) / f"{case}_{seed}".replace(" ", "_")))
+    where = "generated houses" if args.generated else "default house"
+    print(f"{where}, full fidelity, seeds 0-{args.seeds - 1} (medians over the seeds)\n")
     print("| case | cloud | points | in a teammate's body | on a victim | on walls | on furniture "
           "| mean distance | within 5 cm | every return / static: distance |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
