@@ -7,7 +7,7 @@ from scipy import ndimage
 
 from digitize.frames import SENSOR_2D, BaseFrame
 from digitize.fusion import VoxelMap
-from digitize.grid import FREE, LogOddsGrid
+from digitize.grid import FREE, OCCUPIED, LogOddsGrid, OccupancyGrid
 from digitize.trajectory import Trajectory
 
 
@@ -90,10 +90,12 @@ class RobotMapper:
         every cell within `clearance` (m: a wall's face falls either side of its cells), that
         point was not there to stay; nor was anything in the obstacle band that joins it over
         such free cells (the body's top and foot). What stands lower or higher than the 2D
-        LiDAR where it sees through (a low box, a table's top) stays. Heights are the
-        world's (a level floor at z = 0); the 2D LiDAR's is its returns' mean. A mapper given
-        2D scans alone has that grid in `grid`; one given 3D returns too, without `plane`,
-        gives the whole cloud."""
+        LiDAR where it sees through (a low box, a table's top) stays, and so does what lies
+        within `clearance` of an obstacle of `grid`, which the 3D returns hold too: a wall the
+        2D LiDAR saw only at a slant can fade from `plane` (in a generated house, 352 of
+        robot 0's wall points went with it). Heights are the world's (a level floor at
+        z = 0); the 2D LiDAR's is its returns' mean. A mapper given 2D scans alone has that
+        grid in `grid`; one given 3D returns too, without `plane`, gives the whole cloud."""
         points, fields = self.cloud.cloud()
         seeing = self.grid if self._only_2d else self.plane
         if seeing is None or self._plane_z[1] == 0 or len(points) == 0:
@@ -109,6 +111,13 @@ class RobotMapper:
         band, row, col = band[on], row[on], col[on]
         on = free[row, col]
         band, row, col = band[on], row[on], col[on]
+        if len(band) and seeing is not self.grid:
+            solid = self.grid.to_grid()
+            near = ndimage.binary_dilation(solid.data == OCCUPIED, np.ones((2 * reach + 1,) * 2,
+                                                                           bool))
+            on = OccupancyGrid(np.where(near, OCCUPIED, FREE).astype(np.int8), solid.resolution,
+                               solid.origin).at(points[band, :2]) != OCCUPIED
+            band, row, col = band[on], row[on], col[on]
         if len(band) == 0:
             return points, fields
         held = np.zeros(free.shape, bool)

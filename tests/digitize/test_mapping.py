@@ -85,3 +85,21 @@ def test_a_mapper_of_2d_scans_alone_sees_through_with_its_own_grid():
     assert _in_box(raw, *body).sum() > 5
     assert _in_box(points, *body).sum() == 0
     assert len(points) == len(raw) - _in_box(raw, *body).sum()
+
+
+def test_what_the_grid_holds_as_an_obstacle_stays_where_the_plane_lost_it():
+    """A wall the 2D LiDAR saw only at a slant can fade from the plane grid; the grid, which
+    the 3D returns hold too, keeps it, and so does the static cloud."""
+    mapper = RobotMapper(plane=True)
+    for i in range(40):
+        frame = _room_frame(0.1 * i, body=i < 20)
+        mapper.integrate(frame, np.eye(4), frame.points)
+    y = np.linspace(-1.2, 1.2, 200)
+    for _ in range(20):   # the wall faded from the plane grid alone
+        mapper.plane.update(np.column_stack([np.zeros_like(y), y]),
+                            np.column_stack([np.full_like(y, 2.6), y]), hits=np.zeros(200, bool))
+    raw, _ = mapper.cloud.cloud()
+    points, _ = mapper.static_cloud()
+    wall = ([1.99, -1, 0.05], [1.99, 1, 0.5])
+    assert _in_box(points, *wall).sum() == _in_box(raw, *wall).sum() > 50
+    assert _in_box(points, [0.98, -0.15, 0.05], [1.3, 0.15, 0.2]).sum() == 0
