@@ -49,16 +49,16 @@ class OccupancyGrid:
 
     def contains(self, xy: np.ndarray) -> np.ndarray:
         """(N,) bool: which world points (N, 2) fall on a cell of the grid."""
-        return self._located(xy)[2]
+        return self.located(xy)[2]
 
     def at(self, xy: np.ndarray) -> np.ndarray:
         """(N,) the grid's values at world points (N, 2); UNKNOWN off the grid."""
-        row, col, inside = self._located(xy)
+        row, col, inside = self.located(xy)
         out = np.full(len(inside), UNKNOWN, dtype=np.int8)
         out[inside] = self.data[row[inside].astype(np.intp), col[inside].astype(np.intp)]
         return out
 
-    def _located(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def located(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The rows and columns of world points (N, 2), as floats (whole numbers, so compared
         exactly, and no integer overflow far off the grid), and which of them fall on it: one
         pass, where `at` worked the cells out twice (a teammate's camera record is read at

@@ -54,17 +54,17 @@ class RobotMapper:
             keep = ~not_in_cloud
             self.cloud.add(world[keep], frame.intensity[keep], frame.stamp)
         z = points[:, 2]
-        obstacle = (frame.sensor == SENSOR_2D) | ((z >= self.band[0]) & (z <= self.band[1]))
-        floor = (frame.sensor != SENSOR_2D) & (z < self.band[0])
+        two_d = frame.sensor == SENSOR_2D
+        obstacle = two_d | ((z >= self.band[0]) & (z <= self.band[1]))
+        floor = ~two_d & (z < self.band[0])
         use = np.flatnonzero(obstacle | floor)
         # One ray per distinct (end cell, kind): the grid cannot resolve more.
-        cell = np.floor(np.take(world[:, :2], use, axis=0) / self.grid.resolution
-                        ).astype(np.int64) + (1 << 24)
+        cell = _end_cells(np.take(world[:, :2], use, axis=0), self.grid.resolution)
         key = (cell[:, 0] << 26) | (cell[:, 1] << 1) | obstacle[use]
         ray = use[_first_of_each(key)]
         origins = np.take(frame.origin, ray, axis=0) @ T[:3, :3].T + T[:3, 3]
         self.grid.update(origins[:, :2], np.take(world[:, :2], ray, axis=0), hits=obstacle[ray])
-        flat = np.flatnonzero(frame.sensor == SENSOR_2D)
+        flat = np.flatnonzero(two_d)
         self._only_2d &= len(flat) == len(points)
         if len(flat):
             ends = world if self._only_2d else np.take(world, flat, axis=0)
@@ -77,7 +77,7 @@ class RobotMapper:
                       ends: np.ndarray) -> None:
         """The 2D returns (`flat`: their rows; `ends`: in the world) into `plane`, one ray per
         distinct end cell."""
-        cell = np.floor(ends[:, :2] / self.plane.resolution).astype(np.int64) + (1 << 24)
+        cell = _end_cells(ends[:, :2], self.plane.resolution)
         ray = _first_of_each((cell[:, 0] << 26) | cell[:, 1])
         origins = np.take(frame.origin, np.take(flat, ray), axis=0) @ T[:3, :3].T + T[:3, 3]
         self.plane.update(origins[:, :2], np.take(ends[:, :2], ray, axis=0))
@@ -106,9 +106,8 @@ class RobotMapper:
                                       border_value=False)
         z = points[:, 2]
         band = np.flatnonzero((z >= self.band[0]) & (z <= self.band[1]))
-        row, col = grid.cell_of(points[band, :2]).T
-        on = (row >= 0) & (row < free.shape[0]) & (col >= 0) & (col < free.shape[1])
-        band, row, col = band[on], row[on], col[on]
+        row, col, on = grid.located(points[band, :2])
+        band, row, col = band[on], row[on].astype(np.intp), col[on].astype(np.intp)
         on = free[row, col]
         band, row, col = band[on], row[on], col[on]
         if len(band) and seeing is not self.grid:
@@ -136,6 +135,11 @@ class RobotMapper:
 
     def trajectory(self) -> Trajectory:
         return Trajectory(np.asarray(self._stamps), np.asarray(self._poses).reshape(-1, 4, 4))
+
+
+def _end_cells(xy: np.ndarray, resolution: float) -> np.ndarray:
+    """(N, 2) int64: the cells of world points (N, 2), offset to be non-negative for keys."""
+    return np.floor(xy / resolution).astype(np.int64) + (1 << 24)
 
 
 def _first_of_each(key: np.ndarray) -> np.ndarray:

@@ -52,8 +52,8 @@ def test_the_static_cloud_leaves_out_a_body_that_drove_away(plane):
     plane grid, the whole cloud."""
     mapper = RobotMapper(plane=plane)
     for i in range(40):
-        mapper.integrate(_room_frame(0.1 * i, body=i < 20), np.eye(4),
-                         _room_frame(0.1 * i, body=i < 20).points)
+        frame = _room_frame(0.1 * i, body=i < 20)
+        mapper.integrate(frame, np.eye(4), frame.points)
     raw, _ = mapper.cloud.cloud()
     points, fields = mapper.static_cloud()
     body = ([0.98, -0.15, 0.05], [1.3, 0.15, 0.2])
