@@ -566,12 +566,7 @@ def merge_grids(grids: list[tuple[OccupancyGrid, np.ndarray]], *, evidence: floa
     for g, T in grids:
         # Each output cell looks up the input cell under it (nearest, in the input's frame).
         back = (centres - T[:2, 3]) @ T[:2, :2]
-        cells = g.cell_of(back)
-        h, w = g.shape
-        inside = (cells[:, 0] >= 0) & (cells[:, 0] < h) & (cells[:, 1] >= 0) & \
-            (cells[:, 1] < w)
-        v = np.full(len(centres), UNKNOWN, dtype=np.int8)
-        v[inside] = g.data[cells[inside, 0], cells[inside, 1]]
+        v = g.at(back)
         log_odds.ravel()[v == FREE] -= evidence
         log_odds.ravel()[v == OCCUPIED] += evidence
     data = np.full(shape, UNKNOWN, dtype=np.int8)

@@ -159,12 +159,7 @@ def occupancy_iou(estimate: OccupancyGrid, truth: OccupancyGrid) -> dict[str, fl
     """IoU of the free and of the occupied cells, the estimate sampled at the truth's cells."""
     xs, ys = truth.centers()
     gx, gy = np.meshgrid(xs, ys)
-    cells = estimate.cell_of(np.stack([gx.ravel(), gy.ravel()], axis=1))
-    h, w = estimate.shape
-    inside = (cells[:, 0] >= 0) & (cells[:, 0] < h) & (cells[:, 1] >= 0) & (cells[:, 1] < w)
-    sampled = np.full(len(cells), -1, dtype=np.int8)
-    sampled[inside] = estimate.data[cells[inside, 0], cells[inside, 1]]
-    sampled = sampled.reshape(truth.shape)
+    sampled = estimate.at(np.stack([gx.ravel(), gy.ravel()], axis=1)).reshape(truth.shape)
     out = {}
     for name, value in (("free", FREE), ("occupied", OCCUPIED)):
         a, b = sampled == value, truth.data == value
