@@ -21,7 +21,7 @@ import yaml
 
 from digitize.atomic import discard_if_empty, ensure_output_dir, write_text
 from digitize.frames import FrameAssembler
-from digitize.mapping import RobotMapper
+from digitize.mapping import CLOUD_KINDS, CloudKind, RobotMapper
 from digitize.odometry import LidarOdometry, OdometryConfig, StockKissICP
 from digitize.pcd import write_pcd
 from digitize.ros import BagError, BagReader
@@ -39,22 +39,28 @@ class BagScanResult:
     wall_time_s: float
     path_length_m: float
     frame_id: str
+    left_out: int = 0   # points fused, left out of scan.pcd: the 2D LiDAR later saw through
     files: list[Path] = field(default_factory=list)
 
 
 def scan_bag(*, bag: str | os.PathLike, points_topic: str | None, out: str | os.PathLike,
              scan_topic: str | None = None, odom_topic: str | None = None,
              odometry: OdometryConfig | None = None, voxel: float = 0.03,
+             cloud: CloudKind = "static",
              progress: Callable[[int], None] | None = None) -> BagScanResult:
     """Read `bag`; write scan.pcd, trajectory_est.tum, map.pgm/yaml and config.yaml in `out`.
 
     Without `points_topic`, the 2D scans alone are the frames (a robot with a 2D LiDAR only;
-    the cloud is then the scan plane's). progress(frames) is called after each registered
-    frame.
+    the cloud is then the scan plane's). A "static" `cloud` leaves out of scan.pcd what the
+    2D LiDAR later saw through (`RobotMapper.static_cloud`: someone who walked past); without
+    a scan topic, nothing tells, and it holds "every-return", as it does when asked.
+    progress(frames) is called after each registered frame.
     """
     if points_topic is None and scan_topic is None:
         raise BagError(f"{bag}: give a points topic (PointCloud2), a scan topic (LaserScan), "
                        f"or both")
+    if cloud not in CLOUD_KINDS:
+        raise BagError(f"cloud: {cloud!r} is not one of {', '.join(CLOUD_KINDS)}")
     if points_topic is None and odom_topic is None:
         # KISS-ICP as shipped, on a 2D scan alone, drove 332 m of our 55 m house loop.
         raise BagError(f"{bag}: 2D scans alone need an odometry topic (--odom-topic) as the "
@@ -65,13 +71,13 @@ def scan_bag(*, bag: str | os.PathLike, points_topic: str | None, out: str | os.
     try:
         return _scan_bag(bag=bag, out=out, points_topic=points_topic, scan_topic=scan_topic,
                          odom_topic=odom_topic, voxel=voxel, odometry=odometry,
-                         progress=progress, wall_start=wall_start)
+                         cloud=cloud, progress=progress, wall_start=wall_start)
     except BaseException:
         discard_if_empty(Path(out), existed)   # a bag it could not read leaves no folder
         raise
 
 
-def _scan_bag(*, bag, out, points_topic, scan_topic, odom_topic, voxel, odometry, progress,
+def _scan_bag(*, bag, out, points_topic, scan_topic, odom_topic, voxel, odometry, cloud, progress,
               wall_start) -> BagScanResult:
     with BagReader(bag, points_topic=points_topic, scan_topic=scan_topic,
                    odom_topic=odom_topic) as reader:
@@ -83,9 +89,13 @@ def _scan_bag(*, bag, out, points_topic, scan_topic, odom_topic, voxel, odometry
         assembler = FrameAssembler(with_2d=scan_topic is not None,
                                    with_3d=points_topic is not None)
         mapper, fixed, frames = None, "odom", 0
+        # What moved is what the 2D scans later saw through: with 3D points too, in their own
+        # grid (with 2D scans alone, the grid is that already).
+        static = cloud == "static" and scan_topic is not None
+        plane = static and points_topic is not None
         for frame in _frames(reader.sweeps(base_frame=base_frame or None), assembler):
             if mapper is None:
-                mapper, fixed = _mapper(reader, wheel, odom_frame, frame.stamp, voxel)
+                mapper, fixed = _mapper(reader, wheel, odom_frame, frame.stamp, voxel, plane)
             if registration is None:
                 registration = StockKissICP(max_range=_reach(frame, odometry.max_range),
                                             min_range=odometry.min_range)
@@ -98,20 +108,24 @@ def _scan_bag(*, bag, out, points_topic, scan_topic, odom_topic, voxel, odometry
         raise BagError(f"{bag}: {points_topic or scan_topic} has no messages")
     estimate = mapper.trajectory()
     # first_seen counts from the first pose: the bag's own clock is in trajectory_est.tum.
-    points, fields = mapper.cloud.cloud(since=float(estimate.stamps[0]))
+    since = float(estimate.stamps[0])
+    points, fields = (mapper.static_cloud(since=since) if static else
+                      mapper.cloud.cloud(since=since))
     write_pcd(out / "scan.pcd", points, fields=fields)
     write_tum(out / "trajectory_est.tum", estimate)
     mapper.grid.to_grid().save(out)
     used = {"bag": str(bag), "points_topic": points_topic, "scan_topic": scan_topic,
             "odom_topic": odom_topic, "map_frame": fixed,
             "odometry": "ours, odometry topic as prior" if odom_topic else "KISS-ICP as shipped",
-            "voxel": voxel, "odometry_config": odometry.model_dump(mode="json")}
+            "voxel": voxel, "cloud": "static" if static else "every-return",
+            "odometry_config": odometry.model_dump(mode="json")}
     write_text(out / "config.yaml", yaml.safe_dump(used, sort_keys=False))
     log.info("bag scan: %d points from %d frames", len(points), frames)
     return BagScanResult(out=out, points=len(points), frames=frames,
                          duration_s=float(np.ptp(estimate.stamps)) if frames else 0.0,
                          wall_time_s=time.perf_counter() - wall_start,
                          path_length_m=estimate.path_length(), frame_id=fixed,
+                         left_out=len(mapper.cloud) - len(points),
                          files=[out / n for n in ("scan.pcd", "trajectory_est.tum", "map.pgm",
                                                   "map.yaml", "config.yaml")])
 
@@ -123,8 +137,8 @@ def _frames(sweeps, assembler: FrameAssembler):
     yield from assembler.flush()
 
 
-def _mapper(reader: BagReader, wheel, odom_frame: str, first_stamp: float, voxel: float
-            ) -> tuple[RobotMapper, str]:
+def _mapper(reader: BagReader, wheel, odom_frame: str, first_stamp: float, voxel: float,
+            plane: bool) -> tuple[RobotMapper, str]:
     """The mapper, placed where the odometry frame lies. The LiDAR odometry starts at the base
     pose of the first frame; the odometry topic says where that is in its frame, and the bag's
     transforms where that frame is in `map`."""
@@ -134,7 +148,7 @@ def _mapper(reader: BagReader, wheel, odom_frame: str, first_stamp: float, voxel
     T_map_odom = reader.transform("map", odom_frame) if odom_frame else None
     fixed = "map" if T_map_odom is not None else (odom_frame or "odom")
     T_world = (T_map_odom if T_map_odom is not None else np.eye(4)) @ T_odom_first
-    return RobotMapper(robot=0, T_world_odom=T_world, voxel=voxel), fixed
+    return RobotMapper(robot=0, T_world_odom=T_world, voxel=voxel, plane=plane), fixed
 
 
 def _reach(frame, limit: float) -> float:

@@ -77,6 +77,9 @@ def scan(
     pose: str = typer.Option("lidar", "--pose",
                              help="poses the map is built at: lidar (odometry), wheel or truth"),
     mcap: bool = typer.Option(False, "--mcap", help="also record OUT/run.mcap (ROS 2 messages)"),
+    cloud: str = typer.Option("static", "--cloud",
+                              help="scan.pcd: static (without what the 2D LiDAR later saw "
+                                   "through: someone walking past) or every-return"),
     bag: Path = typer.Option(None, "--bag",
                              help="digitize a ROS bag (MCAP, sqlite3 or ROS 1) instead of a scene"),
     points_topic: str = typer.Option(None, "--points-topic", help="with --bag: PointCloud2 topic"),
@@ -86,7 +89,7 @@ def scan(
 ):
     """Drive one robot along a route (or read a bag); write OUT/scan.pcd, trajectory, map."""
     if bag is not None:
-        _scan_bag(bag, out, points_topic, scan_topic, odom_topic,
+        _scan_bag(bag, out, points_topic, scan_topic, odom_topic, cloud,
                   given={"--scene": scene, "--route": route, "--mcap": mcap or None,
                          "--frames": frames or None, "--config": config, "--raycast": raycast,
                          "--seed": _given(ctx, "seed") or None,
@@ -101,7 +104,8 @@ def scan(
         from sim.scene import load_scene
         from sim.yamlio import as_model
 
-        given = read_run_config(config, ("seed", "pose", "scene", "route", "sim", "odometry"))
+        given = read_run_config(config, ("seed", "pose", "cloud", "scene", "route", "sim",
+                                         "odometry"))
         taken: set[str] = set()   # the options the file gave
 
         def from_file(name: str, value, kind: type):
@@ -118,6 +122,7 @@ def scan(
 
         scene, route = from_file("scene", scene, str), from_file("route", route, str)
         seed, pose = from_file("seed", seed, int), from_file("pose", pose, str)
+        cloud = from_file("cloud", cloud, str)
         for flag, value in (("--scene", scene), ("--route", route)):
             if value is None:
                 raise ConfigError(f"{flag} is required (or --bag to digitize a recording)")
@@ -136,16 +141,18 @@ def scan(
         if pose not in ("lidar", "wheel", "truth"):
             where = f"{config}: pose" if "pose" in taken else "--pose"
             raise ConfigError(f"{where}: {pose!r} is not one of lidar, wheel, truth")
+        _check_cloud(cloud, f"{config}: cloud" if "cloud" in taken else "--cloud", ConfigError)
         the_scene = load_scene(scene, robot_radius=cfg.robot.radius)
         the_route = load_route(route)
         with _progress("scanning") as progress:
             result = run_scan(scene=the_scene, route=the_route, config=cfg, out=out, seed=seed,
                               pose=pose, odometry=odometry, frames=frames, mcap=mcap,
+                              cloud=cloud,
                               progress=progress,
                               sources={"scene": str(scene), "route": str(route)})
-    print(f"{result.points} points from {result.frames_3d} 3D and {result.frames_2d} 2D frames, "
-          f"{result.path_length_m:.1f} m in {result.sim_time_s:.1f} s simulated "
-          f"({result.wall_time_s:.1f} s wall)")
+    print(f"{result.points} points{_left_out(result.left_out)} from {result.frames_3d} 3D and "
+          f"{result.frames_2d} 2D frames, {result.path_length_m:.1f} m in "
+          f"{result.sim_time_s:.1f} s simulated ({result.wall_time_s:.1f} s wall)")
     m = result.metrics
     print(f"{pose} poses: ATE {m['ate_rmse_m'] * 100:.1f} cm, RPE {m['rpe_percent']:.2f} %, "
           f"map accuracy {m.get('map_accuracy_m', float('nan')) * 100:.1f} cm, completeness "
@@ -162,7 +169,19 @@ def _given(ctx: typer.Context, name: str) -> bool:
     return ctx.get_parameter_source(name).name != "DEFAULT"
 
 
-def _scan_bag(bag: Path, out: Path, points_topic, scan_topic, odom_topic, *, given: dict) -> None:
+def _check_cloud(cloud: str, where: str, error: type[Exception]) -> None:
+    from digitize.mapping import CLOUD_KINDS
+
+    if cloud not in CLOUD_KINDS:
+        raise error(f"{where}: {cloud!r} is not one of {', '.join(CLOUD_KINDS)}")
+
+
+def _left_out(count: int) -> str:
+    return f" ({count} more left out: the 2D LiDAR later saw through them)" if count else ""
+
+
+def _scan_bag(bag: Path, out: Path, points_topic, scan_topic, odom_topic, cloud: str, *,
+              given: dict) -> None:
     with _bad_input_is_one_line():
         from digitize.bag_scan import scan_bag
         from digitize.ros import BagError
@@ -173,11 +192,12 @@ def _scan_bag(bag: Path, out: Path, points_topic, scan_topic, odom_topic, *, giv
         if points_topic is None and scan_topic is None:
             raise BagError("--bag needs --points-topic (PointCloud2), --scan-topic (LaserScan) "
                            "or both")
+        _check_cloud(cloud, "--cloud", BagError)
         result = scan_bag(bag=bag, points_topic=points_topic, scan_topic=scan_topic,
-                          odom_topic=odom_topic, out=out)
-    print(f"{result.points} points from {result.frames} frames over {result.duration_s:.1f} s, "
-          f"{result.path_length_m:.1f} m ({result.wall_time_s:.1f} s wall), in the "
-          f"{result.frame_id} frame")
+                          odom_topic=odom_topic, out=out, cloud=cloud)
+    print(f"{result.points} points{_left_out(result.left_out)} from {result.frames} frames over "
+          f"{result.duration_s:.1f} s, {result.path_length_m:.1f} m "
+          f"({result.wall_time_s:.1f} s wall), in the {result.frame_id} frame")
     print(f"PCD: {result.out / 'scan.pcd'}")
     _print_replay(result.out)
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Literal, get_args
+
 import numpy as np
 from scipy import ndimage
 
@@ -9,6 +11,10 @@ from digitize.frames import SENSOR_2D, BaseFrame
 from digitize.fusion import VoxelMap
 from digitize.grid import FREE, OCCUPIED, LogOddsGrid, OccupancyGrid
 from digitize.trajectory import Trajectory
+
+# What a scan writes: the static cloud (`RobotMapper.static_cloud`) or every return fused.
+CloudKind = Literal["static", "every-return"]
+CLOUD_KINDS: tuple[str, ...] = get_args(CloudKind)
 
 
 class RobotMapper:
@@ -82,21 +88,21 @@ class RobotMapper:
         origins = np.take(frame.origin, np.take(flat, ray), axis=0) @ T[:3, :3].T + T[:3, 3]
         self.plane.update(origins[:, :2], np.take(ends[:, :2], ray, axis=0))
 
-    def static_cloud(self, *, clearance: float = 0.1, tolerance: float = 0.03
-                     ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        """`cloud.cloud()` without what has moved away: a body (a teammate driving past) leaves
-        its returns in the cloud, which keeps every return. Where the 2D LiDAR later saw
-        through a point's height (within `tolerance`, m) at a cell `plane` holds free, with
-        every cell within `clearance` (m: a wall's face falls either side of its cells), that
-        point was not there to stay; nor was anything in the obstacle band that joins it over
-        such free cells (the body's top and foot). What stands lower or higher than the 2D
-        LiDAR where it sees through (a low box, a table's top) stays, and so does what lies
-        within `clearance` of an obstacle of `grid`, which the 3D returns hold too: a wall the
-        2D LiDAR saw only at a slant can fade from `plane` (in a generated house, 352 of
-        robot 0's wall points went with it). Heights are the world's (a level floor at
-        z = 0); the 2D LiDAR's is its returns' mean. A mapper given 2D scans alone has that
-        grid in `grid`; one given 3D returns too, without `plane`, gives the whole cloud."""
-        points, fields = self.cloud.cloud()
+    def static_cloud(self, *, clearance: float = 0.1, tolerance: float = 0.03,
+                     since: float = 0.0) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """`cloud.cloud(since=since)` without what has moved away: a body (a teammate driving past)
+        leaves its returns in the cloud, which keeps every return. Where the 2D LiDAR later saw
+        through a point's height (within `tolerance`, m) at a cell `plane` holds free, with every
+        cell within `clearance` (m: a wall's face falls either side of its cells), that point was
+        not there to stay; nor was anything in the obstacle band that joins it over such free cells
+        (the body's top and foot). What stands lower or higher than the 2D LiDAR where it sees
+        through (a low box, a table's top) stays, and so does what lies within `clearance` of an
+        obstacle of `grid`, which the 3D returns hold too: a wall the 2D LiDAR saw only at a slant
+        can fade from `plane` (in a generated house, 352 of robot 0's wall points went with it).
+        Heights are the world's (a level floor at z = 0); the 2D LiDAR's is its returns' mean. A
+        mapper given 2D scans alone has that grid in `grid`; one given 3D returns too, without
+        `plane`, gives the whole cloud."""
+        points, fields = self.cloud.cloud(since=since)
         seeing = self.grid if self._only_2d else self.plane
         if seeing is None or self._plane_z[1] == 0 or len(points) == 0:
             return points, fields

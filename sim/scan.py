@@ -29,7 +29,7 @@ from digitize.atomic import (
     write_text,
 )
 from digitize.frames import BaseFrame, FrameAssembler
-from digitize.mapping import RobotMapper
+from digitize.mapping import CLOUD_KINDS, CloudKind, RobotMapper
 from digitize.odometry import LidarOdometry, OdometryConfig, deskew
 from digitize.pcd import write_pcd
 from digitize.trajectory import (
@@ -61,18 +61,22 @@ class ScanResult:
     sim_time_s: float
     wall_time_s: float
     path_length_m: float
+    left_out: int = 0   # points fused, left out of scan.pcd: the 2D LiDAR later saw through
     metrics: dict = field(default_factory=dict)
     files: list[Path] = field(default_factory=list)
 
 
 def run_scan(*, scene: Scene, route: Route, config: SimConfig, out: str | Path, seed: int = 0,
              pose: PoseSource = "lidar", odometry: OdometryConfig | None = None,
-             frames: bool = False, mcap: bool = False,
+             frames: bool = False, mcap: bool = False, cloud: CloudKind = "static",
              progress: Callable[[float, float], None] | None = None,
              sources: dict[str, str] | None = None) -> ScanResult:
     """Drive `route` in `scene`; write scan.pcd, trajectory_est/gt.tum, map.pgm/yaml,
     metrics.json, config.yaml (and frames/ with `frames`, run.mcap with `mcap`: see
     digitize.ros).
+
+    cloud: "static", scan.pcd without what the 2D LiDAR later saw through
+    (`RobotMapper.static_cloud`), or "every-return" the robot fused.
 
     progress(sim_time, expected_total) is called as the simulation advances.
     sources: where the scene and route came from, recorded in config.yaml.
@@ -85,6 +89,8 @@ def run_scan(*, scene: Scene, route: Route, config: SimConfig, out: str | Path, 
             raise error(f"run_scan: {arg} must be a {kind.__name__}, got "
                         f"{type(value).__name__} (load_scene, load_route and load_config "
                         "read the files)")
+    if cloud not in CLOUD_KINDS:
+        raise ConfigError(f"run_scan: cloud: {cloud!r} is not one of {', '.join(CLOUD_KINDS)}")
     name = (sources or {}).get("route", "route")
     check_route(route, scene, config.robot, name=name)
     existed = Path(out).exists()
@@ -94,8 +100,8 @@ def run_scan(*, scene: Scene, route: Route, config: SimConfig, out: str | Path, 
     try:
         recorder = _recorder(out, config) if mcap else contextlib.nullcontext()
         with recorder as rec:
-            result = _scan(scene, route, config, odometry, seed, pose, out, frames_tmp, rec,
-                           progress, name)
+            result = _scan(scene, route, config, odometry, seed, pose, cloud, out, frames_tmp,
+                           rec, progress, name)
         if rec is not None:
             result.files.append(out / "run.mcap")
         if frames_tmp is not None:
@@ -106,8 +112,8 @@ def run_scan(*, scene: Scene, route: Route, config: SimConfig, out: str | Path, 
             shutil.rmtree(frames_tmp, ignore_errors=True)
         discard_if_empty(out, existed)
         raise
-    used = {"seed": seed, "pose": pose, **(sources or {}), "sim": config.model_dump(mode="json"),
-            "odometry": odometry.model_dump(mode="json")}
+    used = {"seed": seed, "pose": pose, "cloud": cloud, **(sources or {}),
+            "sim": config.model_dump(mode="json"), "odometry": odometry.model_dump(mode="json")}
     write_text(out / "config.yaml", yaml.safe_dump(used, sort_keys=False))
     result.files.append(out / "config.yaml")
     return result
@@ -145,11 +151,12 @@ def _recorder(out: Path, config: SimConfig):
 
 
 def _scan(scene, route, config: SimConfig, odometry: OdometryConfig, seed, pose: PoseSource,
-          out: Path, frames_dir, rec, progress, name: str) -> ScanResult:
+          cloud: CloudKind, out: Path, frames_dir, rec, progress, name: str) -> ScanResult:
     wall_start = time.perf_counter()
     start = route.start_pose()
     # The odometry frame starts at the route's start pose, which the user gave.
-    mapper = RobotMapper(robot=0, T_world_odom=planar_matrix(*start), voxel=config.map_voxel)
+    mapper = RobotMapper(robot=0, T_world_odom=planar_matrix(*start), voxel=config.map_voxel,
+                         plane=cloud == "static")
     assembler = FrameAssembler()
     pose_step = _PoseStep(pose, odometry)
     written = [0]
@@ -191,7 +198,7 @@ def _scan(scene, route, config: SimConfig, odometry: OdometryConfig, seed, pose:
         rec.grid(run.sim_time_s, mapper.grid.to_grid())
 
     # Outputs of the robot's own pipeline.
-    points, fields = mapper.cloud.cloud()
+    points, fields = mapper.static_cloud() if cloud == "static" else mapper.cloud.cloud()
     write_pcd(out / "scan.pcd", points, fields=fields)
     estimate = mapper.trajectory()
     write_tum(out / "trajectory_est.tum", estimate)
@@ -216,7 +223,8 @@ def _scan(scene, route, config: SimConfig, odometry: OdometryConfig, seed, pose:
     return ScanResult(out=out, points=len(points), frames_2d=run.frames_2d,
                       frames_3d=run.frames_3d, sim_time_s=run.sim_time_s,
                       wall_time_s=time.perf_counter() - wall_start,
-                      path_length_m=truth.path_length(), metrics=metrics,
+                      path_length_m=truth.path_length(), left_out=len(mapper.cloud) - len(points),
+                      metrics=metrics,
                       files=[out / n for n in ("scan.pcd", "trajectory_est.tum",
                                                "trajectory_gt.tum", "map.pgm", "map.yaml",
                                                "metrics.json")])

@@ -141,6 +141,9 @@ def test_bad_input_is_one_line_exit_2_and_no_files(tmp_path, room):
                                "--config", blind), "blind.yaml", "lidar_2d.mount[2]", "finite")
     _fails_cleanly(mustaksheef("scan", "--scene", scene, "--route", route, "--out", out,
                                "--raycast", "magic"), "--raycast")
+    _fails_cleanly(mustaksheef("scan", "--scene", scene, "--route", route, "--out", out,
+                               "--cloud", "all"), "--cloud: 'all' is not one of static, "
+                   "every-return")
     _fails_cleanly(mustaksheef("scan", "--scene", scene, "--route", route, "--nope", 1), "--nope")
     _fails_cleanly(mustaksheef("scan", "--scene", scene, "--route", route, "--out", out,
                                "--seed", -1), "--seed")
@@ -185,6 +188,7 @@ def test_a_scans_config_yaml_runs_it_again_and_the_options_given_win(tmp_path, r
     for change, message in (({"odometry": {"max_range": -1}}, "bad.yaml: odometry.max_range: "),
                             ({"seed": -1}, "bad.yaml: seed: expected a whole number >= 0"),
                             ({"pose": "magic"}, "bad.yaml: pose: 'magic' is not one of"),
+                            ({"cloud": "all"}, "bad.yaml: cloud: 'all' is not one of"),
                             ({"sim": 3}, "bad.yaml: sim: Input should be")):
         bad = write_yaml(tmp_path / "bad.yaml", {**yaml.safe_load(used.read_text()), **change})
         run = mustaksheef("scan", "--config", bad, "--out", tmp_path / "o")

@@ -378,6 +378,8 @@ def test_the_cli_answers_bad_bag_input_in_one_line(recorded, tmp_path):
           tmp_path / "f"], "--config does not go with --bag"),
         (["--bag", bag, "--points-topic", "/robot_0/points", "--seed", 0, "--out",
           tmp_path / "g"], "--seed does not go with --bag"),
+        (["--bag", bag, "--points-topic", "/robot_0/points", "--cloud", "all", "--out",
+          tmp_path / "h"], "--cloud: 'all' is not one of static, every-return"),
         (["--out", tmp_path / "d"], "--scene is required (or --bag"),
     ]:
         result = run(*args)

@@ -7,6 +7,7 @@ import math
 import cv2
 import numpy as np
 import pytest
+import yaml
 from pydantic import ValidationError
 
 from digitize.grid import OccupancyGrid
@@ -64,6 +65,30 @@ def test_a_robots_cloud_holds_no_return_from_its_teammates_body(team_run):
     # body that drove past a LiDAR left a trail of points in the other's cloud (on this
     # mission, 45 points of robot 0's cloud lay within robot 1's body as it truly was).
     assert _in_teammates_body(team_run, 0, 1) == _in_teammates_body(team_run, 1, 0) == 0
+
+
+def test_a_bag_scan_of_a_robots_recording_leaves_out_the_teammate_that_drove_past(team_run,
+                                                                                  tmp_path):
+    # The recording holds what robot 0's LiDAR saw, its teammate too, and nothing in a bag
+    # says where that teammate was: scan.pcd leaves it out as robots alone do
+    # (`RobotMapper.static_cloud`), and --cloud every-return keeps it. On this mission, 1070
+    # points of every return lay within robot 1's body, 50 of the static cloud's.
+    from digitize.bag_scan import scan_bag
+
+    found = {}
+    for kind in ("static", "every-return"):
+        out = tmp_path / kind
+        result = scan_bag(bag=team_run.out / "run.mcap", points_topic=None,
+                          scan_topic="/robot_0/scan", odom_topic="/robot_0/wheel_odom",
+                          out=out, cloud=kind)
+        written = read_pcd(out / "scan.pcd")
+        since = read_tum(out / "trajectory_est.tum").stamps[0]   # first_seen counts from it
+        cloud = (written.points, {"first_seen": written.fields["first_seen"] + since})
+        found[kind] = (len(written), result.left_out, _in_teammates_body(team_run, 0, 1, cloud))
+        assert yaml.safe_load((out / "config.yaml").read_text())["cloud"] == kind
+    (static, left_out, kept), (every, none, all_of_it) = found["static"], found["every-return"]
+    assert all_of_it > 300 and kept < all_of_it / 4
+    assert static + left_out == every and none == 0
 
 
 def test_a_robot_alone_leaves_out_of_its_cloud_the_teammates_it_saw_drive_away(alone_run):
