@@ -11,8 +11,11 @@ Each row is the robots' clouds together in the world frame (their known start po
 those within a teammate's body as it truly was when they were first seen (at a body's height),
 those on a victim, a wall or furniture (within 3 cm of its surface), the mean distance to the
 house's surfaces and the share of them within 5 cm. Then `merged.pcd` as written, and how many
-clouds merge_maps confirmed at their known start poses and refined. Truth is read here, for
-scoring only.
+clouds merge_maps confirmed at their known start poses and refined. The collaborating missions
+are recorded (`--mcap`), and each robot's recording is digitized again with `scan --bag` (its
+points, scan and wheel odometry topics; `digitize.bag_scan.scan_bag`), both ways: every return,
+and the static cloud. A bag says nothing of where the teammates were, which the mission's robots
+heard over the radio. Truth is read here, for scoring only.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from digitize.bag_scan import scan_bag  # noqa: E402
 from digitize.metrics import map_scores  # noqa: E402
 from digitize.pcd import read_pcd  # noqa: E402
 from digitize.trajectory import read_tum  # noqa: E402
@@ -89,7 +93,7 @@ def _mission(house: _House, scene, robots: int, collab: bool, seed: int, out: Pa
         if snapshot.done:
             raw.update(snapshot.clouds(static=False))
 
-    summary = run_mission(scene=scene, out=out, watch=watch,
+    summary = run_mission(scene=scene, out=out, watch=watch, mcap=collab,
                           mission=MissionConfig(robots=robots, collab=collab, seed=seed)).summary
     static = {}
     for k in range(robots):
@@ -108,7 +112,44 @@ def _mission(house: _House, scene, robots: int, collab: bool, seed: int, out: Pa
     row["merged.pcd"] = {**_score(house, merged), "confirmed": kept,
                          "refined": len(placed) - kept}
     row["max_duration_s"] = summary["max_duration_s"]
+    if collab:
+        row["bags"] = _bags(house, out, robots, truths)
     return row
+
+
+def _bags(house: _House, out: Path, robots: int, truths: dict) -> dict:
+    """Each robot's recording through `scan --bag`, every return and static: rows as above."""
+    row = {}
+    for kind in ("every-return", "static"):
+        clouds = {}
+        for k in range(robots):
+            folder = out / f"bag_{k}_{kind}"
+            scan_bag(bag=out / "run.mcap", points_topic=f"/robot_{k}/points",
+                     scan_topic=f"/robot_{k}/scan", odom_topic=f"/robot_{k}/wheel_odom",
+                     out=folder, cloud=kind)
+            cloud = read_pcd(folder / "scan.pcd")
+            since = read_tum(folder / "trajectory_est.tum").stamps[0]   # first_seen's zero
+            clouds[k] = (cloud.points, {**cloud.fields,
+                                        "first_seen": cloud.fields["first_seen"] + since})
+        together = np.concatenate([p for p, _ in clouds.values()])
+        row[kind.replace("-", " ")] = {**_score(house, together),
+                                       "in_bodies": _in_bodies(clouds, truths, SimConfig().robot)}
+    return row
+
+
+def _print_rows(case: str, rows: list[dict], clouds: tuple[str, ...]) -> None:
+    def med(cloud, key):
+        return statistics.median(r[cloud][key] for r in rows)
+
+    for cloud in clouds:
+        bodies = f"{med(cloud, 'in_bodies'):.0f}" if cloud != "merged.pcd" else \
+            f"({med(cloud, 'confirmed'):.0f} confirmed, {med(cloud, 'refined'):.0f} refined)"
+        ratio = f"{med('every return', 'accuracy_mm') / med('static', 'accuracy_mm'):.2f}x" \
+            if cloud == "static" else ""
+        print(f"| {case} | {cloud} | {med(cloud, 'points'):.0f} | {bodies} | "
+              f"{med(cloud, 'victim'):.0f} | {med(cloud, 'wall'):.0f} | "
+              f"{med(cloud, 'furniture'):.0f} | {med(cloud, 'accuracy_mm'):.1f} mm | "
+              f"{100 * med(cloud, 'completeness_5cm'):.2f} % | {ratio} |")
 
 
 def main() -> None:
@@ -139,18 +180,10 @@ def main() -> None:
           "| mean distance | within 5 cm | every return / static: distance |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for case, rows in results.items():
-        def med(cloud, key, rows=rows):
-            return statistics.median(r[cloud][key] for r in rows)
-
-        for cloud in ("every return", "static", "merged.pcd"):
-            bodies = f"{med(cloud, 'in_bodies'):.0f}" if cloud != "merged.pcd" else \
-                f"({med(cloud, 'confirmed'):.0f} confirmed, {med(cloud, 'refined'):.0f} refined)"
-            ratio = f"{med('every return', 'accuracy_mm') / med('static', 'accuracy_mm'):.2f}x" \
-                if cloud == "static" else ""
-            print(f"| {case} | {cloud} | {med(cloud, 'points'):.0f} | {bodies} | "
-                  f"{med(cloud, 'victim'):.0f} | {med(cloud, 'wall'):.0f} | "
-                  f"{med(cloud, 'furniture'):.0f} | {med(cloud, 'accuracy_mm'):.1f} mm | "
-                  f"{100 * med(cloud, 'completeness_5cm'):.2f} % | {ratio} |")
+        _print_rows(case, rows, ("every return", "static", "merged.pcd"))
+        if all("bags" in r for r in rows):
+            _print_rows(f"{case}, each recording through scan --bag", [r["bags"] for r in rows],
+                        ("every return", "static"))
     if args.json:
         args.json.write_text(json.dumps(results, indent=1))
 

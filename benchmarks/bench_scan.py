@@ -5,8 +5,10 @@
 Drives the first `--seconds` of simulated time of data/routes/house_loop.yaml (the full loop is
 about 275 s) and reports the real-time factor of each backend and their ratio (pybullet is the
 baseline). A third row runs the embree backend with ICP stopping at KISS-ICP's own 1e-4 (ours
-until 2026-12-18's sixteenth session; `OdometryConfig.convergence`). With --repeats, the rows
-take turns and each wall time is the median of its runs.
+until 2026-12-18's sixteenth session; `OdometryConfig.convergence`), and a fourth writes every
+return, without the static cut and its grid of the 2D scans (`--cloud every-return`; scan.pcd
+until 2026-12-25). With --repeats, the rows take turns and each wall time is the median of its
+runs.
 """
 
 from __future__ import annotations
@@ -46,16 +48,19 @@ def main() -> None:
     args = parser.parse_args()
     scene = load_scene(REPO / "data" / "scenes" / "house.yaml")
     route = _prefix(load_route(REPO / "data" / "routes" / "house_loop.yaml"), args.seconds)
-    rows = {"pybullet": ("pybullet", OdometryConfig()), "embree": ("embree", OdometryConfig()),
-            "embree, ICP to 1e-4": ("embree", OdometryConfig(convergence=1e-4))}
+    rows = {"pybullet": ("pybullet", OdometryConfig(), "static"),
+            "embree": ("embree", OdometryConfig(), "static"),
+            "embree, ICP to 1e-4": ("embree", OdometryConfig(convergence=1e-4), "static"),
+            "embree, every return": ("embree", OdometryConfig(), "every-return")}
     walls = {name: [] for name in rows}
     results = {}
     with tempfile.TemporaryDirectory() as tmp:
         for k in range(args.repeats):
-            for name, (backend, odometry) in rows.items():
+            for name, (backend, odometry, cloud) in rows.items():
                 r = run_scan(scene=scene, route=route, config=SimConfig(raycast=backend),
-                             odometry=odometry,
-                             out=Path(tmp) / f"{k}_{backend}_{odometry.convergence}", seed=0)
+                             odometry=odometry, cloud=cloud,
+                             out=Path(tmp) / f"{k}_{backend}_{odometry.convergence}_{cloud}",
+                             seed=0)
                 walls[name].append(r.wall_time_s)
                 results[name] = r
     print(f"scan on {scene.name}, first {len(route.waypoints)} waypoints "
