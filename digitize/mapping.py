@@ -37,7 +37,11 @@ class RobotMapper:
         self.T_world_odom = np.eye(4) if T_world_odom is None else T_world_odom
         self.cloud = VoxelMap(voxel, robot=robot)
         self.grid = LogOddsGrid(resolution=grid_resolution)
-        self.plane = LogOddsGrid(resolution=grid_resolution) if plane else None
+        # The plane grid says only what has moved away, so the latest rays weigh more there:
+        # a cell holds a little more than one hit, and four rays through free it again (at the
+        # robots' grid's clamp of 3.5 it took eleven, and more of a body that stood stayed).
+        self.plane = (LogOddsGrid(resolution=grid_resolution, clamp=(-2.0, 1.0)) if plane
+                      else None)
         self._plane_z = [0.0, 0]   # the 2D returns' world heights: sum, count
         self._only_2d = True       # no 3D return yet: `grid` is then a plane grid too
         self.band = band

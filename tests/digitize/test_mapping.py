@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from digitize.frames import SENSOR_2D, SENSOR_3D, BaseFrame
+from digitize.grid import FREE, OCCUPIED
 from digitize.mapping import RobotMapper, _first_of_each
 
 
@@ -67,6 +68,27 @@ def test_the_static_cloud_leaves_out_a_body_that_drove_away(plane):
         assert _in_box(points, lo, hi).sum() == _in_box(raw, lo, hi).sum() > 50
     assert len(points) == len(raw) - _in_box(raw, *body).sum()
     assert all(len(f) == len(points) for f in fields.values())
+
+
+def test_the_plane_grid_frees_where_a_body_stood_long_after_a_few_sweeps_through_it():
+    """A teammate stood in view for 4 s, then drove off: five sweeps of the 2D LiDAR through
+    where it stood free its cells in the plane grid, which says only what moved away; the grid
+    the robots plan on, which weighs the past more, holds them still (it takes eleven)."""
+    mapper = RobotMapper(plane=True)
+    front = np.array([[1.02, 0.0], [1.02, 0.1], [1.02, -0.1]])   # the body's face
+
+    def sweeps(n, body):
+        for _ in range(n):
+            frame = _room_frame(0.1 * len(mapper.trajectory()), body=body)
+            mapper.integrate(frame, np.eye(4), frame.points)
+
+    sweeps(40, True)
+    assert (mapper.plane.to_grid().at(front) == OCCUPIED).all()
+    sweeps(5, False)
+    assert (mapper.plane.to_grid().at(front) == FREE).all()
+    assert (mapper.grid.to_grid().at(front) == OCCUPIED).all()
+    sweeps(6, False)
+    assert (mapper.grid.to_grid().at(front) == FREE).all()
 
 
 def test_a_mapper_of_2d_scans_alone_sees_through_with_its_own_grid():
