@@ -507,10 +507,13 @@ def _clear_floor(grid: OccupancyGrid) -> np.ndarray:
 
 def _spanning_tree(n: int, pairs: list[PairEvidence]) -> list[np.ndarray | None]:
     """T_ref_input for each map, composing the accepted pairs of a maximum spanning tree (by
-    fitness) grown from map 0."""
+    fitness) grown from map 0; pairs that kept their known poses first, so that a map any of
+    them reaches keeps its own (a refined pair of better fitness had moved a map 2.7 cm off
+    its known start, though its pair with map 0 had passed there)."""
     transforms: list[np.ndarray | None] = [None] * n
     transforms[0] = np.eye(4)
-    accepted = sorted((p for p in pairs if p.accepted), key=lambda p: (-p.fitness, p.i, p.j))
+    accepted = sorted((p for p in pairs if p.accepted),
+                      key=lambda p: (p.refined, -p.fitness, p.i, p.j))
     grown = True
     while grown:
         grown = False

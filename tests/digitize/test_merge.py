@@ -1,4 +1,5 @@
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -174,6 +175,24 @@ def test_known_poses_that_pass_every_check_are_kept_when_asked(house_points):
     result = merge_maps([a, b], initial=[T_a, rough], keep_initial=True)
     dt, dyaw = _error(result.transforms[1], np.linalg.inv(T_a) @ T_b)
     assert result.pairs[0].refined and dt < 0.03 and dyaw < 0.5
+
+
+def test_maps_that_kept_their_known_poses_join_by_those_pairs_first():
+    """With keep_initial, a map that any confirmed pair reaches keeps its known pose, though a
+    refined pair to it fits a little better (in a mission of three robots alone, that pair's
+    2.7 cm had moved robot 1 off its true start)."""
+    from digitize.merge import PairEvidence, _spanning_tree
+
+    def pair(i, j, T, fitness, refined):
+        return PairEvidence(i, j, T, fitness, 0.03, 0.8, 0.01, 0.9, 0.4, True, refined=refined)
+
+    off = planar(0.015, -0.022, math.radians(0.37))
+    pairs = [pair(0, 1, np.eye(4), 0.926, False), pair(0, 2, np.eye(4), 0.953, False),
+             pair(1, 2, off, 0.941, True)]
+    assert all(np.array_equal(T, np.eye(4)) for T in _spanning_tree(3, pairs))
+    # Unconfirmed, the strongest pairs make the tree, as before.
+    unconfirmed = [replace(p, refined=True) for p in pairs]
+    assert np.allclose(_spanning_tree(3, unconfirmed)[1], np.linalg.inv(off))
 
 
 def test_three_maps_join_through_the_middle_one(house_points):
