@@ -524,7 +524,7 @@ def test_a_full_fidelity_mission_maps_with_its_own_odometry(house, tmp_path):
 def test_the_summary_says_which_clouds_merge_maps_refined():
     import trimesh
 
-    from sim.mission import _merged_cloud
+    from sim.outputs import merged_cloud
     from sim.scene import scene_mesh
 
     def cloud(scene, seed):
@@ -539,7 +539,7 @@ def test_the_summary_says_which_clouds_merge_maps_refined():
                                                 yaw=0.3)])
     clouds = [cloud(room, 1), cloud(room, 2), cloud(other, 3)]
     full = MissionConfig(robots=3, fidelity="full")
-    points, fields, note = _merged_cloud([None] * 3, clouds, full)
+    points, fields, note = merged_cloud([None] * 3, clouds, full)
     assert len(points) == sum(len(p) for p, _ in clouds)
     assert [m["status"] for m in note["inputs"]] == ["merged", "merged", "unmerged"]
     # The first two agree at their known poses, which merge_maps keeps.
@@ -549,10 +549,10 @@ def test_the_summary_says_which_clouds_merge_maps_refined():
     # One whose known pose is 30 cm off fails the checks there, and is refined (at 12 cm it
     # passes them: `keep_initial` is for poses known exactly).
     off = (clouds[1][0] + np.float32([0.3, 0.0, 0.0]), clouds[1][1])
-    _, _, note = _merged_cloud([None] * 2, [clouds[0], off], full)
+    _, _, note = merged_cloud([None] * 2, [clouds[0], off], full)
     assert note["method"] == "known start poses; robot_1 refined by merge_maps"
     assert note["inputs"][1]["T_ref_input"][0][3] == pytest.approx(-0.3, abs=0.02)
-    _, _, note = _merged_cloud([None] * 2, [clouds[0], clouds[2]], full)
+    _, _, note = merged_cloud([None] * 2, [clouds[0], clouds[2]], full)
     assert note["method"] == "known start poses; merge_maps placed none (see pairs)"
-    _, _, note = _merged_cloud([None] * 2, clouds[:2], MissionConfig(robots=2, fidelity="fast"))
+    _, _, note = merged_cloud([None] * 2, clouds[:2], MissionConfig(robots=2, fidelity="fast"))
     assert note == {"method": "known start poses"}   # fast: no refinement tried
