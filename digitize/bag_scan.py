@@ -21,7 +21,7 @@ import yaml
 
 from digitize.atomic import discard_if_empty, ensure_output_dir, write_text
 from digitize.frames import FrameAssembler
-from digitize.mapping import CLOUD_KINDS, CloudKind, RobotMapper
+from digitize.mapping import CloudKind, RobotMapper, check_cloud_kind
 from digitize.odometry import LidarOdometry, OdometryConfig, StockKissICP
 from digitize.pcd import write_pcd
 from digitize.ros import BagError, BagReader
@@ -59,8 +59,7 @@ def scan_bag(*, bag: str | os.PathLike, points_topic: str | None, out: str | os.
     if points_topic is None and scan_topic is None:
         raise BagError(f"{bag}: give a points topic (PointCloud2), a scan topic (LaserScan), "
                        f"or both")
-    if cloud not in CLOUD_KINDS:
-        raise BagError(f"cloud: {cloud!r} is not one of {', '.join(CLOUD_KINDS)}")
+    check_cloud_kind(cloud, "cloud", BagError)
     if points_topic is None and odom_topic is None:
         # KISS-ICP as shipped, on a 2D scan alone, drove 332 m of our 55 m house loop.
         raise BagError(f"{bag}: 2D scans alone need an odometry topic (--odom-topic) as the "

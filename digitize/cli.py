@@ -96,6 +96,7 @@ def scan(
                          "--pose": _given(ctx, "pose") or None})
         return
     with _bad_input_is_one_line():
+        from digitize.mapping import check_cloud_kind
         from digitize.odometry import OdometryConfig
         from sim.config import SimConfig, read_run_config
         from sim.errors import ConfigError
@@ -141,7 +142,8 @@ def scan(
         if pose not in ("lidar", "wheel", "truth"):
             where = f"{config}: pose" if "pose" in taken else "--pose"
             raise ConfigError(f"{where}: {pose!r} is not one of lidar, wheel, truth")
-        _check_cloud(cloud, f"{config}: cloud" if "cloud" in taken else "--cloud", ConfigError)
+        check_cloud_kind(cloud, f"{config}: cloud" if "cloud" in taken else "--cloud",
+                         ConfigError)
         the_scene = load_scene(scene, robot_radius=cfg.robot.radius)
         the_route = load_route(route)
         with _progress("scanning") as progress:
@@ -169,13 +171,6 @@ def _given(ctx: typer.Context, name: str) -> bool:
     return ctx.get_parameter_source(name).name != "DEFAULT"
 
 
-def _check_cloud(cloud: str, where: str, error: type[Exception]) -> None:
-    from digitize.mapping import CLOUD_KINDS
-
-    if cloud not in CLOUD_KINDS:
-        raise error(f"{where}: {cloud!r} is not one of {', '.join(CLOUD_KINDS)}")
-
-
 def _left_out(count: int) -> str:
     return f" ({count} more left out: the 2D LiDAR later saw through them)" if count else ""
 
@@ -184,6 +179,7 @@ def _scan_bag(bag: Path, out: Path, points_topic, scan_topic, odom_topic, cloud:
               given: dict) -> None:
     with _bad_input_is_one_line():
         from digitize.bag_scan import scan_bag
+        from digitize.mapping import check_cloud_kind
         from digitize.ros import BagError
 
         for flag, value in given.items():
@@ -192,7 +188,7 @@ def _scan_bag(bag: Path, out: Path, points_topic, scan_topic, odom_topic, cloud:
         if points_topic is None and scan_topic is None:
             raise BagError("--bag needs --points-topic (PointCloud2), --scan-topic (LaserScan) "
                            "or both")
-        _check_cloud(cloud, "--cloud", BagError)
+        check_cloud_kind(cloud, "--cloud", BagError)
         result = scan_bag(bag=bag, points_topic=points_topic, scan_topic=scan_topic,
                           odom_topic=odom_topic, out=out, cloud=cloud)
     print(f"{result.points} points{_left_out(result.left_out)} from {result.frames} frames over "

@@ -17,6 +17,12 @@ CloudKind = Literal["static", "every-return"]
 CLOUD_KINDS: tuple[str, ...] = get_args(CloudKind)
 
 
+def check_cloud_kind(cloud: str, where: str, error: type[Exception]) -> None:
+    """Raise `error` naming `where` (a flag, or a file's field) unless `cloud` is a CloudKind."""
+    if cloud not in CLOUD_KINDS:
+        raise error(f"{where}: {cloud!r} is not one of {', '.join(CLOUD_KINDS)}")
+
+
 class RobotMapper:
     """Fuses deskewed frames at their poses into `cloud` (world frame) and `grid`.
 

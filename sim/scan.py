@@ -29,7 +29,7 @@ from digitize.atomic import (
     write_text,
 )
 from digitize.frames import BaseFrame, FrameAssembler
-from digitize.mapping import CLOUD_KINDS, CloudKind, RobotMapper
+from digitize.mapping import CloudKind, RobotMapper, check_cloud_kind
 from digitize.odometry import LidarOdometry, OdometryConfig, deskew
 from digitize.pcd import write_pcd
 from digitize.trajectory import (
@@ -89,8 +89,7 @@ def run_scan(*, scene: Scene, route: Route, config: SimConfig, out: str | Path, 
             raise error(f"run_scan: {arg} must be a {kind.__name__}, got "
                         f"{type(value).__name__} (load_scene, load_route and load_config "
                         "read the files)")
-    if cloud not in CLOUD_KINDS:
-        raise ConfigError(f"run_scan: cloud: {cloud!r} is not one of {', '.join(CLOUD_KINDS)}")
+    check_cloud_kind(cloud, "run_scan: cloud", ConfigError)
     name = (sources or {}).get("route", "route")
     check_route(route, scene, config.robot, name=name)
     existed = Path(out).exists()
