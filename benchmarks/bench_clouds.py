@@ -106,11 +106,10 @@ def _mission(house: _House, scene, robots: int, collab: bool, seed: int, out: Pa
         row[name] = {**_score(house, together),
                      "in_bodies": _in_bodies(clouds, truths, SimConfig().robot)}
     merged = read_pcd(out / "merged.pcd").points
-    placed = [np.array(m["T_ref_input"]) for m in summary["merge"].get("inputs", [])[1:]
-              if m["status"] == "merged"]
-    kept = sum(np.allclose(T, np.eye(4), atol=1e-9) for T in placed)
-    row["merged.pcd"] = {**_score(house, merged), "confirmed": kept,
-                         "refined": len(placed) - kept}
+    placed = [m for m in summary["merge"].get("inputs", [])[1:] if m["status"] == "merged"]
+    refined = sum(m["refined"] for m in placed)
+    row["merged.pcd"] = {**_score(house, merged), "confirmed": len(placed) - refined,
+                         "refined": refined}
     row["max_duration_s"] = summary["max_duration_s"]
     if collab:
         row["bags"] = _bags(house, out, robots, truths)

@@ -76,13 +76,16 @@ class PairEvidence:
 
 @dataclass
 class MergeResult:
-    """transforms[k]: T_ref_input (4, 4) of input k into input 0's frame, or None (unmerged)."""
+    """transforms[k]: T_ref_input (4, 4) of input k into input 0's frame, or None (unmerged).
+    refined[k]: whether a refined pair placed input k (False: every pair on its way to input 0
+    kept the known poses, so it stands at its own; None: unmerged)."""
 
     transforms: list[np.ndarray | None]
     points: np.ndarray
     fields: dict[str, np.ndarray]
     grid: OccupancyGrid
     pairs: list[PairEvidence] = field(default_factory=list)
+    refined: list[bool | None] = field(default_factory=list)
 
     @property
     def merged(self) -> list[bool]:
@@ -138,8 +141,8 @@ def merge_maps(maps: list[RobotMap], *, initial: list[np.ndarray | None] | None 
                     pairs.append(replace(known, refined=False))
                     continue
             pairs.append(_pair(prepared[i], prepared[j], guess, cfg))
-    transforms = _spanning_tree(len(maps), pairs)
-    return _assemble(maps, prepared, transforms, pairs)
+    transforms, refined = _spanning_tree(len(maps), pairs)
+    return _assemble(maps, prepared, transforms, pairs, refined)
 
 
 def _checked_poses(initial, count: int) -> list[np.ndarray | None]:
@@ -505,13 +508,16 @@ def _clear_floor(grid: OccupancyGrid) -> np.ndarray:
     return (grid.data == FREE) & ~near_wall
 
 
-def _spanning_tree(n: int, pairs: list[PairEvidence]) -> list[np.ndarray | None]:
+def _spanning_tree(n: int, pairs: list[PairEvidence]
+                   ) -> tuple[list[np.ndarray | None], list[bool | None]]:
     """T_ref_input for each map, composing the accepted pairs of a maximum spanning tree (by
     fitness) grown from map 0; pairs that kept their known poses first, so that a map any of
     them reaches keeps its own (a refined pair of better fitness had moved a map 2.7 cm off
-    its known start, though its pair with map 0 had passed there)."""
+    its known start, though its pair with map 0 had passed there). With it, whether a refined
+    pair is on each map's way to map 0 (None: not reached)."""
     transforms: list[np.ndarray | None] = [None] * n
-    transforms[0] = np.eye(4)
+    refined: list[bool | None] = [None] * n
+    transforms[0], refined[0] = np.eye(4), False
     accepted = sorted((p for p in pairs if p.accepted),
                       key=lambda p: (p.refined, -p.fitness, p.i, p.j))
     grown = True
@@ -520,16 +526,18 @@ def _spanning_tree(n: int, pairs: list[PairEvidence]) -> list[np.ndarray | None]
         for p in accepted:
             if transforms[p.i] is not None and transforms[p.j] is None:
                 transforms[p.j] = transforms[p.i] @ p.T_i_j
+                refined[p.j] = refined[p.i] or p.refined
             elif transforms[p.j] is not None and transforms[p.i] is None:
                 transforms[p.i] = transforms[p.j] @ np.linalg.inv(p.T_i_j)
+                refined[p.i] = refined[p.j] or p.refined
             else:
                 continue
             grown = True
             break  # restart: always extend by the strongest edge available (Prim's order)
-    return transforms
+    return transforms, refined
 
 
-def _assemble(maps, prepared, transforms, pairs) -> MergeResult:
+def _assemble(maps, prepared, transforms, pairs, refined) -> MergeResult:
     parts, robot, intensity, grids = [], [], [], []
     for k, (m, T) in enumerate(zip(maps, transforms, strict=True)):
         if T is None:
@@ -541,7 +549,8 @@ def _assemble(maps, prepared, transforms, pairs) -> MergeResult:
                          else np.asarray(m.intensity, np.float32))
         grids.append((prepared[k].grid, T))
     fields = {"intensity": np.concatenate(intensity), "robot": np.concatenate(robot)}
-    return MergeResult(transforms, np.concatenate(parts), fields, merge_grids(grids), pairs)
+    return MergeResult(transforms, np.concatenate(parts), fields, merge_grids(grids), pairs,
+                       refined)
 
 
 def merge_grids(grids: list[tuple[OccupancyGrid, np.ndarray]], *, evidence: float = 1.0
@@ -625,16 +634,17 @@ def _merge_aligned(grids: list[OccupancyGrid], res: float) -> OccupancyGrid:
 
 
 def report(result: MergeResult, names: list[str]) -> dict:
-    """The merge as plain data: per input its status and T_ref_input (row-major 4x4), and the
-    evidence of every pair."""
+    """The merge as plain data: per input its status, T_ref_input (row-major 4x4) and whether a
+    refined pair placed it, and the evidence of every pair."""
     def matrix(T):
         return [[round(float(v), 9) for v in row] for row in T]
 
     return {
         "reference": names[0],
         "inputs": [{"file": name, "status": "merged" if T is not None else "unmerged",
-                    "T_ref_input": matrix(T) if T is not None else None}
-                   for name, T in zip(names, result.transforms, strict=True)],
+                    "T_ref_input": matrix(T) if T is not None else None, "refined": refined}
+                   for name, T, refined in zip(names, result.transforms, result.refined,
+                                               strict=True)],
         "pairs": [{"files": [names[p.i], names[p.j]], "accepted": p.accepted,
                    "fitness": round(p.fitness, 4), "inlier_rmse_m": round(p.inlier_rmse, 4),
                    "overlap": round(p.overlap, 4), "conflicts": round(p.conflicts, 4),

@@ -94,8 +94,8 @@ def _merge_method(evidence: dict) -> str:
     """What merge_maps did to `merged.pcd`, from its report: the clouds whose known start poses
     it confirmed, and those it refined (a cloud it refused stays at its known pose)."""
     placed = [m for m in evidence["inputs"][1:] if m["status"] == "merged"]
-    kept = [m["file"] for m in placed if np.allclose(m["T_ref_input"], np.eye(4), atol=1e-9)]
-    refined = [m["file"] for m in placed if m["file"] not in kept]
+    kept = [m["file"] for m in placed if not m["refined"]]
+    refined = [m["file"] for m in placed if m["refined"]]
     if not placed:
         return "known start poses; merge_maps placed none (see pairs)"
     method = "known start poses"

@@ -44,6 +44,7 @@ def test_merge_with_unknown_poses_reports_transforms(maps, tmp_path):
     assert run.returncode == 0, run.stderr
     r = json.loads((tmp_path / "r.json").read_text())
     assert [i["status"] for i in r["inputs"]] == ["merged", "merged"]
+    assert [i["refined"] for i in r["inputs"]] == [False, True]
     got = np.array(r["inputs"][1]["T_ref_input"])
     err = np.linalg.inv(np.linalg.inv(T["a"]) @ T["b"]) @ got
     assert math.hypot(err[0, 3], err[1, 3]) < 0.05
@@ -60,7 +61,8 @@ def test_an_unmergeable_input_exits_3_and_the_cloud_holds_the_rest(maps, tmp_pat
     assert run.returncode == 3, (run.stdout, run.stderr)
     r = json.loads((tmp_path / "r.json").read_text())
     assert [i["status"] for i in r["inputs"]] == ["merged", "unmerged"]
-    assert r["inputs"][1]["T_ref_input"] is None and r["pairs"][0]["reason"]
+    assert r["inputs"][1]["T_ref_input"] is None and r["inputs"][1]["refined"] is None
+    assert r["pairs"][0]["reason"]
     assert len(read_pcd(tmp_path / "m.pcd")) == len(read_pcd(files["a_west"]))
 
 

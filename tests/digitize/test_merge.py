@@ -166,15 +166,18 @@ def test_known_poses_that_pass_every_check_are_kept_when_asked(house_points):
     exact = merge_maps([a, b], initial=[T_a, T_b], keep_initial=True)
     assert np.allclose(exact.transforms[1], np.linalg.inv(T_a) @ T_b, atol=1e-12)
     assert exact.pairs[0].accepted and not exact.pairs[0].refined
+    assert exact.refined == [False, False]
     # Refined, the same maps land a little off the exact poses; the rough ones fail the
     # checks where they are, and are refined.
     moved = merge_maps([a, b], initial=[T_a, T_b])
+    assert moved.refined == [False, True]
     assert moved.pairs[0].refined and not np.allclose(moved.transforms[1], exact.transforms[1],
                                                       atol=1e-6)
     rough = planar(*(np.array([9.0, 1.0, 2.0]) + [0.08, -0.06, math.radians(2)]))
     result = merge_maps([a, b], initial=[T_a, rough], keep_initial=True)
     dt, dyaw = _error(result.transforms[1], np.linalg.inv(T_a) @ T_b)
-    assert result.pairs[0].refined and dt < 0.03 and dyaw < 0.5
+    assert result.pairs[0].refined and result.refined == [False, True]
+    assert dt < 0.03 and dyaw < 0.5
 
 
 def test_maps_that_kept_their_known_poses_join_by_those_pairs_first():
@@ -189,10 +192,18 @@ def test_maps_that_kept_their_known_poses_join_by_those_pairs_first():
     off = planar(0.015, -0.022, math.radians(0.37))
     pairs = [pair(0, 1, np.eye(4), 0.926, False), pair(0, 2, np.eye(4), 0.953, False),
              pair(1, 2, off, 0.941, True)]
-    assert all(np.array_equal(T, np.eye(4)) for T in _spanning_tree(3, pairs))
+    transforms, refined = _spanning_tree(3, pairs)
+    assert all(np.array_equal(T, np.eye(4)) for T in transforms)
+    assert refined == [False, False, False]
     # Unconfirmed, the strongest pairs make the tree, as before.
     unconfirmed = [replace(p, refined=True) for p in pairs]
-    assert np.allclose(_spanning_tree(3, unconfirmed)[1], np.linalg.inv(off))
+    transforms, refined = _spanning_tree(3, unconfirmed)
+    assert np.allclose(transforms[1], np.linalg.inv(off)) and refined == [False, True, True]
+    # A map reached through a refined pair was refined, though its own pair kept the poses.
+    transforms, refined = _spanning_tree(3, [pairs[0], pairs[2]])
+    assert refined == [False, False, True]
+    _, refined = _spanning_tree(3, [pairs[0]])
+    assert refined == [False, False, None]
 
 
 def test_three_maps_join_through_the_middle_one(house_points):
