@@ -9,7 +9,7 @@ from scipy import ndimage
 
 from digitize.frames import SENSOR_2D, BaseFrame
 from digitize.fusion import VoxelMap
-from digitize.grid import FREE, OCCUPIED, LogOddsGrid, OccupancyGrid
+from digitize.grid import FREE, OCCUPIED, LogOddsGrid
 from digitize.trajectory import Trajectory
 
 # What a scan writes: the static cloud (`RobotMapper.static_cloud`) or every return fused.
@@ -130,8 +130,9 @@ class RobotMapper:
             solid = self.grid.to_grid()
             near = ndimage.binary_dilation(solid.data == OCCUPIED, np.ones((2 * reach + 1,) * 2,
                                                                            bool))
-            on = OccupancyGrid(np.where(near, OCCUPIED, FREE).astype(np.int8), solid.resolution,
-                               solid.origin).at(points[band, :2]) != OCCUPIED
+            r, c, inside = solid.located(points[band, :2])
+            on = ~inside
+            on[inside] = ~near[r[inside].astype(np.intp), c[inside].astype(np.intp)]
             band, row, col = band[on], row[on], col[on]
         if len(band) == 0:
             return points, fields
