@@ -91,7 +91,7 @@ def _mission(house: _House, scene, robots: int, collab: bool, seed: int, out: Pa
 
     def watch(t, snapshot):
         if snapshot.done:
-            raw.update(snapshot.clouds(static=False))
+            raw.update(snapshot.clouds("every-return"))
 
     summary = run_mission(scene=scene, out=out, watch=watch, mcap=collab,
                           mission=MissionConfig(robots=robots, collab=collab, seed=seed)).summary

@@ -90,8 +90,9 @@ def _scan_bag(*, bag, out, points_topic, scan_topic, odom_topic, voxel, odometry
         mapper, fixed, frames = None, "odom", 0
         # What moved is what the 2D scans later saw through: with 3D points too, in their own
         # grid (with 2D scans alone, the grid is that already).
-        static = cloud == "static" and scan_topic is not None
-        plane = static and points_topic is not None
+        if scan_topic is None:
+            cloud = "every-return"
+        plane = cloud == "static" and points_topic is not None
         for frame in _frames(reader.sweeps(base_frame=base_frame or None), assembler):
             if mapper is None:
                 mapper, fixed = _mapper(reader, wheel, odom_frame, frame.stamp, voxel, plane)
@@ -108,15 +109,14 @@ def _scan_bag(*, bag, out, points_topic, scan_topic, odom_topic, voxel, odometry
     estimate = mapper.trajectory()
     # first_seen counts from the first pose: the bag's own clock is in trajectory_est.tum.
     since = float(estimate.stamps[0])
-    points, fields = (mapper.static_cloud(since=since) if static else
-                      mapper.cloud.cloud(since=since))
+    points, fields = mapper.cloud_of(cloud, since=since)
     write_pcd(out / "scan.pcd", points, fields=fields)
     write_tum(out / "trajectory_est.tum", estimate)
     mapper.grid.to_grid().save(out)
     used = {"bag": str(bag), "points_topic": points_topic, "scan_topic": scan_topic,
             "odom_topic": odom_topic, "map_frame": fixed,
             "odometry": "ours, odometry topic as prior" if odom_topic else "KISS-ICP as shipped",
-            "voxel": voxel, "cloud": "static" if static else "every-return",
+            "voxel": voxel, "cloud": cloud,
             "odometry_config": odometry.model_dump(mode="json")}
     write_text(out / "config.yaml", yaml.safe_dump(used, sort_keys=False))
     log.info("bag scan: %d points from %d frames", len(points), frames)

@@ -293,6 +293,10 @@ def mission(
                                    help="ROBOT@SECONDS[:camera]: kill a robot (or its camera)"),
     explore_all: bool = typer.Option(False, "--explore-all",
                                      help="keep exploring after every victim is reached"),
+    cloud: str = typer.Option("static", "--cloud",
+                              help="robot_<k>.pcd and merged.pcd: static (without what the 2D "
+                                   "LiDAR later saw through: a teammate driving past) or "
+                                   "every-return"),
     config: Path = typer.Option(None, "--config",
                                 help="a mission's config.yaml, to run it again (the options "
                                      "given here win), or YAML overriding the simulation config"),
@@ -320,7 +324,7 @@ def mission(
             scene = Path(given.scene)
         options = {"robots": robots, "collab": collab, "seed": seed, "fidelity": fidelity,
                    "strategy": strategy, "max_minutes": max_minutes, "explore_all": explore_all,
-                   "failures": [Failure.parse(f) for f in fail]}
+                   "cloud": cloud, "failures": [Failure.parse(f) for f in fail]}
         # The file's mission fields over the options' defaults, the options given over both.
         flags = {"failures": "fail"}
         typed = {k for k in options if _given(ctx, flags.get(k, k))}

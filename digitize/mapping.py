@@ -98,6 +98,12 @@ class RobotMapper:
         origins = np.take(frame.origin, np.take(flat, ray), axis=0) @ T[:3, :3].T + T[:3, 3]
         self.plane.update(origins[:, :2], np.take(ends[:, :2], ray, axis=0))
 
+    def cloud_of(self, kind: CloudKind, *, since: float = 0.0
+                 ) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """The cloud a file of this kind holds: `static_cloud`, or every return fused."""
+        return (self.static_cloud(since=since) if kind == "static" else
+                self.cloud.cloud(since=since))
+
     def static_cloud(self, *, clearance: float = 0.1, tolerance: float = 0.03,
                      since: float = 0.0) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """`cloud.cloud(since=since)` without what has moved away: a body (a teammate driving past)

@@ -169,7 +169,7 @@ class Evaluator:
             "strategy": m.strategy if m.collab else "nearest (own map)",
             "fidelity": m.fidelity,
             "pose_source": "lidar odometry (KISS-ICP, wheel prior)" if m.fidelity == "full"
-            else "simulator truth (fast fidelity)",
+            else "simulator truth (fast fidelity)", "cloud": m.cloud,
             "seed": m.seed, "victims": victims,
             "max_duration_s": max(times) if times and None not in times else None,
             "coverage": round(self.coverage, 4), "t90_s": self.t90,

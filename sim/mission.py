@@ -33,6 +33,7 @@ from pydantic import (
 from allocation import STRATEGIES, CostWeights
 from digitize.atomic import ensure_output_dir, write_text
 from digitize.grid import OccupancyGrid
+from digitize.mapping import CloudKind
 from digitize.trajectory import PoseHistory, planar_matrix
 from sim.agent import Agent, Fidelity
 from sim.camera import Camera
@@ -91,6 +92,8 @@ class MissionConfig(BaseModel):
     max_minutes: float = Field(30.0, gt=0)
     explore_all: bool = Field(False, description="keep exploring after every victim is reached")
     reach_m: float = Field(1.0, gt=0, description="a victim is reached this close, in sight")
+    cloud: CloudKind = Field("static", description="what robot_<k>.pcd and merged.pcd hold: "
+                             "the static cloud, or every return")
     # k1..k4 of the cost function, tuned by `mustaksheef tune-weights` (see the README; with
     # equal robots they seldom change a mission).
     weights: tuple[float, float, float, float] = TUNED_WEIGHTS
@@ -286,7 +289,8 @@ def run_mission(*, scene: Scene | str | Path, out: str | Path,
     recording = _Recording(out / "run.mcap", robots, sim) if mcap else contextlib.nullcontext()
     clock = _Clock(wall_start)
     with recording as rec:
-        snapshot = MissionSnapshot(robots, evaluator, bus) if watch is not None else None
+        snapshot = (MissionSnapshot(robots, evaluator, bus, cloud=mission.cloud)
+                    if watch is not None else None)
         clock.lap("setup")
         run = _loop(robots, caster, bus, evaluator, replay, rec, mission, sim, rng,
                     progress, None if watch is None else (lambda t: watch(t, snapshot)), clock)
@@ -523,8 +527,10 @@ class MissionSnapshot:
     """What a live viewer may read of a running mission: the robots' own estimates, maps and
     reports, and the evaluation's figures (coverage, victims reached), never the truth."""
 
-    def __init__(self, robots: list[_Robot], evaluator: Evaluator, bus: MessageBus):
+    def __init__(self, robots: list[_Robot], evaluator: Evaluator, bus: MessageBus, *,
+                 cloud: CloudKind = "static"):
         self._robots, self._evaluator, self._bus = robots, evaluator, bus
+        self._cloud = cloud        # what the mission's files hold
         self.done = False          # True on the last call, after the mission ended
 
     def status(self, t: float) -> dict:
@@ -555,12 +561,12 @@ class MissionSnapshot:
     def victims(self) -> np.ndarray:
         return reported_victims(self._robots)
 
-    def clouds(self, *, static: bool = True
+    def clouds(self, kind: CloudKind | None = None
                ) -> dict[int, tuple[np.ndarray, dict[str, np.ndarray]]]:
-        """Each robot's cloud: static, as its file has it (without what its 2D LiDAR later saw
-        through: `RobotMapper.static_cloud`); or every return it fused."""
-        return {r.index: (r.agent.perception.mapper.static_cloud() if static else
-                          r.agent.perception.mapper.cloud.cloud()) for r in self._robots}
+        """Each robot's cloud of `kind` (`RobotMapper.cloud_of`): by default what its file
+        holds, which the mission's `cloud` says."""
+        kind = kind or self._cloud
+        return {r.index: r.agent.perception.mapper.cloud_of(kind) for r in self._robots}
 
 
 def reported_victims(robots: list[_Robot]) -> np.ndarray:

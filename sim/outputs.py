@@ -41,7 +41,7 @@ def write_outputs(out: Path, robots: list[_Robot], evaluator: Evaluator, summary
     files = []
     clouds = []
     for r in robots:
-        points, fields = r.agent.perception.mapper.static_cloud()
+        points, fields = r.agent.perception.mapper.cloud_of(mission.cloud)
         write_pcd(out / f"robot_{r.index}.pcd", points, fields=fields)
         clouds.append((points, fields))
         estimate = r.agent.perception.mapper.trajectory()

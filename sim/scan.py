@@ -197,7 +197,7 @@ def _scan(scene, route, config: SimConfig, odometry: OdometryConfig, seed, pose:
         rec.grid(run.sim_time_s, mapper.grid.to_grid())
 
     # Outputs of the robot's own pipeline.
-    points, fields = mapper.static_cloud() if cloud == "static" else mapper.cloud.cloud()
+    points, fields = mapper.cloud_of(cloud)
     write_pcd(out / "scan.pcd", points, fields=fields)
     estimate = mapper.trajectory()
     write_tum(out / "trajectory_est.tum", estimate)

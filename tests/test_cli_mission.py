@@ -65,6 +65,7 @@ def test_a_missions_config_yaml_runs_it_again_and_the_options_given_win(tmp_path
     ("mission:\n  failures: [{robot: 5, at_s: 1}]\n", "mission.failures: 5@1 names no robot_5"),
     ("mission: 3\n", "bad.yaml: mission: expected a mapping"),
     ("sim:\n  dt: 1\n", "bad.yaml: sim.dt: Input should be"),
+    ("mission:\n  cloud: all\n", "bad.yaml: mission.cloud: Input should be 'static' or"),
     ("mission: {robots: 1}\n", "--scene is required (or a --config that names the scene"),
 ])
 def test_a_bad_config_file_gets_one_line_naming_it_and_the_field(tmp_path, text, message):
@@ -81,6 +82,7 @@ def test_a_bad_config_file_gets_one_line_naming_it_and_the_field(tmp_path, text,
 @pytest.mark.parametrize("args, message", [
     (["--robots", "0"], "--robots"),
     (["--fidelity", "medium"], "--fidelity"),
+    (["--cloud", "all"], "--cloud: Input should be 'static' or 'every-return'"),
     (["--strategy", "random"], "--strategy"),
     (["--fail", "1"], "--fail"),
     (["--fail", "3@10"], "no robot_3"),

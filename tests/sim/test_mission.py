@@ -107,6 +107,31 @@ def test_a_robot_alone_leaves_out_of_its_cloud_the_teammates_it_saw_drive_away(a
         assert np.array_equal(alone_run.clouds["static"][k][0], written.points)
 
 
+def test_a_mission_asked_for_every_return_writes_it(alone_run, house, tmp_path):
+    # The same mission as alone_run (the cloud a file holds changes nothing the robots do),
+    # asked for every return: its files hold what alone_run's snapshot gave as every return,
+    # which held hundreds of teammate points the static files left out (the test above), and
+    # so does its live snapshot.
+    seen = {}
+
+    def watch(t, snapshot):
+        if snapshot.done:
+            seen.update(snapshot.clouds())
+
+    run = run_mission(scene=house, mission=MissionConfig(robots=2, collab=False, fidelity="fast",
+                                                         seed=3, cloud="every-return"),
+                      sim=SimConfig(), out=tmp_path, watch=watch)
+    assert run.summary["cloud"] == "every-return" and alone_run.summary["cloud"] == "static"
+    assert run.summary["max_duration_s"] == alone_run.summary["max_duration_s"]
+    for k in (0, 1):
+        every = alone_run.clouds["every"][k][0]
+        assert np.array_equal(read_pcd(tmp_path / f"robot_{k}.pcd").points, every)
+        assert np.array_equal(seen[k][0], every)
+    assert len(read_pcd(tmp_path / "merged.pcd")) == sum(len(c[0]) for c in seen.values())
+    assert yaml.safe_load((tmp_path / "config.yaml").read_text())["mission"]["cloud"] == \
+        "every-return"
+
+
 def test_two_collaborating_robots_reach_every_victim(team_run, house):
     s = team_run.summary
     assert s["ended_because"] == "all_victims_reached"
@@ -228,7 +253,7 @@ def alone_run(house, tmp_path_factory):
 
     def watch(t, snapshot):
         if snapshot.done:
-            clouds.update(static=snapshot.clouds(), every=snapshot.clouds(static=False))
+            clouds.update(static=snapshot.clouds(), every=snapshot.clouds("every-return"))
 
     run = run_mission(scene=house, mission=MissionConfig(robots=2, collab=False,
                                                          fidelity="fast", seed=3),
