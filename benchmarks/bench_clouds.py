@@ -36,6 +36,7 @@ from digitize.metrics import map_scores  # noqa: E402
 from digitize.pcd import read_pcd  # noqa: E402
 from digitize.trajectory import read_tum  # noqa: E402
 from sim.config import SimConfig  # noqa: E402
+from sim.evaluation import in_body  # noqa: E402
 from sim.mission import MissionConfig, run_mission  # noqa: E402
 from sim.scene import MATERIALS, generate_house, load_scene, scene_mesh  # noqa: E402
 
@@ -63,21 +64,11 @@ class _House:
 
 
 def _in_bodies(clouds, truths, robot) -> int:
-    """Points of each robot's cloud within a teammate's body as it truly was when first seen,
-    no higher than a body."""
-    top = robot.ground_clearance + robot.height + 0.05
-    count = 0
-    for k, (points, fields) in clouds.items():
-        low = (points[:, 2] >= 0.05) & (points[:, 2] <= top)
-        seen = fields["first_seen"]
-        for mate, truth in truths.items():
-            if mate == k:
-                continue
-            x = np.interp(seen, truth.stamps, truth.poses[:, 0, 3])
-            y = np.interp(seen, truth.stamps, truth.poses[:, 1, 3])
-            near = np.hypot(points[:, 0] - x, points[:, 1] - y) < robot.radius + 0.02
-            count += int((low & near).sum())
-    return count
+    """Points of each robot's cloud within a teammate's body as it truly was when first seen
+    (`sim.evaluation.in_body`)."""
+    return sum(int(in_body(points, fields["first_seen"], truth, robot).sum())
+               for k, (points, fields) in clouds.items()
+               for mate, truth in truths.items() if mate != k)
 
 
 def _score(house: _House, points: np.ndarray) -> dict:

@@ -28,7 +28,9 @@ from sim.scene import (
 from sim.world import World, ray_mask
 
 if TYPE_CHECKING:
+    from digitize.trajectory import Trajectory
     from sim.agent import Agent
+    from sim.config import RobotConfig
     from sim.mission import MissionConfig, _Robot, _Run
 
 
@@ -192,6 +194,19 @@ class Evaluator:
             "ended_because": run.ended_because,
             **({"sources": sources} if sources else {}),
         }
+
+
+def in_body(points: np.ndarray, first_seen: np.ndarray, truth: Trajectory, robot: RobotConfig,
+            *, margin: float = 0.02) -> np.ndarray:
+    """(N,) bool, for evaluation: which points (N, 3, world frame) lay within a robot's body
+    (its radius and `margin` round its true track `truth`, up to its top and 5 cm above, from
+    5 cm over the floor) when they were first seen (`first_seen`, s on truth's clock): a
+    teammate's returns in a cloud."""
+    x = np.interp(first_seen, truth.stamps, truth.poses[:, 0, 3])
+    y = np.interp(first_seen, truth.stamps, truth.poses[:, 1, 3])
+    top = robot.ground_clearance + robot.height + 0.05
+    return ((points[:, 2] >= 0.05) & (points[:, 2] <= top) &
+            (np.hypot(points[:, 0] - x, points[:, 1] - y) < robot.radius + margin))
 
 
 def fastest_possible(scene: Scene, starts, *, reach_m: float = 1.0, radius: float,

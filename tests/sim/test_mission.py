@@ -15,6 +15,7 @@ from digitize.pcd import read_pcd
 from digitize.trajectory import read_tum
 from sim.config import BatteryConfig, RadioConfig, SimConfig
 from sim.errors import ConfigError, SceneError
+from sim.evaluation import in_body
 from sim.mission import (
     PHASES,
     Failure,
@@ -53,11 +54,7 @@ def _in_teammates_body(run: MissionResult, k: int, mate: int, cloud=None) -> int
         cloud = (written.points, written.fields)
     points, fields = cloud
     truth = read_tum(run.out / f"trajectory_{mate}_gt.tum")
-    seen = fields["first_seen"]
-    x = np.interp(seen, truth.stamps, truth.poses[:, 0, 3])
-    y = np.interp(seen, truth.stamps, truth.poses[:, 1, 3])
-    return int((np.hypot(points[:, 0] - x, points[:, 1] - y) <
-                SimConfig().robot.radius + 0.02).sum())
+    return int(in_body(points, fields["first_seen"], truth, SimConfig().robot).sum())
 
 
 def test_a_robots_cloud_holds_no_return_from_its_teammates_body(team_run):
