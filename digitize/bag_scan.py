@@ -40,6 +40,7 @@ class BagScanResult:
     path_length_m: float
     frame_id: str
     left_out: int = 0   # points fused, left out of scan.pcd: the 2D LiDAR later saw through
+    cloud: CloudKind = "static"   # what scan.pcd holds: every return if the bag had no scans
     files: list[Path] = field(default_factory=list)
 
 
@@ -124,7 +125,7 @@ def _scan_bag(*, bag, out, points_topic, scan_topic, odom_topic, voxel, odometry
                          duration_s=float(np.ptp(estimate.stamps)) if frames else 0.0,
                          wall_time_s=time.perf_counter() - wall_start,
                          path_length_m=estimate.path_length(), frame_id=fixed,
-                         left_out=len(mapper.cloud) - len(points),
+                         left_out=len(mapper.cloud) - len(points), cloud=cloud,
                          files=[out / n for n in ("scan.pcd", "trajectory_est.tum", "map.pgm",
                                                   "map.yaml", "config.yaml")])
 

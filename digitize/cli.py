@@ -160,7 +160,7 @@ def scan(
           f"map accuracy {m.get('map_accuracy_m', float('nan')) * 100:.1f} cm, completeness "
           f"{m.get('map_completeness_5cm', float('nan')):.0%} at 5 cm "
           f"(ground truth, {result.out / 'metrics.json'})")
-    print(f"PCD: {result.out / 'scan.pcd'}")
+    print(f"PCD{_every(cloud)}: {result.out / 'scan.pcd'}")
     if mcap:
         print(f"ROS 2 recording: {result.out / 'run.mcap'}")
     _print_replay(result.out)
@@ -173,6 +173,11 @@ def _given(ctx: typer.Context, name: str) -> bool:
 
 def _left_out(count: int) -> str:
     return f" ({count} more left out: the 2D LiDAR later saw through them)" if count else ""
+
+
+def _every(cloud: str) -> str:
+    """What to say of a cloud kind beside the PCD's path: nothing of the default, static."""
+    return " (every return)" if cloud == "every-return" else ""
 
 
 def _scan_bag(bag: Path, out: Path, points_topic, scan_topic, odom_topic, cloud: str, *,
@@ -194,7 +199,7 @@ def _scan_bag(bag: Path, out: Path, points_topic, scan_topic, odom_topic, cloud:
     print(f"{result.points} points{_left_out(result.left_out)} from {result.frames} frames over "
           f"{result.duration_s:.1f} s, {result.path_length_m:.1f} m "
           f"({result.wall_time_s:.1f} s wall), in the {result.frame_id} frame")
-    print(f"PCD: {result.out / 'scan.pcd'}")
+    print(f"PCD{_every(result.cloud)}: {result.out / 'scan.pcd'}")
     _print_replay(result.out)
 
 
@@ -650,7 +655,7 @@ def _print_summary(result) -> None:
     m = s["messages"]
     print(f"radio: {m['sent']} sent, {m['delivered']} delivered, {m['lost']} lost, "
           f"{m['in_flight']} in flight at the end")
-    print(f"PCD: {result.out / 'merged.pcd'} and robot_<k>.pcd; pictures: "
+    print(f"PCD{_every(s['cloud'])}: {result.out / 'merged.pcd'} and robot_<k>.pcd; pictures: "
           f"{result.out / 'partition.png'}, {result.out / 'map.pgm'}; "
           f"summary: {result.out / 'summary.json'}")
     if (result.out / "run.mcap") in result.files:

@@ -52,11 +52,15 @@ def test_a_missions_config_yaml_runs_it_again_and_the_options_given_win(tmp_path
         {k: v for k, v in b.items() if k not in timing}
     assert (again / "config.yaml").read_text() == used.read_text()
     other = tmp_path / "other"
-    run = mustaksheef("mission", "--config", used, "--seed", 4, "--out", other)
+    run = mustaksheef("mission", "--config", used, "--seed", 4, "--cloud", "every-return",
+                      "--out", other)
     assert run.returncode == 0, run.stderr
+    assert f"PCD (every return): {other / 'merged.pcd'}" in run.stdout
     c = json.loads((other / "summary.json").read_text())
-    assert (c["seed"], c["robots"], c["fidelity"]) == (4, 2, "fast")
-    assert yaml.safe_load((other / "config.yaml").read_text())["mission"]["max_minutes"] == 0.3
+    assert (c["seed"], c["robots"], c["fidelity"], c["cloud"]) == (4, 2, "fast", "every-return")
+    assert a["cloud"] == "static"
+    mission = yaml.safe_load((other / "config.yaml").read_text())["mission"]
+    assert (mission["max_minutes"], mission["cloud"]) == (0.3, "every-return")
 
 
 @pytest.mark.parametrize("text, message", [

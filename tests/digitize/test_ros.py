@@ -137,6 +137,7 @@ def test_scan_from_the_bag_gives_the_simulator_paths_map(recorded, tmp_path):
                       scan_topic="/robot_0/scan", odom_topic="/robot_0/wheel_odom",
                       out=tmp_path)
     assert result.frame_id == "map" and result.frames == recorded.frames_3d
+    assert result.cloud == "static"
     sim_est, bag_est = (read_tum(p / "trajectory_est.tum") for p in (recorded.out, tmp_path))
     assert np.allclose(sim_est.stamps, bag_est.stamps, atol=1e-6)
     assert np.abs(sim_est.poses[:, :3, 3] - bag_est.poses[:, :3, 3]).max() < 0.01
@@ -283,6 +284,8 @@ def test_without_odometry_the_lidar_alone_follows_the_route(recorded, tmp_path):
     # No odometry topic: the map is in the first base pose's frame (the
     # robot started at (1.0, 1.5) facing +x), the base found as the sensors' parent in /tf.
     assert result.frame_id == "odom"
+    # Without scans nothing tells what moved: scan.pcd holds every return, and says so.
+    assert result.cloud == "every-return" and result.left_out == 0
     assert np.allclose(est.poses[0, :3, 3], 0, atol=1e-6)
     moved = truth.poses[-1, :2, 3] - [1.0, 1.5]
     # KISS-ICP as shipped falls short in this small room, where the tilted LiDAR sees mostly
