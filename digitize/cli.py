@@ -217,6 +217,10 @@ def merge(
     output: Path = typer.Option(..., "--out", "--output", "-o",
                                 help="merged cloud (.pcd) or merged grid (.yaml, with its .pgm)"),
     init: Path = typer.Option(None, "--init", help="YAML of known start poses, one per input"),
+    keep_initial: bool = typer.Option(False, "--keep-initial",
+                                      help="with --init: known poses that pass every check are "
+                                           "kept, not refined (for poses known exactly, as a "
+                                           "mission's)"),
     report_path: Path = typer.Option(None, "--report", help="write the merge report (JSON)"),
 ):
     """Merge robot maps into the first one's frame. Exit 0: all merged; 3: some could not be."""
@@ -229,6 +233,8 @@ def merge(
 
         if len(inputs) < 2:
             raise MergeError("merge needs at least two input maps")
+        if keep_initial and init is None:
+            raise MergeError("--keep-initial goes with --init")
         as_grid = output.suffix.lower() in (".yaml", ".yml")
         if not as_grid and output.suffix.lower() != ".pcd":
             raise MergeError(f"{output}: the output is a .pcd cloud or a .yaml grid")
@@ -241,7 +247,7 @@ def merge(
             maps = [_robot_map(path) for path in inputs]
             initial = _load_poses(init, len(inputs)) if init is not None else None
             names = [str(p) for p in inputs]
-            result = merge_maps(maps, initial=initial, names=names)
+            result = merge_maps(maps, initial=initial, names=names, keep_initial=keep_initial)
             if as_grid:
                 result.grid.cropped(margin=2).save(output.parent, stem=output.stem)
             else:

@@ -116,6 +116,24 @@ def test_known_poses_file(maps, tmp_path):
     assert math.hypot(err[0, 3], err[1, 3]) < 0.03
 
 
+def test_known_poses_that_pass_every_check_are_kept_when_asked(maps, tmp_path):
+    _, files, T = maps
+    exact = np.linalg.inv(T["a"]) @ T["b"]
+    poses = tmp_path / "poses.yaml"
+    poses.write_text(yaml.safe_dump({"poses": [[0, 0, 0], exact.tolist()]}))
+    got = {}
+    for keep in (True, False):
+        report = tmp_path / f"r_{keep}.json"
+        run = mustaksheef("merge", files["a"], files["b"], "-o", tmp_path / f"m_{keep}.pcd",
+                          "--init", poses, "--report", report,
+                          *(["--keep-initial"] if keep else []))
+        assert run.returncode == 0, run.stderr
+        got[keep] = json.loads(report.read_text())["inputs"][1]
+    assert got[True]["refined"] is False and got[False]["refined"] is True
+    assert np.allclose(got[True]["T_ref_input"], exact, atol=1e-8)   # as the report rounds
+    assert not np.allclose(got[False]["T_ref_input"], exact, atol=1e-6)   # ICP moved it
+
+
 def test_bad_input_is_one_line_and_exit_2(maps, tmp_path):
     folder, files, _ = maps
     out = tmp_path / "x.pcd"
@@ -127,6 +145,7 @@ def test_bad_input_is_one_line_and_exit_2(maps, tmp_path):
     (tmp_path / "broken.pcd").write_bytes(b"VERSION 0.7\nFIELDS x y\n")
     (tmp_path / "bad.yaml").write_text("poses: [[0, 0, 0], [1, 2]]\n")
     cases = [
+        ((files["a"], files["b"], "--keep-initial"), "--keep-initial goes with --init"),
         ((files["a"], tmp_path / "one.pcd"), "a single point"),
         ((files["a"], tmp_path / "empty.pcd"), "an empty cloud"),
         ((files["a"], tmp_path / "nan.pcd"), "NaN"),
