@@ -102,7 +102,7 @@ def test_the_merge_example(tmp_path, monkeypatch):
                   ((part - T[:3, 3]) @ T[:3, :3]).astype(np.float32))
     ns = _run(_block("merge_maps"), tmp_path, monkeypatch)
     result = ns["result"]
-    assert result.merged == [True, True]
+    assert result.merged == [True, True] and result.refined == [False, True]
     error = np.linalg.inv(np.linalg.inv(T_west) @ T_east) @ result.transforms[1]
     assert np.hypot(*error[:2, 3]) < 0.05
     assert (tmp_path / "merged.pcd").is_file() and (tmp_path / "merged.yaml").is_file()
