@@ -250,6 +250,10 @@ def read_run_config(path: str | os.PathLike | None, keys: tuple[str, ...]) -> di
     if path is None:
         return {}
     raw = load_mapping(path, ConfigError, empty_ok=True)
-    if not raw or not set(raw) <= set(keys):
+    other = [k for k in raw if k not in keys]
+    if "sim" in raw and other:   # a run's config.yaml, though not of this command (a scan's)
+        raise ConfigError(f"{path}: {other[0]}: not a field of this command's config file, "
+                          f"which holds {', '.join(keys)} (or the simulation's fields alone)")
+    if not raw or other:
         return {"sim": as_model(raw, SimConfig, ConfigError, path)}
     return {**raw, "sim": as_model(raw.get("sim") or {}, SimConfig, ConfigError, path, "sim")}

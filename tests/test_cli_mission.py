@@ -70,6 +70,9 @@ def test_a_missions_config_yaml_runs_it_again_and_the_options_given_win(tmp_path
     ("mission: 3\n", "bad.yaml: mission: expected a mapping"),
     ("sim:\n  dt: 1\n", "bad.yaml: sim.dt: Input should be"),
     ("mission:\n  cloud: all\n", "bad.yaml: mission.cloud: Input should be 'static' or"),
+    # A scan's config.yaml: it had read as simulation fields ("seed: Extra inputs").
+    ("seed: 1\npose: lidar\nsim: {}\n", "bad.yaml: seed: not a field of this command's "
+     "config file, which holds mission, sim, scene"),
     ("mission: {robots: 1}\n", "--scene is required (or a --config that names the scene"),
 ])
 def test_a_bad_config_file_gets_one_line_naming_it_and_the_field(tmp_path, text, message):

@@ -189,7 +189,10 @@ def test_a_scans_config_yaml_runs_it_again_and_the_options_given_win(tmp_path, r
                             ({"seed": -1}, "bad.yaml: seed: expected a whole number >= 0"),
                             ({"pose": "magic"}, "bad.yaml: pose: 'magic' is not one of"),
                             ({"cloud": "all"}, "bad.yaml: cloud: 'all' is not one of"),
-                            ({"sim": 3}, "bad.yaml: sim: Input should be")):
+                            ({"sim": 3}, "bad.yaml: sim: Input should be"),
+                            # A mission's config.yaml: it had read as simulation fields.
+                            ({"mission": {"robots": 2}}, "bad.yaml: mission: not a field of "
+                             "this command's config file, which holds seed, pose")):
         bad = write_yaml(tmp_path / "bad.yaml", {**yaml.safe_load(used.read_text()), **change})
         run = mustaksheef("scan", "--config", bad, "--out", tmp_path / "o")
         _fails_cleanly(run, message)
