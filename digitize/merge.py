@@ -110,6 +110,7 @@ class MergeConfig:
     grid_resolution: float = 0.1
     search_resolution: float = 0.1
     coarse_voxel: float = 0.2
+    plane_z: float = 0.15          # where 2D maps are matched: a 2D LiDAR's height, the JetBot's
 
 
 def merge_maps(maps: list[RobotMap], *, initial: list[np.ndarray | None] | None = None,
@@ -212,6 +213,11 @@ def _prepare(k: int, name: str, m: RobotMap, cfg: MergeConfig) -> _Prepared:
     flat = len(thin) > 0 and np.ptp(thin[:, 2]) < cfg.voxel
     structure = thin if flat else \
         thin[(thin[:, 2] >= cfg.floor_z) & (thin[:, 2] <= cfg.max_height)]
+    if flat:
+        # Matched at one height, whatever its own: a grid's walls lie at z = 0, below any 3D
+        # map's walls, and two 2D LiDARs may sit at two heights; each of them had found no
+        # point of the other map near its own.
+        structure = np.column_stack([structure[:, :2], np.full(len(structure), cfg.plane_z)])
     if len(structure) < 50:
         raise MergeError(f"{name}: {len(structure)} points of walls and furniture after "
                          f"thinning to {cfg.voxel} m; too few to register")
@@ -475,10 +481,11 @@ def _grid_agreement(ga: OccupancyGrid, gb: OccupancyGrid, T_a_b: np.ndarray
     """(conflicts, shared) of b's grid moved into a's.
 
     conflicts: share of the cells both grids know where one saw a wall and the other clear
-    floor (floor within a cell of a wall does not count: walls are a cell thick, so at a wall's
-    edge two correct maps disagree by discretization alone). shared: the cells both know, as a
-    share of the smaller grid's known cells - long walls alone can line up in a wrong place,
-    a shared area of rooms hardly does."""
+    floor (`_clear_floor`: floor within a cell of the coarser grid of a wall does not count:
+    walls are a cell thick, so at a wall's edge two correct maps disagree by discretization
+    alone). shared: the area both know, as a share of the smaller grid's
+    known area - long walls alone can line up in a wrong place, a shared area of rooms
+    hardly does."""
     rows, cols = np.nonzero(gb.data != UNKNOWN)
     if len(rows) == 0:
         return 0.0, 0.0
@@ -491,20 +498,29 @@ def _grid_agreement(ga: OccupancyGrid, gb: OccupancyGrid, T_a_b: np.ndarray
     va = np.full(len(rows), UNKNOWN, dtype=np.int8)
     va[inside] = ga.data[cells[inside, 0], cells[inside, 1]]
     a_clear = np.zeros(len(rows), dtype=bool)
-    a_clear[inside] = _clear_floor(ga)[cells[inside, 0], cells[inside, 1]]
+    # Within a cell of the coarser grid of a wall: a coarse cell's centre lies up to half its
+    # diagonal off the wall it holds, which in the finer grid can be two cells out.
+    margin = max(ga.resolution, gb.resolution)
+    a_clear[inside] = _clear_floor(ga, margin)[cells[inside, 0], cells[inside, 1]]
     vb = gb.data[rows, cols]
-    b_clear = _clear_floor(gb)[rows, cols]
+    b_clear = _clear_floor(gb, margin)[rows, cols]
     both = (va != UNKNOWN)
     if both.sum() == 0:
         return 0.0, 0.0
     clash = (a_clear & (vb == OCCUPIED)) | ((va == OCCUPIED) & b_clear)
-    smaller = min(len(rows), ga.count_known())
-    return float(clash[both].sum() / both.sum()), float(both.sum() / smaller)
+    # Areas, not cell counts: the grids' cells may differ in size (a cloud's at 10 cm, a
+    # nav2 map's at 5 cm had shared 3.3 times the smaller map).
+    smaller = min(len(rows) * gb.resolution ** 2, ga.count_known() * ga.resolution ** 2)
+    return float(clash[both].sum() / both.sum()), float(both.sum() * gb.resolution ** 2 /
+                                                        smaller)
 
 
-def _clear_floor(grid: OccupancyGrid) -> np.ndarray:
-    """Free cells with no occupied cell among their 8 neighbours."""
-    near_wall = ndimage.binary_dilation(grid.data == OCCUPIED, structure=np.ones((3, 3), bool))
+def _clear_floor(grid: OccupancyGrid, margin: float) -> np.ndarray:
+    """Free cells with no occupied cell within `margin` (m, rounded up to whole cells; at
+    least their 8 neighbours)."""
+    k = max(1, math.ceil(margin / grid.resolution - 1e-9))
+    near_wall = ndimage.binary_dilation(grid.data == OCCUPIED,
+                                        structure=np.ones((2 * k + 1,) * 2, bool))
     return (grid.data == FREE) & ~near_wall
 
 

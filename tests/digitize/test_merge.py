@@ -149,6 +149,31 @@ def test_an_occupancy_grid_alone_is_a_2d_map():
     assert dt < 0.05 and dyaw < 1.0
 
 
+def test_a_2d_lidar_cloud_and_an_occupancy_grid_of_the_same_walls_merge():
+    # A 2D LiDAR's cloud lies at its height (15 cm), a grid's walls at z = 0: matched each at
+    # its own height, no point of the one had any of the other near it (fitness 0), and
+    # the cloud's grid, in 10 cm cells, put its walls on the 5 cm grid's floor beside them.
+    walls = [((0, 0), (4, 0)), ((4, 0), (4, 3)), ((4, 3), (2, 3)), ((2, 3), (2, 2)),
+             ((2, 2), (0, 2)), ((0, 2), (0, 0))]                       # an L-shaped room
+    ring = np.concatenate([np.linspace(a, b, int(np.hypot(*np.subtract(b, a)) / 0.01))
+                           for a, b in walls])
+    cloud = RobotMap(np.column_stack([ring, np.full(len(ring), 0.15)]).astype(np.float32))
+    res, origin = 0.05, (-0.5, -0.5)
+    data = np.full((80, 110), UNKNOWN, np.int8)
+    xs = origin[0] + (np.arange(110) + 0.5) * res
+    ys = origin[1] + (np.arange(80) + 0.5) * res
+    x, y = np.meshgrid(xs, ys)
+    data[((x > 0) & (x < 4) & (y > 0) & (y < 2)) | ((x > 2) & (x < 4) & (y > 0) & (y < 3))] = FREE
+    grid = OccupancyGrid(data, res, origin)
+    cells = grid.cell_of(ring)
+    data[cells[:, 0], cells[:, 1]] = OCCUPIED
+    result = merge_maps([cloud, RobotMap.from_grid(grid)], initial=[np.eye(4)] * 2,
+                        keep_initial=True)
+    assert result.merged == [True, True], result.pairs[0].reason
+    assert result.refined == [False, False] and result.pairs[0].fitness > 0.8
+    assert result.pairs[0].shared <= 1.0   # of areas: the two grids' cells differ in size
+
+
 def test_known_poses_are_refined(house_points):
     T_a, T_b = planar(0.5, 4.7, 0.0), planar(9.0, 1.0, 2.0)
     a = _part(house_points, -1, 7.5, T_a)
