@@ -483,9 +483,8 @@ def _grid_agreement(ga: OccupancyGrid, gb: OccupancyGrid, T_a_b: np.ndarray
     conflicts: share of the cells both grids know where one saw a wall and the other clear
     floor (`_clear_floor`: floor within a cell of the coarser grid of a wall does not count:
     walls are a cell thick, so at a wall's edge two correct maps disagree by discretization
-    alone). shared: the area both know, as a share of the smaller grid's
-    known area - long walls alone can line up in a wrong place, a shared area of rooms
-    hardly does."""
+    alone). shared: the area both know, as a share of the smaller grid's known area - long
+    walls alone can line up in a wrong place, a shared area of rooms hardly does."""
     rows, cols = np.nonzero(gb.data != UNKNOWN)
     if len(rows) == 0:
         return 0.0, 0.0
@@ -508,8 +507,8 @@ def _grid_agreement(ga: OccupancyGrid, gb: OccupancyGrid, T_a_b: np.ndarray
     if both.sum() == 0:
         return 0.0, 0.0
     clash = (a_clear & (vb == OCCUPIED)) | ((va == OCCUPIED) & b_clear)
-    # Areas, not cell counts: the grids' cells may differ in size (a cloud's at 10 cm, a
-    # nav2 map's at 5 cm had shared 3.3 times the smaller map).
+    # Areas, not cell counts: the grids' cells may differ in size (against a cloud's, at
+    # 10 cm, a nav2 map's at 5 cm had shared 3.3-3.9 times the smaller map).
     smaller = min(len(rows) * gb.resolution ** 2, ga.count_known() * ga.resolution ** 2)
     return float(clash[both].sum() / both.sum()), float(both.sum() * gb.resolution ** 2 /
                                                         smaller)
