@@ -181,9 +181,12 @@ def test_a_scans_config_yaml_runs_it_again_and_the_options_given_win(tmp_path, r
     assert (again / "config.yaml").read_text() == used.read_text()
     for name in ("scan.pcd", "trajectory_est.tum", "map.pgm"):
         assert (again / name).read_bytes() == (first / name).read_bytes(), name
-    run = mustaksheef("scan", "--config", used, "--seed", 3, "--out", other)
+    run = mustaksheef("scan", "--config", used, "--seed", 3, "--cloud", "every-return",
+                      "--out", other)
     assert run.returncode == 0, run.stderr
-    assert yaml.safe_load((other / "config.yaml").read_text())["seed"] == 3
+    assert f"PCD (every return): {other / 'scan.pcd'}" in run.stdout
+    taken = yaml.safe_load((other / "config.yaml").read_text())
+    assert (taken["seed"], taken["cloud"]) == (3, "every-return")
     assert (other / "scan.pcd").read_bytes() != (first / "scan.pcd").read_bytes()
     for change, message in (({"odometry": {"max_range": -1}}, "bad.yaml: odometry.max_range: "),
                             ({"seed": -1}, "bad.yaml: seed: expected a whole number >= 0"),
