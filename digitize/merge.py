@@ -491,16 +491,15 @@ def _grid_agreement(ga: OccupancyGrid, gb: OccupancyGrid, T_a_b: np.ndarray
     xy = np.stack([gb.origin[0] + (cols + 0.5) * gb.resolution,
                    gb.origin[1] + (rows + 0.5) * gb.resolution], axis=1)
     moved = xy @ T_a_b[:2, :2].T + T_a_b[:2, 3]
-    cells = ga.cell_of(moved)
-    h, w = ga.shape
-    inside = (cells[:, 0] >= 0) & (cells[:, 0] < h) & (cells[:, 1] >= 0) & (cells[:, 1] < w)
+    row, col, inside = ga.located(moved)
+    row, col = row[inside].astype(np.intp), col[inside].astype(np.intp)
     va = np.full(len(rows), UNKNOWN, dtype=np.int8)
-    va[inside] = ga.data[cells[inside, 0], cells[inside, 1]]
+    va[inside] = ga.data[row, col]
     a_clear = np.zeros(len(rows), dtype=bool)
     # Within a cell of the coarser grid of a wall: a coarse cell's centre lies up to half its
     # diagonal off the wall it holds, which in the finer grid can be two cells out.
     margin = max(ga.resolution, gb.resolution)
-    a_clear[inside] = _clear_floor(ga, margin)[cells[inside, 0], cells[inside, 1]]
+    a_clear[inside] = _clear_floor(ga, margin)[row, col]
     vb = gb.data[rows, cols]
     b_clear = _clear_floor(gb, margin)[rows, cols]
     both = (va != UNKNOWN)

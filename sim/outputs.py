@@ -1,6 +1,7 @@
-"""A mission's files (DESIGN.md's list): each robot's static cloud and trajectories, the merged
-cloud checked by merge_maps, the team's map and partition picture, the replay log and the
-config used; each written to a temporary name, then renamed."""
+"""A mission's files (DESIGN.md's list): each robot's cloud (static, or every return: the
+mission's `cloud`) and trajectories, the merged cloud checked by merge_maps, the team's map and
+partition picture, the replay log and the config used; each written to a temporary name, then
+renamed."""
 
 from __future__ import annotations
 
