@@ -488,7 +488,8 @@ def cases(
     trials: int = typer.Option(10, "--trials", help="trials per experiment"),
     fidelity: str = typer.Option("fast", "--fidelity", help="fast or full"),
     scene: Path = typer.Option(None, "--scene",
-                               help="scene YAML (victims placed by each trial's seed)"),
+                               help="scene YAML, victims placed by each trial's seed "
+                                    "(default: the default house)"),
     generated: bool = typer.Option(False, "--generated", help="a generated house per seed"),
     strategies: str = typer.Option("greedy", "--strategies",
                                    help="comma-separated; the first runs Cases I-V"),
@@ -531,7 +532,8 @@ def tune_weights(
     iterations: int = typer.Option(5, "--iterations", help="swarm moves"),
     fidelity: str = typer.Option("fast", "--fidelity", help="fast or full"),
     scene: Path = typer.Option(None, "--scene",
-                               help="scene YAML (victims placed by each seed)"),
+                               help="scene YAML, victims placed by each seed (default: the "
+                                    "default house)"),
     generated: bool = typer.Option(False, "--generated", help="a generated house per seed"),
     workers: int = typer.Option(None, "--workers", help="local processes (default: cores)"),
     seed: int = typer.Option(0, "--seed", min=0, help="the swarm's seed"),
