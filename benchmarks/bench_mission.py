@@ -57,10 +57,10 @@ import statistics
 import sys
 import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from sim.cases import process_pool  # noqa: E402
 
 # case: (robots, collaboration, strategy, robots whose cameras fail at 3 s)
 CASES = {"3 collab": (3, True, "greedy", ()), "3 collab utility": (3, True, "utility", ()),
@@ -252,7 +252,7 @@ def run_all(jobs: list[tuple], workers: int) -> tuple[list[dict], float]:
     """`run_one` of every job on a pool of `workers`: the rows, in job order, and the wall
     seconds they took."""
     start = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with process_pool(workers) as pool:
         rows = list(pool.map(run_one, jobs))
     return rows, time.perf_counter() - start
 
@@ -469,7 +469,7 @@ def mapped(seeds: int, workers: int) -> None:
     house does."""
     with tempfile.TemporaryDirectory() as folder:
         start = time.perf_counter()
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with process_pool(workers) as pool:
             scenes = list(pool.map(_mapped_house, range(seeds), [folder] * seeds))
         print(f"Generated houses 0-{seeds - 1} mapped by 3 robots exploring them in "
               f"{time.perf_counter() - start:.0f} s with {workers} workers")
@@ -549,7 +549,7 @@ def _lead_table(title: str, label: str, groups: list[tuple[str, list[tuple]]],
     jobs = [(kind, seed, case, False, "fast", 30, n, None, size)
             for _, kind, seed, n, size in places for case in VICTIM_CASES]
     rows, wall = run_all(jobs, workers)
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with process_pool(workers) as pool:
         best = list(pool.map(bounds, [(kind, seed, n, size)
                                       for _, kind, seed, n, size in places]))
     print(f"{title}: {len(rows)} missions in {wall:.0f} s with {workers} workers (fast "

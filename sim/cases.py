@@ -221,13 +221,27 @@ def _write_line(f, values) -> None:
     os.fsync(f.fileno())
 
 
+def process_pool(workers: int | None):
+    """A `ProcessPoolExecutor` of `workers` processes (None: one a core), started by a fork
+    server where the platform has one. Forked from this process, a worker would inherit every
+    lock that another thread (a library's thread pool) held at that moment, and could hang on
+    it; Python 3.12 warns of that, and 3.14 makes the fork server Linux's default. A script
+    that starts a sweep needs `if __name__ == "__main__":`, as with any start but a fork."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else None
+    return ProcessPoolExecutor(max_workers=workers,
+                               mp_context=multiprocessing.get_context(method))
+
+
 def _on_pool(jobs: list[Job], situation: Situation, *, workers, address):
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import as_completed
 
     if not jobs:
         return
     workers = workers or os.cpu_count() or 1
-    with ProcessPoolExecutor(max_workers=min(workers, len(jobs))) as pool:
+    with process_pool(min(workers, len(jobs))) as pool:
         futures = [pool.submit(run_job, job, situation) for job in jobs]
         for future in as_completed(futures):
             yield future.result()

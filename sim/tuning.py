@@ -13,12 +13,11 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from sim.cases import Job, Situation, run_job
+from sim.cases import Job, Situation, process_pool, run_job
 from sim.errors import ConfigError, check_seed
 
 log = logging.getLogger(__name__)
@@ -65,7 +64,7 @@ def tune_weights(*, situation: Situation, train_seeds: list[int], test_seeds: li
     total = particles * (iterations + 1) * len(train_seeds) + 2 * len(test_seeds)
     done = [0]
 
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with process_pool(workers) as pool:
         def cost(weights: np.ndarray, seeds: list[int]) -> np.ndarray:
             """Mean max duration (min) of each row of `weights` over `seeds`, in parallel."""
             jobs = [(Job("", robots, True, strategy, 0, k, s),

@@ -2,6 +2,8 @@
 (sim.tuning), on a small room at the fast fidelity."""
 
 import math
+import multiprocessing
+import os
 import shutil
 import struct
 import tempfile
@@ -12,7 +14,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sim.cases import CASES, Situation, case_of, plan, read_trials, run_sweep
+from sim.cases import CASES, Situation, case_of, plan, process_pool, read_trials, run_sweep
 from sim.cases_report import write_report
 from sim.errors import ConfigError
 from sim.generator import place_victims
@@ -111,6 +113,16 @@ def ray_tmpdir(monkeypatch):
     monkeypatch.setenv("RAY_TMPDIR", folder)
     yield folder
     shutil.rmtree(folder, ignore_errors=True)
+
+
+@pytest.mark.skipif("forkserver" not in multiprocessing.get_all_start_methods(),
+                    reason="no fork server on this platform")
+def test_sweep_workers_are_not_forked_from_the_process_that_starts_them():
+    # A fork copies whatever lock another thread of this process held at that moment (on
+    # Python 3.13 this suite's sweeps warned of it); a fork server's workers are its
+    # children, not ours.
+    with process_pool(1) as pool:
+        assert pool.submit(os.getppid).result() != os.getpid()
 
 
 def test_the_pool_and_ray_give_the_same_numbers(sweep, room, tmp_path, ray_tmpdir):
