@@ -306,15 +306,16 @@ def test_the_view_command_prints_where_the_viewer_is_and_refuses_a_bad_folder(ru
 
     for folder in (run, scan_run):          # a mission's, then a scan's
         port = free_port()
-        proc = subprocess.Popen([sys.executable, "-m", "digitize.cli", "view", str(folder),
-                                 "--port", str(port)], stdout=subprocess.PIPE,
-                                stderr=subprocess.PIPE, text=True)
-        try:
-            line = proc.stdout.readline().strip()
-            assert line == f"Viewer at http://127.0.0.1:{port}"
-        finally:
-            proc.terminate()
-            proc.wait(timeout=30)
+        # As a context, the process's pipes are closed when it has ended.
+        with subprocess.Popen([sys.executable, "-m", "digitize.cli", "view", str(folder),
+                               "--port", str(port)], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) as proc:
+            try:
+                line = proc.stdout.readline().strip()
+                assert line == f"Viewer at http://127.0.0.1:{port}"
+            finally:
+                proc.terminate()
+                proc.wait(timeout=30)
     bad = subprocess.run([sys.executable, "-m", "digitize.cli", "view", str(tmp_path)],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and bad.stderr.strip().endswith(
