@@ -116,17 +116,18 @@ def merged_cloud(robots, clouds, mission: MissionConfig):
     usable = [k for k, (p, _) in enumerate(clouds) if len(p) >= 100]
     if mission.fidelity == "full" and len(usable) >= 2:
         from digitize.merge import MergeError, RobotMap, merge_maps, report
+        names = [f"robot_{k}" for k in usable]
         try:
             result = merge_maps([RobotMap(clouds[k][0], clouds[k][1]["intensity"])
                                  for k in usable], initial=[np.eye(4)] * len(usable),
-                                names=[f"robot_{k}" for k in usable], keep_initial=True)
+                                names=names, keep_initial=True)
         except MergeError as exc:
             note["refinement"] = f"not refined: {exc}"
         else:
             for k, T in zip(usable, result.transforms, strict=True):
                 if T is not None:
                     transforms[k] = T
-            evidence = report(result, [f"robot_{k}" for k in usable])
+            evidence = report(result, names)
             note = {"method": _merge_method(evidence), **evidence}
     parts = []
     for k, (points, _) in enumerate(clouds):
