@@ -590,8 +590,8 @@ def _sweep_scene(fidelity: str, scene: Path | None, generated: bool, workers: in
     """The checked options of a sweep; the scene file, or None for generated houses."""
     from sim.errors import ConfigError
 
-    if fidelity not in ("fast", "full"):
-        raise ConfigError(f"--fidelity: {fidelity!r} is not one of fast, full")
+    if fidelity not in ("full", "fast"):
+        raise ConfigError(f"--fidelity: {fidelity!r} is not one of full, fast")
     if generated and scene is not None:
         raise ConfigError("--scene and --generated exclude each other")
     if workers is not None and workers < 1:

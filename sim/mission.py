@@ -110,7 +110,7 @@ class MissionConfig(BaseModel):
     @classmethod
     def _known(cls, v):
         if v not in STRATEGIES:
-            raise ValueError(f"must be one of {', '.join(STRATEGIES)}")
+            raise ValueError(f"{v!r} is not one of {', '.join(STRATEGIES)}")
         return v
 
     @field_validator("failures")

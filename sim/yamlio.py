@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 from collections.abc import Callable
 from typing import TypeVar
 
@@ -23,8 +24,14 @@ def field_path(loc: tuple) -> str:
 
 
 def message(exc: pydantic.ValidationError) -> str:
-    """The first problem's message, without pydantic's 'Value error, ' before it."""
-    return exc.errors()[0]["msg"].removeprefix("Value error, ")
+    """The first problem's message, without pydantic's 'Value error, ' before it; a value
+    that is not one of a field's words as "'x' is not one of a, b", as the CLI's own checks
+    word it."""
+    error = exc.errors()[0]
+    words = re.findall(r"'([^']*)'", error.get("ctx", {}).get("expected", ""))
+    if error["type"] == "literal_error" and words:
+        return f"{error['input']!r} is not one of {', '.join(words)}"
+    return error["msg"].removeprefix("Value error, ")
 
 
 def describe(exc: pydantic.ValidationError, within: str = "") -> str:

@@ -69,7 +69,7 @@ def test_a_missions_config_yaml_runs_it_again_and_the_options_given_win(tmp_path
     ("mission:\n  failures: [{robot: 5, at_s: 1}]\n", "mission.failures: 5@1 names no robot_5"),
     ("mission: 3\n", "bad.yaml: mission: expected a mapping"),
     ("sim:\n  dt: 1\n", "bad.yaml: sim.dt: Input should be"),
-    ("mission:\n  cloud: all\n", "bad.yaml: mission.cloud: Input should be 'static' or"),
+    ("mission:\n  cloud: all\n", "bad.yaml: mission.cloud: 'all' is not one of static, every-"),
     # A scan's config.yaml: it had read as simulation fields ("seed: Extra inputs").
     ("seed: 1\npose: lidar\nsim: {}\n", "bad.yaml: seed: not a field of this command's "
      "config file, which holds mission, sim, scene"),
@@ -88,9 +88,10 @@ def test_a_bad_config_file_gets_one_line_naming_it_and_the_field(tmp_path, text,
 
 @pytest.mark.parametrize("args, message", [
     (["--robots", "0"], "--robots"),
-    (["--fidelity", "medium"], "--fidelity"),
-    (["--cloud", "all"], "--cloud: Input should be 'static' or 'every-return'"),
-    (["--strategy", "random"], "--strategy"),
+    # A word that is not one of a flag's words reads as the sweeps and the scan word it.
+    (["--fidelity", "medium"], "--fidelity: 'medium' is not one of full, fast"),
+    (["--cloud", "all"], "--cloud: 'all' is not one of static, every-return"),
+    (["--strategy", "random"], "--strategy: 'random' is not one of greedy, nearest, utility"),
     (["--fail", "1"], "--fail"),
     (["--fail", "3@10"], "no robot_3"),
     (["--fail", "0@inf"], "finite"),   # was taken: a failure asked for that never came

@@ -193,7 +193,7 @@ def test_the_cases_command_answers_bad_input_in_one_line(tmp_path, room):
     for args, expected in [(["--strategies", "best"], "--strategies: 'best'"),
                            (["--scene", room, "--generated"], "exclude each other"),
                            (["--trials", "0"], "at least 1"),
-                           (["--fidelity", "medium"], "--fidelity"),
+                           (["--fidelity", "medium"], "'medium' is not one of full, fast"),
                            (["--max-minutes", "nan"], "--max-minutes must be above 0")]:
         _fails_cleanly(mustaksheef("cases", "--out", tmp_path / "out", *args), expected)
     assert not (tmp_path / "out" / "trials.csv").exists()
