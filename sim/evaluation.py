@@ -90,7 +90,7 @@ class Evaluator:
                     break
         if t >= self._next_coverage:
             self._next_coverage = t + 1.0
-            self._measure_coverage(t)
+            self.measure_coverage(t)
 
     def _in_sight(self, r: _Robot, victim) -> bool:
         """Nothing but the victim between the robot's camera and the victim's body."""
@@ -102,7 +102,9 @@ class Evaluator:
             collisionFilterMask=ray_mask(r.index))[0]
         return hit[0] < 0 or self.world.material_of.get(hit[0]) == "victim" or hit[2] > 0.98
 
-    def _measure_coverage(self, t: float) -> None:
+    def measure_coverage(self, t: float) -> None:
+        """Coverage (the team's and each robot's) now; `step` does it each simulated second,
+        and the mission once more at its end, so that its last figures are the end's."""
         known = np.zeros(len(self._cells), bool)
         for r in self.robots:
             grid = r.agent.perception.mapper.grid
@@ -147,7 +149,6 @@ class Evaluator:
                 "victims": len(self.victims)}
 
     def summary(self, run: _Run, bus: MessageBus, starts, wall_start: float, sources) -> dict:
-        self._measure_coverage(run.sim_time_s)
         m = self.mission
         victims = []
         for i, v in enumerate(self.scene.victims):

@@ -431,6 +431,7 @@ def _loop(robots: list[_Robot], caster, bus: MessageBus, evaluator: Evaluator,
         ended = _ended(robots, evaluator, mission, t, max_time)
         clock.lap("evaluate")
         if ended is not None:
+            evaluator.measure_coverage(t)   # the end's, for the summary and the last frames
             if progress is not None:
                 progress(evaluator.progress(t, max_time))
             return _Run(t, ended)

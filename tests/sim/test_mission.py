@@ -160,6 +160,17 @@ def test_a_mission_writes_every_output(team_run):
     assert not list(team_run.out.glob("*.tmp*")) and not list(team_run.out.glob(".*"))
 
 
+def test_the_replay_ends_on_the_summary_s_figures(team_run):
+    # Coverage is measured each simulated second; the end is measured too, so the replay's
+    # last frame (the viewer's at the slider's end) and the summary say the same.
+    lines = (team_run.out / "replay.jsonl").read_text().splitlines()
+    last = [frame for frame in map(json.loads, lines[1:]) if "t" in frame][-1]
+    s = team_run.summary
+    assert last["t"] == s["sim_time_s"]
+    assert (last["coverage"], last["victims_reached"]) == \
+        (s["coverage"], sum(v["time_s"] is not None for v in s["victims"]))
+
+
 def test_the_partition_picture_shows_the_known_map_under_a_key(team_run):
     image = cv2.imread(str(team_run.out / "partition.png"))
     grid = OccupancyGrid.load(team_run.out / "map.yaml")
