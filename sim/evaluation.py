@@ -149,6 +149,7 @@ class Evaluator:
                 "victims": len(self.victims)}
 
     def summary(self, run: _Run, bus: MessageBus, starts, wall_start: float, sources) -> dict:
+        self.measure_coverage(run.sim_time_s)   # as the loop's end did: the same figures
         m = self.mission
         victims = []
         for i, v in enumerate(self.scene.victims):
