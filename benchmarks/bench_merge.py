@@ -2,7 +2,7 @@
 FPFH + RANSAC baseline without our checks, in the same run.
 
     .venv/bin/python benchmarks/bench_merge.py [--scenes 4] [--robots 5] [--pose truth|lidar]
-        [--flat]
+        [--flat | --mixed]
 
 Per scene (the default house, then generated houses), robots start at random free places
 with random headings and drive a planned route of a few metres; each map is the robot's own
@@ -13,8 +13,10 @@ of yaw at worst, which no merger can remove). With `--flat` only each map's 2D L
 merged (the points at the RPLiDAR's height: the map of a robot without a 3D LiDAR), and the
 baseline is our merger on the same drives' 3D maps (FPFH features need 3D structure). A 2D
 map's points hold no free space, so each slice comes with its occupancy grid: the scan's
-(`map.yaml`, moved into the start frame), which the 3D LiDAR's floor returns add to. Every
-pair is merged with unknown poses. The
+(`map.yaml`, moved into the start frame), which the 3D LiDAR's floor returns add to. With
+`--mixed` the first map of each pair is its 3D map and the second its 2D slice with its grid (a
+team of a robot with a 3D LiDAR and one without), against the same baseline. Every pair is
+merged with unknown poses. The
 overlap of a pair (from ground truth) is the share of the smaller map's 10 cm voxels the other
 map also has; maps of two different houses make pairs with no overlap at all.
 Targets (issue 4): pairs with >= 30 % overlap merge with error <= 5 cm and <= 1 degree in
@@ -136,10 +138,15 @@ def main() -> None:
     parser.add_argument("--pose", choices=("truth", "lidar"), default="truth",
                         help="poses the partial maps are built at (lidar: each map carries "
                              "its robot's odometry error too)")
-    parser.add_argument("--flat", action="store_true",
-                        help="merge only each map's 2D LiDAR slice, against our merger on the "
-                             "3D maps")
+    kind = parser.add_mutually_exclusive_group()
+    kind.add_argument("--flat", action="store_true",
+                      help="merge only each map's 2D LiDAR slice, against our merger on the "
+                           "3D maps")
+    kind.add_argument("--mixed", action="store_true",
+                      help="merge each pair's first 3D map with the second's 2D LiDAR slice, "
+                           "against our merger on the 3D maps")
     args = parser.parse_args()
+    kind = "flat" if args.flat else "mixed" if args.mixed else "3d"
     rng = np.random.default_rng(7)
     scenes = [load_scene(REPO / "data" / "scenes" / "house.yaml")] + \
         [generate_house(seed) for seed in range(1, args.scenes)]
@@ -153,30 +160,34 @@ def main() -> None:
                   file=sys.stderr)
             for i in range(len(maps)):
                 for j in range(i + 1, len(maps)):
-                    rows.append(_pair(maps[i], maps[j], seed=i * 31 + j, flat=args.flat))
+                    rows.append(_pair(maps[i], maps[j], seed=i * 31 + j, kind=kind))
         # Maps of two different houses: no overlap at all, whatever the geometry suggests.
         for s in range(len(per_scene) - 1):
             for k in range(args.robots):
                 rows.append(_pair(per_scene[s][k], per_scene[s + 1][k], seed=k, other=True,
-                                  flat=args.flat))
+                                  kind=kind))
     print(f"partial maps built at {args.pose} poses" +
-          (", their 2D LiDAR slices merged" if args.flat else ""))
-    report(rows, baseline="ours on the 3D maps" if args.flat else "FPFH+RANSAC",
-           refusals=args.flat)
+          {"3d": "", "flat": ", their 2D LiDAR slices merged",
+           "mixed": ", each pair's 3D map with a 2D LiDAR slice merged"}[kind])
+    report(rows, baseline="FPFH+RANSAC" if kind == "3d" else "ours on the 3D maps",
+           refusals=kind != "3d")
 
 
-def _pair(map_a, map_b, *, seed: int, other: bool = False, flat: bool = False) -> dict:
+def _pair(map_a, map_b, *, seed: int, other: bool = False, kind: str = "3d") -> dict:
+    """One pair merged by ours and by the baseline. kind: "3d" (both 3D maps), "flat" (both
+    2D slices) or "mixed" (a's 3D map, b's 2D slice)."""
     (pa, Ta, ga), (pb, Tb, gb) = map_a, map_b
     true = np.linalg.inv(Ta) @ Tb
-    sa, sb = (flat_slice(pa), flat_slice(pb)) if flat else (pa, pb)
-    t0 = time.perf_counter()
     # A 2D map's points hold no free space: its grid comes with it.
-    ours = merge_maps([RobotMap(sa, grid=ga), RobotMap(sb, grid=gb)]) if flat else \
-        merge_maps([RobotMap(sa), RobotMap(sb)])
+    first = RobotMap(flat_slice(pa), grid=ga) if kind == "flat" else RobotMap(pa)
+    second = RobotMap(pb) if kind == "3d" else RobotMap(flat_slice(pb), grid=gb)
+    sb = second.points
+    t0 = time.perf_counter()
+    ours = merge_maps([first, second])
     t_ours = time.perf_counter() - t0
     t0 = time.perf_counter()
-    base = merge_maps([RobotMap(pa), RobotMap(pb)]).transforms[1] if flat else \
-        fpfh_ransac(pa, pb, seed=seed)
+    base = fpfh_ransac(pa, pb, seed=seed) if kind == "3d" else \
+        merge_maps([RobotMap(pa), RobotMap(pb)]).transforms[1]
     t_base = time.perf_counter() - t0
     if other:
         shared = 0.0
@@ -191,7 +202,7 @@ def _pair(map_a, map_b, *, seed: int, other: bool = False, flat: bool = False) -
     return {"overlap": shared, "ours": e_ours,
             "base": error(base, true, pb) if base is not None else None,
             "other_house": other, "t_ours": t_ours, "t_base": t_base,
-            "points": (len(sa) + len(sb)) / 2}
+            "points": (len(first.points) + len(sb)) / 2}
 
 
 def report(rows, baseline: str = "FPFH+RANSAC", refusals: bool = False) -> None:
