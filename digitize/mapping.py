@@ -29,17 +29,21 @@ class RobotMapper:
     T_world_odom: where the odometry frame lies in the world (the robot's known start pose).
     The grid takes the 2D scan and the 3D points in the obstacle band [band_low, band_high]
     (base frame heights) as obstacles, and floor returns as free space; one ray per distinct
-    end cell keeps the tracing cheap.
+    end cell keeps the tracing cheap. A 3D ray clears only the cells it passes lower than
+    `free_below` (m, base frame; the 2D LiDAR's height by default) over: one that passed higher
+    says nothing of what lies lower (a victim lying on the floor, whose cells every ray over it
+    to a wall or the floor beyond had called free), so what the 3D rays clear, the 2D LiDAR
+    would have seen through too.
 
     With `plane`, a second grid (`plane`) takes the 2D scan alone: where it is free, the 2D
     LiDAR has seen through its own height, which `static_cloud` uses to leave out what moved.
-    (The grid's free space cannot tell: a 3D ray to the floor beyond a victim lying there
-    passes over it, and calls its cells free.)
+    (The grid's free space cannot tell: it takes the 3D LiDAR's obstacles too.)
     """
 
     def __init__(self, *, robot: int = 0, T_world_odom: np.ndarray | None = None,
                  voxel: float = 0.03, grid_resolution: float = 0.05,
-                 band: tuple[float, float] = (0.05, 0.5), plane: bool = False):
+                 band: tuple[float, float] = (0.05, 0.5), plane: bool = False,
+                 free_below: float = 0.15):
         self.T_world_odom = np.eye(4) if T_world_odom is None else T_world_odom
         self.cloud = VoxelMap(voxel, robot=robot)
         self.grid = LogOddsGrid(resolution=grid_resolution)
@@ -51,6 +55,7 @@ class RobotMapper:
         self._plane_z = [0.0, 0]   # the 2D returns' world heights: sum, count
         self._only_2d = True       # no 3D return yet: `grid` is then a plane grid too
         self.band = band
+        self.free_below = free_below
         self._stamps: list[float] = []
         self._poses: list[np.ndarray] = []
 
@@ -78,7 +83,12 @@ class RobotMapper:
         cell = _end_cells(np.take(world[:, :2], use, axis=0), self.grid.resolution)
         key = (cell[:, 0] << 26) | (cell[:, 1] << 1) | obstacle[use]
         ray = use[_first_of_each(key)]
-        origins = np.take(frame.origin, ray, axis=0) @ T[:3, :3].T + T[:3, 3]
+        starts = np.take(frame.origin, ray, axis=0)
+        three_d = np.flatnonzero(~np.take(two_d, ray))
+        if len(three_d):
+            starts[three_d] = self._low_part(np.take(starts, three_d, axis=0),
+                                             np.take(points, np.take(ray, three_d), axis=0))
+        origins = starts @ T[:3, :3].T + T[:3, 3]
         self.grid.update(origins[:, :2], np.take(world[:, :2], ray, axis=0), hits=obstacle[ray])
         flat = np.flatnonzero(two_d)
         self._only_2d &= len(flat) == len(points)
@@ -88,6 +98,15 @@ class RobotMapper:
             self._plane_z[1] += len(flat)
             if self.plane is not None:
                 self._update_plane(frame, T, flat, ends)
+
+    def _low_part(self, origins: np.ndarray, ends: np.ndarray) -> np.ndarray:
+        """Where each ray from `origins` to `ends` (N, 3, base frame) is first lower than
+        `free_below`, and stays so to its end (a ray is straight): the part that clears cells.
+        A ray that never is starts at its end, and clears nothing."""
+        zo, ze, h = origins[:, 2], ends[:, 2], self.free_below
+        with np.errstate(divide="ignore", invalid="ignore"):
+            f = np.where(zo <= h, 0.0, np.where(ze < h, (zo - h) / (zo - ze), 1.0))
+        return origins + f[:, None] * (ends - origins)
 
     def _update_plane(self, frame: BaseFrame, T: np.ndarray, flat: np.ndarray,
                       ends: np.ndarray) -> None:

@@ -41,7 +41,8 @@ class Perception:
         self.sim, self.fidelity, self.motion = sim, fidelity, motion
         self.T_world_odom = planar_matrix(*start)
         self.mapper = RobotMapper(robot=robot, T_world_odom=self.T_world_odom,
-                                  voxel=sim.map_voxel, plane=fidelity == "full")
+                                  voxel=sim.map_voxel, plane=fidelity == "full",
+                                  free_below=sim.lidar_2d.mount[2])
         self.assembler = FrameAssembler()
         self.odometry = LidarOdometry() if fidelity == "full" else None
         # The latest pose estimate: T_odom_base at `_pose_stamp`; moved on by the wheels.

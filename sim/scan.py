@@ -155,7 +155,7 @@ def _scan(scene, route, config: SimConfig, odometry: OdometryConfig, seed, pose:
     start = route.start_pose()
     # The odometry frame starts at the route's start pose, which the user gave.
     mapper = RobotMapper(robot=0, T_world_odom=planar_matrix(*start), voxel=config.map_voxel,
-                         plane=cloud == "static")
+                         plane=cloud == "static", free_below=config.lidar_2d.mount[2])
     assembler = FrameAssembler()
     pose_step = _PoseStep(pose, odometry)
     written = [0]

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from digitize.frames import SENSOR_2D, SENSOR_3D, BaseFrame
-from digitize.grid import FREE, OCCUPIED
+from digitize.grid import FREE, OCCUPIED, UNKNOWN
 from digitize.mapping import RobotMapper, _first_of_each
 
 
@@ -125,3 +125,41 @@ def test_what_the_grid_holds_as_an_obstacle_stays_where_the_plane_lost_it():
     wall = ([1.99, -1, 0.05], [1.99, 1, 0.5])
     assert _in_box(points, *wall).sum() == _in_box(raw, *wall).sum() > 50
     assert _in_box(points, [0.98, -0.15, 0.05], [1.3, 0.15, 0.2]).sum() == 0
+
+
+def _over_a_victim(t: float) -> BaseFrame:
+    """3D returns only, from 0.25 m: a victim lying across the way (x 1-1.4, 0.2 m high, its
+    top seen), a wall behind it at x = 2 (0.3-0.5 m high: every ray to it passes over the victim
+    and the floor between, higher than the 2D LiDAR's 0.15 m) and the floor before the victim
+    (x 0.5-0.9, its rays below 0.15 m from x = 0.2 on)."""
+    g = np.linspace(0, 1, 12)
+    u, v = (a.ravel() for a in np.meshgrid(g, g))
+    points = np.concatenate([
+        np.column_stack([1.0 + 0.4 * u, -0.3 + 0.6 * v, np.full(len(u), 0.2)]),   # its top
+        np.column_stack([np.full(len(u), 2.0), -0.3 + 0.6 * u, 0.3 + 0.2 * v]),   # the wall
+        np.column_stack([0.5 + 0.4 * u, -0.3 + 0.6 * v, np.full(len(u), 0.0)])])  # floor
+    n = len(points)
+    return BaseFrame(stamp=t, period=0.1, points=points, times=np.full(n, t),
+                     intensity=np.ones(n, np.float32), sensor=np.full(n, SENSOR_3D, np.uint8),
+                     origin=np.tile([0.0, 0.0, 0.25], (n, 1)))
+
+
+def _mapped_over_a_victim(**options) -> np.ndarray:
+    """The grid's values at the victim, the wall, the floor before and between them."""
+    mapper = RobotMapper(**options)
+    for i in range(20):
+        frame = _over_a_victim(0.1 * i)
+        mapper.integrate(frame, np.eye(4), frame.points)
+    return mapper.grid.to_grid().at(np.array([[1.22, 0.0], [2.02, 0.0], [0.7, 0.0],
+                                              [1.7, 0.0]]))
+
+
+def test_a_3d_ray_clears_only_where_it_passes_lower_than_the_2d_lidar():
+    """What a 3D ray passed over higher than the 2D LiDAR is not known to be clear: rays over
+    a victim to a wall (and to the floor beyond) had called its cells free, and the mission's
+    map showed victims lying there as clear floor."""
+    victim, wall, before, between = _mapped_over_a_victim()
+    assert victim == OCCUPIED and wall == OCCUPIED and before == FREE
+    assert between == UNKNOWN
+    # With the height above every ray, they clear all the way, as before.
+    assert _mapped_over_a_victim(free_below=1.0)[3] == FREE
