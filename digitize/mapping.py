@@ -100,12 +100,13 @@ class RobotMapper:
                 self._update_plane(frame, T, flat, ends)
 
     def _low_part(self, origins: np.ndarray, ends: np.ndarray) -> np.ndarray:
-        """Where each ray from `origins` to `ends` (N, 3, base frame) is first lower than
-        `free_below`, and stays so to its end (a ray is straight): the part that clears cells.
-        A ray that never is starts at its end, and clears nothing."""
+        """Where the part of each ray from `origins` to `ends` (N, 3, base frame) that clears
+        cells starts: where it drops below `free_below` on its way down to its end. A ray that
+        ends higher (one that rises from a sensor mounted lower, too: the grid's tracing runs
+        to the ray's end) starts at its end, and clears nothing."""
         zo, ze, h = origins[:, 2], ends[:, 2], self.free_below
         with np.errstate(divide="ignore", invalid="ignore"):
-            f = np.where(zo <= h, 0.0, np.where(ze < h, (zo - h) / (zo - ze), 1.0))
+            f = np.where(ze > h, 1.0, np.where(zo <= h, 0.0, (zo - h) / (zo - ze)))
         return origins + f[:, None] * (ends - origins)
 
     def _update_plane(self, frame: BaseFrame, T: np.ndarray, flat: np.ndarray,

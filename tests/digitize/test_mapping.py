@@ -163,3 +163,13 @@ def test_a_3d_ray_clears_only_where_it_passes_lower_than_the_2d_lidar():
     assert between == UNKNOWN
     # With the height above every ray, they clear all the way, as before.
     assert _mapped_over_a_victim(free_below=1.0)[3] == FREE
+
+
+def test_the_part_of_a_3d_ray_that_clears_is_its_end_below_the_2d_lidar():
+    mapper = RobotMapper(free_below=0.15)
+    origins = np.array([[0, 0, 0.25], [0, 0, 0.25], [0, 0, 0.1], [0, 0, 0.1], [0, 0, 0.25]])
+    ends = np.array([[2, 0, 0.0], [2, 0, 0.4], [2, 0, 0.0], [2, 0, 0.3], [2, 0, 0.15]])
+    starts = mapper._low_part(origins.astype(float), ends.astype(float))
+    # Down to the floor from 0.25 m: from 0.15 m on, 40 % of the way. Up to a wall: nothing.
+    # From a sensor below 0.15 m: all of a ray that stays low, none of one that rises past it.
+    assert np.allclose(starts[:, 0], [0.8, 2.0, 0.0, 2.0, 2.0])
