@@ -94,9 +94,16 @@ def _scan_bag(*, bag, out, points_topic, scan_topic, odom_topic, voxel, odometry
         if scan_topic is None:
             cloud = "every-return"
         plane = cloud == "static" and points_topic is not None
+        # A 3D ray clears only what it passes lower than the 2D LiDAR (RobotMapper), whose
+        # height the bag's transforms give; without one, the mapper's default.
+        heights = {}
+        if scan_topic is not None and points_topic is not None:
+            mount = reader.mount(scan_topic, base_frame=base_frame or None)
+            heights["free_below"] = float(mount[2, 3])
         for frame in _frames(reader.sweeps(base_frame=base_frame or None), assembler):
             if mapper is None:
-                mapper, fixed = _mapper(reader, wheel, odom_frame, frame.stamp, voxel, plane)
+                mapper, fixed = _mapper(reader, wheel, odom_frame, frame.stamp, voxel, plane,
+                                        **heights)
             if registration is None:
                 registration = StockKissICP(max_range=_reach(frame, odometry.max_range),
                                             min_range=odometry.min_range)
@@ -118,6 +125,7 @@ def _scan_bag(*, bag, out, points_topic, scan_topic, odom_topic, voxel, odometry
             "odom_topic": odom_topic, "map_frame": fixed,
             "odometry": "ours, odometry topic as prior" if odom_topic else "KISS-ICP as shipped",
             "voxel": voxel, "cloud": cloud,
+            "free_below": mapper.free_below if points_topic is not None else None,
             "odometry_config": odometry.model_dump(mode="json")}
     write_text(out / "config.yaml", yaml.safe_dump(used, sort_keys=False))
     log.info("bag scan: %d points from %d frames", len(points), frames)
@@ -138,7 +146,7 @@ def _frames(sweeps, assembler: FrameAssembler):
 
 
 def _mapper(reader: BagReader, wheel, odom_frame: str, first_stamp: float, voxel: float,
-            plane: bool) -> tuple[RobotMapper, str]:
+            plane: bool, **heights) -> tuple[RobotMapper, str]:
     """The mapper, placed where the odometry frame lies. The LiDAR odometry starts at the base
     pose of the first frame; the odometry topic says where that is in its frame, and the bag's
     transforms where that frame is in `map`."""
@@ -148,7 +156,8 @@ def _mapper(reader: BagReader, wheel, odom_frame: str, first_stamp: float, voxel
     T_map_odom = reader.transform("map", odom_frame) if odom_frame else None
     fixed = "map" if T_map_odom is not None else (odom_frame or "odom")
     T_world = (T_map_odom if T_map_odom is not None else np.eye(4)) @ T_odom_first
-    return RobotMapper(robot=0, T_world_odom=T_world, voxel=voxel, plane=plane), fixed
+    return RobotMapper(robot=0, T_world_odom=T_world, voxel=voxel, plane=plane,
+                       **heights), fixed
 
 
 def _reach(frame, limit: float) -> float:

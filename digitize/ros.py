@@ -308,6 +308,7 @@ class BagReader:
                 raise BagError(f"{self.path}: {flag} {topic} is {self.topics[topic]}, "
                                f"not {kind}")
         self._tree = _TransformTree()
+        self._mounts: dict[tuple[str | None, str], np.ndarray] = {}
         self._warned: set[str] = set()
 
     def _warn_once(self, what: str, message: str, *args) -> None:
@@ -386,15 +387,12 @@ class BagReader:
         """Second pass: every 2D scan and 3D cloud, in the order they were logged. Points stay
         in their sensor frame; T_robot_sensor is the sensor's pose in `base_frame` (identity
         when the bag has no transform to it)."""
-        mounts: dict[str, np.ndarray] = {}
         topics = {t for t in (self.points_topic, self.scan_topic) if t is not None}
         pending: BagSweep | None = None   # a cloud waits for the next to know its period
-        held = None   # so does a scan without timing (scan_time and time_increment 0)
+        held = held_mount = None   # so does a scan without timing (scan_time, time_increment 0)
         period_3d = period_2d = last_scan = None
         for topic, msg in self._messages(topics):
-            sensor_frame = msg.header.frame_id
-            if sensor_frame not in mounts:
-                mounts[sensor_frame] = self._mount(base_frame, sensor_frame)
+            mount = self._mount(base_frame, msg.header.frame_id)
             if topic == self.scan_topic:
                 stamp = _seconds(msg.header.stamp)
                 if last_scan is not None and stamp > last_scan:
@@ -402,18 +400,18 @@ class BagReader:
                     period_2d = gap if period_2d is None or gap < 3 * period_2d else period_2d
                 last_scan = stamp
                 if held is not None:
-                    yield _scan_sweep(held, mounts[held.header.frame_id], period_2d)
+                    yield _scan_sweep(held, held_mount, period_2d)
                     held = None
                 untimed = msg.scan_time <= 0 and msg.time_increment == 0
                 if untimed:
                     self._warn_once("untimed scans", "%s: scans carry no timing; each one's "
                                     "turn is taken to last the gap between scans", topic)
                 if untimed and period_2d is None:
-                    held = msg
+                    held, held_mount = msg, mount
                 else:
-                    yield _scan_sweep(msg, mounts[sensor_frame], period_2d)
+                    yield _scan_sweep(msg, mount, period_2d)
                 continue
-            cloud = _cloud_sweep(msg, mounts[sensor_frame], self.path, self._warn_once)
+            cloud = _cloud_sweep(msg, mount, self.path, self._warn_once)
             if pending is not None:
                 gap = cloud.stamp - pending.stamp
                 period_3d = gap if period_3d is None or gap < 3 * period_3d else period_3d
@@ -421,14 +419,27 @@ class BagReader:
                 yield pending
             pending = cloud
         if held is not None:
-            yield _scan_sweep(held, mounts[held.header.frame_id], period_2d)
+            yield _scan_sweep(held, held_mount, period_2d)
         if pending is not None:
             pending.period = max(period_3d or 0.0, pending.period)
             yield pending
 
+    def mount(self, topic: str, *, base_frame: str | None = None) -> np.ndarray:
+        """T_base_sensor of the sensor on `topic` (its first message's frame), as `sweeps`
+        places its points; call `odometry` first, which reads the transforms."""
+        for _, msg in self._messages({topic}):
+            return self._mount(base_frame, msg.header.frame_id)
+        raise BagError(f"{self.path}: {topic} has no messages")
+
     def _mount(self, base_frame: str | None, sensor_frame: str) -> np.ndarray:
         """T_base_sensor. Without a base frame given: the nearest `base_link` above the sensor
         in the transform tree, or the sensor itself."""
+        key = (base_frame, sensor_frame)
+        if key not in self._mounts:
+            self._mounts[key] = self._find_mount(base_frame, sensor_frame)
+        return self._mounts[key]
+
+    def _find_mount(self, base_frame: str | None, sensor_frame: str) -> np.ndarray:
         if base_frame is None:
             base_frame = self._tree.ancestor(sensor_frame, "base_link") or sensor_frame
         if base_frame == sensor_frame:

@@ -6,6 +6,7 @@ import sys
 
 import numpy as np
 import pytest
+import yaml
 from rosbags.highlevel import AnyReader
 from scipy.spatial import cKDTree
 
@@ -18,6 +19,7 @@ from sim.config import SimConfig
 from sim.lidar import mount_transform
 from sim.route import Route
 from sim.scan import run_scan
+from sim.scene import Furniture
 from tests.helpers import box_room
 from tests.test_cli_scan import assert_replay_hint
 
@@ -151,6 +153,26 @@ def test_scan_from_the_bag_gives_the_simulator_paths_map(recorded, tmp_path):
     assert (a.data[known] == b.data[known]).mean() > 0.97
     assert ((b.data == OCCUPIED).sum(), (b.data == FREE).sum()) == pytest.approx(
         ((a.data == OCCUPIED).sum(), (a.data == FREE).sum()), rel=0.05)
+
+
+def test_a_bag_s_3d_rays_clear_below_its_own_2d_lidar(tmp_path):
+    # A robot whose RPLiDAR sits at 0.08 m, beside a box 0.12 m high: the 3D rays that pass
+    # over the box lower than 0.15 m (the default) cleared 30 of its cells in the bag's grid,
+    # which the simulator path, knowing the mount, kept.
+    config = SimConfig()
+    config = config.model_copy(update={"lidar_2d": config.lidar_2d.model_copy(
+        update={"mount": (0.0, 0.0, 0.08)})})
+    room = box_room(robots=[(1.0, 1.5, 0.0)],
+                    furniture=[Furniture(center=(2.0, 2.4), size=(0.5, 0.4, 0.12))])
+    run_scan(scene=room, route=ROUTE, config=config, out=tmp_path / "sim", mcap=True)
+    scan_bag(bag=tmp_path / "sim" / "run.mcap", points_topic="/robot_0/points",
+             scan_topic="/robot_0/scan", odom_topic="/robot_0/wheel_odom", out=tmp_path / "bag")
+    used = yaml.safe_load((tmp_path / "bag" / "config.yaml").read_text())
+    assert used["free_below"] == pytest.approx(0.08)
+    a, b = (OccupancyGrid.load(tmp_path / p / "map.yaml") for p in ("sim", "bag"))
+    assert a.shape == b.shape
+    assert (a.data != b.data).sum() <= 15   # 42 with the default height, 6 here
+    assert abs(int((a.data == OCCUPIED).sum()) - int((b.data == OCCUPIED).sum())) <= 5
 
 
 def _copy_bag(source, folder, change):
