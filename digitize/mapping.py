@@ -9,7 +9,7 @@ from scipy import ndimage
 
 from digitize.frames import SENSOR_2D, BaseFrame
 from digitize.fusion import VoxelMap
-from digitize.grid import FREE, OCCUPIED, LogOddsGrid
+from digitize.grid import FREE, LogOddsGrid
 from digitize.trajectory import Trajectory
 
 # What a scan writes: the static cloud (`RobotMapper.static_cloud`) or every return fused.
@@ -132,9 +132,10 @@ class RobotMapper:
         cell within `clearance` (m: a wall's face falls either side of its cells), that point was
         not there to stay; nor was anything in the obstacle band that joins it over such free cells
         (the body's top and foot). What stands lower or higher than the 2D LiDAR where it sees
-        through (a low box, a table's top) stays, and so does what lies within `clearance` of an
-        obstacle of `grid`, which the 3D returns hold too: a wall the 2D LiDAR saw only at a slant
-        can fade from `plane` (in a generated house, 352 of robot 0's wall points went with it).
+        through (a low box, a table's top) stays, and so does what lies within `clearance` of a
+        cell `grid`, which the 3D returns hold too, holds firmly occupied (`_firm`): a wall the 2D
+        LiDAR saw only at a slant can fade from `plane` (in a generated house, 352 of robot 0's
+        wall points went with it).
         Heights are the world's (a level floor at z = 0); the 2D LiDAR's is its returns' mean. A
         mapper given 2D scans alone has that grid in `grid`; one given 3D returns too, without
         `plane`, gives the whole cloud."""
@@ -154,8 +155,7 @@ class RobotMapper:
         band, row, col = band[on], row[on], col[on]
         if len(band) and seeing is not self.grid:
             solid = self.grid.to_grid()
-            near = ndimage.binary_dilation(solid.data == OCCUPIED, np.ones((2 * reach + 1,) * 2,
-                                                                           bool))
+            near = ndimage.binary_dilation(self._firm(), np.ones((2 * reach + 1,) * 2, bool))
             r, c, inside = solid.located(points[band, :2])
             on = ~inside
             on[inside] = ~near[r[inside].astype(np.intp), c[inside].astype(np.intp)]
@@ -175,6 +175,15 @@ class RobotMapper:
             return points, fields
         keep = ~drop
         return points[keep], {name: value[keep] for name, value in fields.items()}
+
+    def _firm(self) -> np.ndarray:
+        """The cells `grid` holds occupied on its latest rays: hit at its last look, or passed
+        through once since (log-odds within one and a half misses of its clamp). A teammate's
+        trail stays occupied in `grid` long after the rays pass through it (a cell turns free
+        only at its threshold): kept round every occupied cell, it was 1.2-2.0 times the body
+        points left, in the recordings of ten missions."""
+        grid = self.grid
+        return grid.log_odds >= grid.clamp[1] + 1.5 * grid.miss
 
     def trajectory(self) -> Trajectory:
         return Trajectory(np.asarray(self._stamps), np.asarray(self._poses).reshape(-1, 4, 4))

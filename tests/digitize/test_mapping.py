@@ -91,6 +91,25 @@ def test_the_plane_grid_frees_where_a_body_stood_long_after_a_few_sweeps_through
     assert (mapper.grid.to_grid().at(front) == FREE).all()
 
 
+def test_a_trail_the_grid_still_holds_goes_once_the_2d_lidar_sees_through_it():
+    """Five sweeps after a teammate left, the plane grid holds where it stood free, and the
+    grid the robots plan on holds it occupied on its hysteresis alone: the static cloud leaves
+    the body out. (What lies near a cell that grid holds occupied stays only while the cell is
+    still hit: kept round every such cell, the trail stayed as long as the grid held it.)"""
+    mapper = RobotMapper(plane=True)
+    for i in range(45):
+        frame = _room_frame(0.1 * i, body=i < 40)
+        mapper.integrate(frame, np.eye(4), frame.points)
+    front = np.array([[1.02, 0.0], [1.02, 0.1], [1.02, -0.1]])
+    assert (mapper.grid.to_grid().at(front) == OCCUPIED).all()
+    raw, _ = mapper.cloud.cloud()
+    points, _ = mapper.static_cloud()
+    body = ([0.98, -0.15, 0.05], [1.3, 0.15, 0.2])
+    assert _in_box(raw, *body).sum() > 50
+    assert _in_box(points, *body).sum() == 0
+    assert len(points) == len(raw) - _in_box(raw, *body).sum()
+
+
 def test_a_mapper_of_2d_scans_alone_sees_through_with_its_own_grid():
     """The fast fidelity maps 2D scans alone: its grid is the plane grid, and the body's
     returns go as they do at the full fidelity."""
