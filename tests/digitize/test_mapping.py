@@ -45,6 +45,10 @@ def _in_box(points, lo, hi) -> np.ndarray:
     return np.all((points >= np.array(lo) - 0.02) & (points <= np.array(hi) + 0.02), axis=1)
 
 
+BODY = ([0.98, -0.15, 0.05], [1.3, 0.15, 0.2])   # the teammate's body of `_room_frame`
+FRONT = np.array([[1.02, 0.0], [1.02, 0.1], [1.02, -0.1]])   # its face's cells
+
+
 @pytest.mark.parametrize("plane", [True, False])
 def test_the_static_cloud_leaves_out_a_body_that_drove_away(plane):
     """A teammate's body seen for 2 s, then gone: the 2D LiDAR sees through where it stood, so
@@ -57,16 +61,15 @@ def test_the_static_cloud_leaves_out_a_body_that_drove_away(plane):
         mapper.integrate(frame, np.eye(4), frame.points)
     raw, _ = mapper.cloud.cloud()
     points, fields = mapper.static_cloud()
-    body = ([0.98, -0.15, 0.05], [1.3, 0.15, 0.2])
-    assert _in_box(raw, *body).sum() > 50
+    assert _in_box(raw, *BODY).sum() > 50
     if not plane:
         assert len(points) == len(raw)
         return
-    assert _in_box(points, *body).sum() == 0
+    assert _in_box(points, *BODY).sum() == 0
     for lo, hi in (([1.99, -1, 0.05], [1.99, 1, 0.5]), ([1.4, 0.5, 0.1], [1.6, 0.7, 0.1]),
                    ([1.4, -0.8, 0.3], [1.7, -0.5, 0.3])):
         assert _in_box(points, lo, hi).sum() == _in_box(raw, lo, hi).sum() > 50
-    assert len(points) == len(raw) - _in_box(raw, *body).sum()
+    assert len(points) == len(raw) - _in_box(raw, *BODY).sum()
     assert all(len(f) == len(points) for f in fields.values())
 
 
@@ -75,7 +78,6 @@ def test_the_plane_grid_frees_where_a_body_stood_long_after_a_few_sweeps_through
     where it stood free its cells in the plane grid, which says only what moved away; the grid
     the robots plan on, which weighs the past more, holds them still (it takes eleven)."""
     mapper = RobotMapper(plane=True)
-    front = np.array([[1.02, 0.0], [1.02, 0.1], [1.02, -0.1]])   # the body's face
 
     def sweeps(n, body):
         for _ in range(n):
@@ -83,12 +85,12 @@ def test_the_plane_grid_frees_where_a_body_stood_long_after_a_few_sweeps_through
             mapper.integrate(frame, np.eye(4), frame.points)
 
     sweeps(40, True)
-    assert (mapper.plane.to_grid().at(front) == OCCUPIED).all()
+    assert (mapper.plane.to_grid().at(FRONT) == OCCUPIED).all()
     sweeps(5, False)
-    assert (mapper.plane.to_grid().at(front) == FREE).all()
-    assert (mapper.grid.to_grid().at(front) == OCCUPIED).all()
+    assert (mapper.plane.to_grid().at(FRONT) == FREE).all()
+    assert (mapper.grid.to_grid().at(FRONT) == OCCUPIED).all()
     sweeps(6, False)
-    assert (mapper.grid.to_grid().at(front) == FREE).all()
+    assert (mapper.grid.to_grid().at(FRONT) == FREE).all()
 
 
 def test_a_trail_the_grid_still_holds_goes_once_the_2d_lidar_sees_through_it():
@@ -100,14 +102,12 @@ def test_a_trail_the_grid_still_holds_goes_once_the_2d_lidar_sees_through_it():
     for i in range(45):
         frame = _room_frame(0.1 * i, body=i < 40)
         mapper.integrate(frame, np.eye(4), frame.points)
-    front = np.array([[1.02, 0.0], [1.02, 0.1], [1.02, -0.1]])
-    assert (mapper.grid.to_grid().at(front) == OCCUPIED).all()
+    assert (mapper.grid.to_grid().at(FRONT) == OCCUPIED).all()
     raw, _ = mapper.cloud.cloud()
     points, _ = mapper.static_cloud()
-    body = ([0.98, -0.15, 0.05], [1.3, 0.15, 0.2])
-    assert _in_box(raw, *body).sum() > 50
-    assert _in_box(points, *body).sum() == 0
-    assert len(points) == len(raw) - _in_box(raw, *body).sum()
+    assert _in_box(raw, *BODY).sum() > 50
+    assert _in_box(points, *BODY).sum() == 0
+    assert len(points) == len(raw) - _in_box(raw, *BODY).sum()
 
 
 def test_a_mapper_of_2d_scans_alone_sees_through_with_its_own_grid():
@@ -122,10 +122,9 @@ def test_a_mapper_of_2d_scans_alone_sees_through_with_its_own_grid():
         mapper.integrate(frame, np.eye(4), frame.points)
     raw, _ = mapper.cloud.cloud()
     points, _ = mapper.static_cloud()
-    body = ([0.98, -0.15, 0.05], [1.3, 0.15, 0.2])
-    assert _in_box(raw, *body).sum() > 5
-    assert _in_box(points, *body).sum() == 0
-    assert len(points) == len(raw) - _in_box(raw, *body).sum()
+    assert _in_box(raw, *BODY).sum() > 5
+    assert _in_box(points, *BODY).sum() == 0
+    assert len(points) == len(raw) - _in_box(raw, *BODY).sum()
 
 
 def test_what_the_grid_holds_as_an_obstacle_stays_where_the_plane_lost_it():
@@ -143,7 +142,7 @@ def test_what_the_grid_holds_as_an_obstacle_stays_where_the_plane_lost_it():
     points, _ = mapper.static_cloud()
     wall = ([1.99, -1, 0.05], [1.99, 1, 0.5])
     assert _in_box(points, *wall).sum() == _in_box(raw, *wall).sum() > 50
-    assert _in_box(points, [0.98, -0.15, 0.05], [1.3, 0.15, 0.2]).sum() == 0
+    assert _in_box(points, *BODY).sum() == 0
 
 
 def _over_a_victim(t: float) -> BaseFrame:
