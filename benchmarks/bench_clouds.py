@@ -96,11 +96,15 @@ def _mission(house: _House, scene, robots: int, collab: bool, seed: int, out: Pa
         together = np.concatenate([p for p, _ in clouds.values()])
         row[name] = {**_score(house, together),
                      "in_bodies": _in_bodies(clouds, truths, SimConfig().robot)}
-    merged = read_pcd(out / "merged.pcd").points
+    merged = read_pcd(out / "merged.pcd")
+    whose = merged.fields["robot"]
+    parts = {k: (merged.points[whose == k], {"first_seen": merged.fields["first_seen"][whose == k]})
+             for k in range(robots)}
     placed = [m for m in summary["merge"].get("inputs", [])[1:] if m["status"] == "merged"]
     refined = sum(m["refined"] for m in placed)
-    row["merged.pcd"] = {**_score(house, merged), "confirmed": len(placed) - refined,
-                         "refined": refined}
+    row["merged.pcd"] = {**_score(house, merged.points), "confirmed": len(placed) - refined,
+                         "refined": refined,
+                         "in_bodies": _in_bodies(parts, truths, SimConfig().robot)}
     row["max_duration_s"] = summary["max_duration_s"]
     if collab:
         row["bags"] = _bags(house, out, robots, truths)
@@ -132,8 +136,10 @@ def _print_rows(case: str, rows: list[dict], clouds: tuple[str, ...]) -> None:
         return statistics.median(r[cloud][key] for r in rows)
 
     for cloud in clouds:
-        bodies = f"{med(cloud, 'in_bodies'):.0f}" if cloud != "merged.pcd" else \
-            f"({med(cloud, 'confirmed'):.0f} confirmed, {med(cloud, 'refined'):.0f} refined)"
+        bodies = f"{med(cloud, 'in_bodies'):.0f}"
+        if cloud == "merged.pcd":
+            bodies += (f" ({med(cloud, 'confirmed'):.0f} confirmed, "
+                       f"{med(cloud, 'refined'):.0f} refined)")
         ratio = f"{med('every return', 'accuracy_mm') / med('static', 'accuracy_mm'):.2f}x" \
             if cloud == "static" else ""
         print(f"| {case} | {cloud} | {med(cloud, 'points'):.0f} | {bodies} | "

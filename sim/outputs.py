@@ -18,7 +18,7 @@ from digitize.merge import merge_grids
 from digitize.trajectory import Trajectory, poses_from_planar
 
 if TYPE_CHECKING:
-    from sim.config import SimConfig
+    from sim.config import RobotConfig, SimConfig
     from sim.evaluation import Evaluator
     from sim.mission import MissionConfig, _Replay, _Robot
 
@@ -40,12 +40,13 @@ def write_outputs(out: Path, robots: list[_Robot], evaluator: Evaluator, summary
     from sim.picture import draw_partition
 
     files = []
-    clouds = []
+    clouds, tracks = [], []
     for r in robots:
         points, fields = r.agent.perception.mapper.cloud_of(mission.cloud)
         write_pcd(out / f"robot_{r.index}.pcd", points, fields=fields)
         clouds.append((points, fields))
         estimate = r.agent.perception.mapper.trajectory()
+        tracks.append(estimate)
         truth_xy = r.truth.at(estimate.stamps)
         write_tum(out / f"trajectory_{r.index}_est.tum", estimate)
         write_tum(out / f"trajectory_{r.index}_gt.tum",
@@ -53,7 +54,10 @@ def write_outputs(out: Path, robots: list[_Robot], evaluator: Evaluator, summary
         files += [out / f"robot_{r.index}.pcd", out / f"trajectory_{r.index}_est.tum",
                   out / f"trajectory_{r.index}_gt.tum"]
         summary.setdefault("ate_rmse_m", []).append(_ate(estimate, truth_xy))
-    merged_points, merged_fields, merge_note = merged_cloud(robots, clouds, mission)
+    # A static merged cloud leaves out the teammates' trails too; every return is every return.
+    trails = tracks if mission.cloud == "static" else None
+    merged_points, merged_fields, merge_note = merged_cloud(clouds, mission, tracks=trails,
+                                                            robot=sim.robot)
     summary["merge"] = merge_note
     write_pcd(out / "merged.pcd", merged_points, fields=merged_fields)
     team = team_map(robots)
@@ -107,11 +111,16 @@ def _merge_method(evidence: dict) -> str:
     return method
 
 
-def merged_cloud(robots, clouds, mission: MissionConfig):
-    """All robots' clouds in the world frame. The maps already share it through the known start
-    poses; at full fidelity merge_maps checks each pair there, refines those that fail the
-    checks, and its evidence is kept (a map it cannot place stays at its known pose)."""
-    transforms = [np.eye(4) for _ in robots]
+def merged_cloud(clouds, mission: MissionConfig, *, tracks=None, robot: RobotConfig | None = None):
+    """All robots' clouds in the world frame; with their estimated `tracks` and `robot`'s
+    body, without the teammates' trails (`without_trails`). The maps already share the frame
+    through the known start poses; at full fidelity merge_maps checks each pair there, refines
+    those that fail the checks, and its evidence is kept (a map it cannot place stays at its
+    known pose)."""
+    left_out = None
+    if tracks is not None:
+        clouds, left_out = without_trails(clouds, tracks, robot)
+    transforms = [np.eye(4) for _ in clouds]
     note = {"method": "known start poses"}
     usable = [k for k, (p, _) in enumerate(clouds) if len(p) >= 100]
     if mission.fidelity == "full" and len(usable) >= 2:
@@ -137,4 +146,35 @@ def merged_cloud(robots, clouds, mission: MissionConfig):
               for name in ("intensity", "first_seen")}
     fields["robot"] = np.concatenate([np.full(len(p), k, np.uint8)
                                       for k, (p, _) in enumerate(clouds)])
+    if left_out is not None:
+        note["teammate_points_left_out"] = left_out
     return np.concatenate(parts), fields, note
+
+
+def without_trails(clouds, tracks, robot: RobotConfig, *, margin: float = 0.02):
+    """Each robot's cloud (points, fields with `first_seen` on the tracks' clock) without what
+    lay in a teammate's body when it was first seen, by that teammate's own estimated track
+    (`tracks`: a Trajectory per robot), from 5 cm over the floor to 5 cm over its top, within
+    its radius and `margin`. A body no word told of (robots alone, or out of radio range) left
+    a trail in the cloud where the teammates' clouds hold floor, and merge_maps refused clouds
+    of robots alone on those conflicts (in generated house 0, about 3 % against its 2 %).
+    Returns the clouds and how many points were left out."""
+    top = robot.ground_clearance + robot.height + 0.05
+    kept, left_out = [], 0
+    for k, (points, fields) in enumerate(clouds):
+        t = fields["first_seen"]
+        drop = np.zeros(len(points), bool)
+        low = (points[:, 2] >= 0.05) & (points[:, 2] <= top)
+        for j, track in enumerate(tracks):
+            if j == k or len(track) == 0:
+                continue
+            x = np.interp(t, track.stamps, track.poses[:, 0, 3])
+            y = np.interp(t, track.stamps, track.poses[:, 1, 3])
+            drop |= low & (t >= track.stamps[0]) & (t <= track.stamps[-1]) & \
+                (np.hypot(points[:, 0] - x, points[:, 1] - y) <= robot.radius + margin)
+        if drop.any():
+            keep = ~drop
+            points, fields = points[keep], {n: v[keep] for n, v in fields.items()}
+            left_out += int(drop.sum())
+        kept.append((points, fields))
+    return kept, left_out

@@ -572,7 +572,7 @@ def test_the_summary_says_which_clouds_merge_maps_refined():
                                                 yaw=0.3)])
     clouds = [cloud(room, 1), cloud(room, 2), cloud(other, 3)]
     full = MissionConfig(robots=3, fidelity="full")
-    points, fields, note = merged_cloud([None] * 3, clouds, full)
+    points, fields, note = merged_cloud(clouds, full)
     assert len(points) == sum(len(p) for p, _ in clouds)
     assert [m["status"] for m in note["inputs"]] == ["merged", "merged", "unmerged"]
     # The first two agree at their known poses, which merge_maps keeps.
@@ -582,10 +582,37 @@ def test_the_summary_says_which_clouds_merge_maps_refined():
     # One whose known pose is 30 cm off fails the checks there, and is refined (at 12 cm it
     # passes them: `keep_initial` is for poses known exactly).
     off = (clouds[1][0] + np.float32([0.3, 0.0, 0.0]), clouds[1][1])
-    _, _, note = merged_cloud([None] * 2, [clouds[0], off], full)
+    _, _, note = merged_cloud([clouds[0], off], full)
     assert note["method"] == "known start poses; robot_1 refined by merge_maps"
     assert note["inputs"][1]["T_ref_input"][0][3] == pytest.approx(-0.3, abs=0.02)
-    _, _, note = merged_cloud([None] * 2, [clouds[0], clouds[2]], full)
+    _, _, note = merged_cloud([clouds[0], clouds[2]], full)
     assert note["method"] == "known start poses; merge_maps placed none (see pairs)"
-    _, _, note = merged_cloud([None] * 2, clouds[:2], MissionConfig(robots=2, fidelity="fast"))
+    _, _, note = merged_cloud(clouds[:2], MissionConfig(robots=2, fidelity="fast"))
     assert note == {"method": "known start poses"}   # fast: no refinement tried
+
+
+def test_the_merged_cloud_leaves_out_a_trail_by_the_teammate_s_own_track():
+    """Robot 0's cloud holds robot 1's body, seen at 1 s where robot 1's own track had it: the
+    merged cloud leaves that out, and keeps the same place seen once robot 1 had driven on,
+    the floor under it, what stands higher than a body, and robot 1's own points."""
+    from digitize.trajectory import Trajectory, poses_from_planar
+    from sim.outputs import without_trails
+
+    robot = SimConfig().robot
+    t = np.array([0.0, 1.0, 2.0, 3.0])
+    tracks = [Trajectory(t, poses_from_planar(np.zeros(4), np.zeros(4), np.zeros(4))),
+              Trajectory(t, poses_from_planar(np.array([0.0, 1.0, 2.0, 3.0]), np.full(4, 1.0),
+                                              np.zeros(4)))]
+    points = np.array([[1.0, 1.05, 0.1],    # robot 1's body at 1 s
+                       [1.0, 1.05, 0.1],    # the same place, seen at 3 s
+                       [1.0, 1.0, 0.01],    # the floor under robot 1
+                       [1.0, 1.0, 0.6]],    # higher than a body
+                      np.float32)
+    seen = np.array([1.0, 3.0, 1.0, 1.0], np.float32)
+    clouds = [(points, {"first_seen": seen, "intensity": np.arange(4, dtype=np.float32)}),
+              (points, {"first_seen": seen, "intensity": np.arange(4, dtype=np.float32)})]
+    kept, left_out = without_trails(clouds, tracks, robot)
+    assert left_out == 1
+    assert kept[0][1]["intensity"].tolist() == [1, 2, 3]
+    assert len(kept[0][0]) == 3 and kept[0][1]["first_seen"].tolist() == [3, 1, 1]
+    assert len(kept[1][0]) == 4   # robot 0 stood at the origin: nothing of robot 1's is its
