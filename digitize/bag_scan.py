@@ -96,11 +96,11 @@ def _scan_bag(*, bag, out, points_topic, scan_topic, odom_topic, voxel, odometry
         plane = cloud == "static" and points_topic is not None
         # A 3D ray clears only what it passes lower than the 2D LiDAR (RobotMapper), whose
         # height the bag's transforms give; without one, the mapper's default.
+        base_frame = base_frame or None
         heights = {}
         if scan_topic is not None and points_topic is not None:
-            mount = reader.mount(scan_topic, base_frame=base_frame or None)
-            heights["free_below"] = float(mount[2, 3])
-        for frame in _frames(reader.sweeps(base_frame=base_frame or None), assembler):
+            heights["free_below"] = float(reader.mount(scan_topic, base_frame=base_frame)[2, 3])
+        for frame in _frames(reader.sweeps(base_frame=base_frame), assembler):
             if mapper is None:
                 mapper, fixed = _mapper(reader, wheel, odom_frame, frame.stamp, voxel, plane,
                                         **heights)

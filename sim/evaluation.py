@@ -198,14 +198,15 @@ class Evaluator:
         }
 
 
-def in_body(points: np.ndarray, first_seen: np.ndarray, truth: Trajectory, robot: RobotConfig,
+def in_body(points: np.ndarray, first_seen: np.ndarray, track: Trajectory, robot: RobotConfig,
             *, margin: float = 0.02) -> np.ndarray:
-    """(N,) bool, for evaluation: which points (N, 3, world frame) lay within a robot's body
-    (its radius and `margin` round its true track `truth`, up to its top and 5 cm above, from
-    5 cm over the floor) when they were first seen (`first_seen`, s on truth's clock): a
-    teammate's returns in a cloud."""
-    x = np.interp(first_seen, truth.stamps, truth.poses[:, 0, 3])
-    y = np.interp(first_seen, truth.stamps, truth.poses[:, 1, 3])
+    """(N,) bool: which points (N, 3, world frame) lay within a robot's body (its radius and
+    `margin` round `track`, up to its top and 5 cm above, from 5 cm over the floor) when they
+    were first seen (`first_seen`, s on the track's clock): a teammate's returns in a cloud.
+    Evaluation gives it the true track; the merged cloud (`sim.outputs.without_trails`), the
+    robot's own estimate."""
+    x = np.interp(first_seen, track.stamps, track.poses[:, 0, 3])
+    y = np.interp(first_seen, track.stamps, track.poses[:, 1, 3])
     top = robot.ground_clearance + robot.height + 0.05
     return ((points[:, 2] >= 0.05) & (points[:, 2] <= top) &
             (np.hypot(points[:, 0] - x, points[:, 1] - y) < robot.radius + margin))

@@ -159,19 +159,17 @@ def without_trails(clouds, tracks, robot: RobotConfig, *, margin: float = 0.02):
     a trail in the cloud where the teammates' clouds hold floor, and merge_maps refused clouds
     of robots alone on those conflicts (in generated house 0, about 3 % against its 2 %).
     Returns the clouds and how many points were left out."""
-    top = robot.ground_clearance + robot.height + 0.05
+    from sim.evaluation import in_body
+
     kept, left_out = [], 0
     for k, (points, fields) in enumerate(clouds):
         t = fields["first_seen"]
         drop = np.zeros(len(points), bool)
-        low = (points[:, 2] >= 0.05) & (points[:, 2] <= top)
         for j, track in enumerate(tracks):
             if j == k or len(track) == 0:
                 continue
-            x = np.interp(t, track.stamps, track.poses[:, 0, 3])
-            y = np.interp(t, track.stamps, track.poses[:, 1, 3])
-            drop |= low & (t >= track.stamps[0]) & (t <= track.stamps[-1]) & \
-                (np.hypot(points[:, 0] - x, points[:, 1] - y) <= robot.radius + margin)
+            drop |= (t >= track.stamps[0]) & (t <= track.stamps[-1]) & \
+                in_body(points, t, track, robot, margin=margin)
         if drop.any():
             keep = ~drop
             points, fields = points[keep], {n: v[keep] for n, v in fields.items()}
