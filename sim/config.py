@@ -12,6 +12,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+from digitize.trails import Body
 from sim.errors import ConfigError
 from sim.yamlio import as_model, load_mapping, load_model
 
@@ -37,6 +38,11 @@ class RobotConfig(_Section):
     def radius(self) -> float:
         """Circumscribed radius: the room the robot needs to turn in place."""
         return math.hypot(self.length / 2, self.width / 2)
+
+    def body(self, margin: float = 0.02) -> Body:
+        """The room the robot takes in a teammate's cloud: its radius and `margin` round it,
+        from 5 cm over the floor to 5 cm over its top."""
+        return Body(radius=self.radius + margin, top=self.ground_clearance + self.height + 0.05)
 
 
 class WheelConfig(_Section):

@@ -14,6 +14,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from allocation.planning import GridGraph
+from digitize import trails
 from digitize.grid import FREE, OCCUPIED, LogOddsGrid
 from sim.config import SimConfig
 from sim.radio import MessageBus
@@ -200,16 +201,11 @@ class Evaluator:
 
 def in_body(points: np.ndarray, first_seen: np.ndarray, track: Trajectory, robot: RobotConfig,
             *, margin: float = 0.02) -> np.ndarray:
-    """(N,) bool: which points (N, 3, world frame) lay within a robot's body (its radius and
-    `margin` round `track`, up to its top and 5 cm above, from 5 cm over the floor) when they
-    were first seen (`first_seen`, s on the track's clock): a teammate's returns in a cloud.
-    Evaluation gives it the true track; the merged cloud (`sim.outputs.without_trails`), the
-    robot's own estimate."""
-    x = np.interp(first_seen, track.stamps, track.poses[:, 0, 3])
-    y = np.interp(first_seen, track.stamps, track.poses[:, 1, 3])
-    top = robot.ground_clearance + robot.height + 0.05
-    return ((points[:, 2] >= 0.05) & (points[:, 2] <= top) &
-            (np.hypot(points[:, 0] - x, points[:, 1] - y) < robot.radius + margin))
+    """(N,) bool: which points (N, 3, world frame) lay within a robot's body (`robot.body`)
+    round its true `track` when they were first seen (`first_seen`, s on the track's clock): a
+    teammate's returns in a cloud (`digitize.trails.in_body`, which the merged cloud gives the
+    robot's own estimate)."""
+    return trails.in_body(points, first_seen, track, robot.body(margin))
 
 
 def fastest_possible(scene: Scene, starts, *, reach_m: float = 1.0, radius: float,

@@ -153,26 +153,15 @@ def merged_cloud(clouds, mission: MissionConfig, *, tracks=None, robot: RobotCon
 
 def without_trails(clouds, tracks, robot: RobotConfig, *, margin: float = 0.02):
     """Each robot's cloud (points, fields with `first_seen` on the tracks' clock) without what
-    lay in a teammate's body when it was first seen, by that teammate's own estimated track
-    (`tracks`: a Trajectory per robot), from 5 cm over the floor to 5 cm over its top, within
-    its radius and `margin`. A body no word told of (robots alone, or out of radio range) left
-    a trail in the cloud where the teammates' clouds hold floor, and merge_maps refused clouds
-    of robots alone on those conflicts (in generated house 0, about 3 % against its 2 %).
-    Returns the clouds and how many points were left out."""
-    from sim.evaluation import in_body
+    lay in a teammate's body (`robot.body(margin)`) when it was first seen, by that teammate's
+    own estimated track (`tracks`: a Trajectory per robot; `digitize.trails.trail_masks`). A
+    body no word told of (robots alone, or out of radio range) left a trail in the cloud where
+    the teammates' clouds hold floor, and merge_maps refused clouds of robots alone on those
+    conflicts (in generated house 0, about 3 % against its 2 %). Returns the clouds and how
+    many points were left out."""
+    from digitize.trails import trail_masks
 
-    kept, left_out = [], 0
-    for k, (points, fields) in enumerate(clouds):
-        t = fields["first_seen"]
-        drop = np.zeros(len(points), bool)
-        for j, track in enumerate(tracks):
-            if j == k or len(track) == 0:
-                continue
-            drop |= (t >= track.stamps[0]) & (t <= track.stamps[-1]) & \
-                in_body(points, t, track, robot, margin=margin)
-        if drop.any():
-            keep = ~drop
-            points, fields = points[keep], {n: v[keep] for n, v in fields.items()}
-            left_out += int(drop.sum())
-        kept.append((points, fields))
-    return kept, left_out
+    masks = trail_masks([(p, f["first_seen"]) for p, f in clouds], tracks, robot.body(margin))
+    kept = [(points[~drop], {n: v[~drop] for n, v in fields.items()}) if drop.any()
+            else (points, fields) for (points, fields), drop in zip(clouds, masks, strict=True)]
+    return kept, int(sum(drop.sum() for drop in masks))
