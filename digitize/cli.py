@@ -222,6 +222,16 @@ def merge(
                                            "kept, not refined (for poses known exactly, as a "
                                            "mission's)"),
     report_path: Path = typer.Option(None, "--report", help="write the merge report (JSON)"),
+    tracks: list[Path] = typer.Option(None, "--tracks",
+                                      help="each robot's own track (TUM), one per input in "
+                                           "order: what lay in a teammate's body when first "
+                                           "seen is left out"),
+    body_radius: float = typer.Option(None, "--body-radius", min=0.0,
+                                      help="with --tracks: the room left out round a "
+                                           "teammate's track, m (default: the JetBot's, 0.209)"),
+    body_top: float = typer.Option(None, "--body-top", min=0.0,
+                                   help="with --tracks: how high over the floor, m (default "
+                                        "0.25)"),
 ):
     """Merge robot maps into the first one's frame. Exit 0: all merged; 3: some could not be."""
     import json
@@ -235,6 +245,8 @@ def merge(
             raise MergeError("merge needs at least two input maps")
         if keep_initial and init is None:
             raise MergeError("--keep-initial goes with --init")
+        if not tracks and (body_radius is not None or body_top is not None):
+            raise MergeError("--body-radius and --body-top go with --tracks")
         as_grid = output.suffix.lower() in (".yaml", ".yml")
         if not as_grid and output.suffix.lower() != ".pcd":
             raise MergeError(f"{output}: the output is a .pcd cloud or a .yaml grid")
@@ -247,17 +259,22 @@ def merge(
             maps = [_robot_map(path) for path in inputs]
             initial = _load_poses(init, len(inputs)) if init is not None else None
             names = [str(p) for p in inputs]
-            result = merge_maps(maps, initial=initial, names=names, keep_initial=keep_initial)
+            trails = _trails(tracks, inputs, maps, body_radius, body_top) if tracks else {}
+            result = merge_maps(maps, initial=initial, names=names, keep_initial=keep_initial,
+                                **trails)
             if as_grid:
                 result.grid.cropped(margin=2).save(output.parent, stem=output.stem)
             else:
-                write_pcd(output, result.points, fields=result.fields)
+                write_pcd(output, result.points, fields=_merged_fields(result.fields, trails))
             if report_path is not None:
                 write_text(report_path, json.dumps(report(result, names), indent=2) + "\n")
     unmerged = [k for k, ok in enumerate(result.merged) if not ok]
     size = f"{result.grid.count_known()} known cells" if as_grid else \
         f"{len(result.points)} points"
-    print(f"merged {len(inputs) - len(unmerged)} of {len(inputs)} maps into {output} ({size})")
+    left = "" if result.left_out is None else \
+        f"; {sum(result.left_out)} points in the teammates' trails left out"
+    print(f"merged {len(inputs) - len(unmerged)} of {len(inputs)} maps into {output} "
+          f"({size}{left})")
     for k in unmerged:
         # Of its refused pairs (there is one with the first map), the one that came nearest
         # to joining it says why it did not.
@@ -266,6 +283,45 @@ def merge(
         print(f"not merged: {names[k]} ({best.reason})", file=sys.stderr)
     if unmerged:
         raise typer.Exit(EXIT_UNMERGED)
+
+
+def _merged_fields(fields: dict, trails: dict) -> dict:
+    """The merged cloud's fields as written: first_seen only with tracks, counting from the
+    first input's first pose (without them, each cloud's counts from its own)."""
+    fields = dict(fields)
+    first_seen = fields.pop("first_seen", None)
+    if trails and first_seen is not None:
+        fields["first_seen"] = (first_seen - trails["tracks"][0].stamps[0]).astype(np.float32)
+    return fields
+
+
+def _trails(tracks: list[Path], inputs: list[Path], maps, radius, top) -> dict:
+    """merge_maps' tracks and body from `merge --tracks`. Each cloud's first_seen counts from
+    its own track's first stamp (as `scan`, `scan --bag` and `mission` write them); the tracks'
+    stamps are the clock they share."""
+    from dataclasses import replace
+
+    from digitize.merge import MergeError
+    from digitize.trajectory import read_tum
+    from sim.config import RobotConfig
+
+    if len(tracks) != len(inputs):
+        raise MergeError(f"--tracks: {len(tracks)} given for {len(inputs)} inputs (one per "
+                         "input, in their order)")
+    body = RobotConfig().body()
+    body = replace(body, radius=body.radius if radius is None else radius,
+                   top=body.top if top is None else top)
+    read = [read_tum(path) for path in tracks]
+    for k, (path, track) in enumerate(zip(tracks, read, strict=True)):
+        if len(track) == 0:
+            raise MergeError(f"{path}: no poses")
+        if maps[k].first_seen is None:
+            what = "a 2D grid has no first_seen" if maps[k].grid is not None else \
+                "no first_seen field"
+            raise MergeError(f"{inputs[k]}: {what}, which --tracks needs (a cloud from scan, "
+                             "scan --bag or mission has one)")
+        maps[k].first_seen = maps[k].first_seen.astype(np.float64) + track.stamps[0]
+    return {"tracks": read, "body": body}
 
 
 def _robot_map(path: Path):
@@ -280,9 +336,11 @@ def _robot_map(path: Path):
     if len(cloud) < 2:
         what = "an empty cloud" if len(cloud) == 0 else "a single point"
         raise MergeError(f"{path}: {what} cannot be merged")
-    intensity = cloud.fields.get("intensity")
+    intensity, first_seen = cloud.fields.get("intensity"), cloud.fields.get("first_seen")
     return RobotMap(cloud.points, None if intensity is None else
-                    np.asarray(intensity, np.float32).reshape(-1))
+                    np.asarray(intensity, np.float32).reshape(-1),
+                    first_seen=None if first_seen is None else
+                    np.asarray(first_seen, np.float64).reshape(-1))
 
 
 @app.command()

@@ -31,7 +31,8 @@ from scipy.spatial import cKDTree
 
 from digitize.errors import MustaksheefError
 from digitize.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
-from digitize.trajectory import planar_matrix
+from digitize.trails import Body, trail_masks
+from digitize.trajectory import Trajectory, planar_matrix
 
 
 class MergeError(MustaksheefError):
@@ -41,11 +42,14 @@ class MergeError(MustaksheefError):
 @dataclass
 class RobotMap:
     """A robot's map in its own frame: points (N, 3) with the floor at z = 0, optional
-    intensity (N,), optional occupancy grid (built from the points when absent)."""
+    intensity (N,), optional occupancy grid (built from the points when absent), optional
+    first_seen (N,): when each point was first seen, s, on the clock of the robots' tracks
+    (for `merge_maps(tracks=...)`)."""
 
     points: np.ndarray
     intensity: np.ndarray | None = None
     grid: OccupancyGrid | None = None
+    first_seen: np.ndarray | None = None
 
     @classmethod
     def from_grid(cls, grid: OccupancyGrid) -> RobotMap:
@@ -82,10 +86,11 @@ class MergeResult:
 
     transforms: list[np.ndarray | None]
     points: np.ndarray
-    fields: dict[str, np.ndarray]
+    fields: dict[str, np.ndarray]   # intensity, robot; first_seen when every map placed has it
     grid: OccupancyGrid
     pairs: list[PairEvidence] = field(default_factory=list)
     refined: list[bool | None] = field(default_factory=list)
+    left_out: list[int] | None = None   # with tracks: each map's points in a teammate's trail
 
     @property
     def merged(self) -> list[bool]:
@@ -115,12 +120,18 @@ class MergeConfig:
 
 def merge_maps(maps: list[RobotMap], *, initial: list[np.ndarray | None] | None = None,
                config: MergeConfig | None = None, names: list[str] | None = None,
-               keep_initial: bool = False) -> MergeResult:
+               keep_initial: bool = False, tracks: list[Trajectory] | None = None,
+               body: Body | None = None) -> MergeResult:
     """Merge `maps` into the first one's frame. initial: known T_ref_input per map (None for
     unknown); names: what to call each map in error messages (default "map k").
     keep_initial: a pair whose known poses pass every check keeps them, and ICP refines only
     the others. It is for poses known exactly (a mission's starts), which refining only fits
-    to the reference's drift; the checks pass poses 12 cm off."""
+    to the reference's drift; the checks pass poses 12 cm off.
+    tracks: each robot's own track, in its map's frame, on the clock of the maps' first_seen.
+    A point that lay within a teammate's `body` when first seen is left out of the maps
+    (`digitize.trails`), before the checks: a trail is where the teammates saw clear floor.
+    Without every known pose, the maps are placed first as they are, and merged again from
+    there without the trails (a map not placed then is neither cut nor cuts)."""
     cfg = config or MergeConfig()
     if len(maps) < 2:
         raise MergeError("merging needs at least two maps")
@@ -129,6 +140,33 @@ def merge_maps(maps: list[RobotMap], *, initial: list[np.ndarray | None] | None 
         raise MergeError(f"names has {len(names)} entries for {len(maps)} maps")
     if initial is not None:
         initial = _checked_poses(initial, len(maps))
+    if tracks is None:
+        return _merge(maps, initial, cfg, names, keep_initial)
+    points = [_checked_points(name, m) for name, m in zip(names, maps, strict=True)]
+    _check_trails(maps, tracks, body, names)
+    clouds = [(p, np.asarray(m.first_seen, np.float64)) for p, m in zip(points, maps, strict=True)]
+    if initial is not None and all(T is not None for T in initial):
+        masks = trail_masks(clouds, tracks, body, initial)
+    else:
+        first = _merge(maps, initial, cfg, names, keep_initial)
+        masks = [np.zeros(len(p), bool) for p in points]
+        # Maps placed among themselves, though not with map 0, cut each other's trails too:
+        # a trail had kept two robots alone off the first one's map by its conflicts.
+        for members, poses in _groups(len(maps), first.pairs):
+            for k, drop in zip(members, trail_masks([clouds[k] for k in members],
+                                                    [tracks[k] for k in members], body,
+                                                    poses), strict=True):
+                masks[k] = drop
+        initial = first.transforms
+    kept = [replace(m, points=p[~drop], first_seen=np.asarray(m.first_seen)[~drop],
+                    intensity=None if m.intensity is None else np.asarray(m.intensity)[~drop])
+            for p, m, drop in zip(points, maps, masks, strict=True)]
+    result = _merge(kept, initial, cfg, names, keep_initial)
+    result.left_out = [int(drop.sum()) for drop in masks]
+    return result
+
+
+def _merge(maps, initial, cfg: MergeConfig, names, keep_initial: bool) -> MergeResult:
     prepared = [_prepare(k, names[k], m, cfg) for k, m in enumerate(maps)]
     pairs = []
     for i in range(len(maps)):
@@ -144,6 +182,25 @@ def merge_maps(maps: list[RobotMap], *, initial: list[np.ndarray | None] | None 
             pairs.append(_pair(prepared[i], prepared[j], guess, cfg))
     transforms, refined = _spanning_tree(len(maps), pairs)
     return _assemble(maps, prepared, transforms, pairs, refined)
+
+
+def _check_trails(maps, tracks, body, names) -> None:
+    """merge_maps' tracks and body, each fault a MergeError naming the map."""
+    if not isinstance(body, Body):
+        raise MergeError("tracks go with a body (digitize.trails.Body: the room a teammate "
+                         f"takes in a cloud), got {type(body).__name__}")
+    if not isinstance(tracks, (list, tuple)):
+        raise MergeError(f"tracks must be a list of Trajectory, one per map, got "
+                         f"{type(tracks).__name__}")
+    if len(tracks) != len(maps):
+        raise MergeError(f"tracks has {len(tracks)} entries for {len(maps)} maps, one per map")
+    for name, m, track in zip(names, maps, tracks, strict=True):
+        if not isinstance(track, Trajectory):
+            raise MergeError(f"{name}: its track must be a Trajectory (digitize.trajectory), "
+                             f"got {type(track).__name__}")
+        if m.first_seen is None:
+            raise MergeError(f"{name}: tracks need each map's first_seen (when its points were "
+                             "first seen); a 2D grid has none")
 
 
 def _checked_poses(initial, count: int) -> list[np.ndarray | None]:
@@ -181,9 +238,8 @@ class _Prepared:
     search_grid: OccupancyGrid  # made from the points, for the global search
 
 
-def _prepare(k: int, name: str, m: RobotMap, cfg: MergeConfig) -> _Prepared:
-    import open3d as o3d
-
+def _checked_points(name: str, m: RobotMap) -> np.ndarray:
+    """A map's points as (N, 3) float64, each fault of the map a MergeError naming it."""
     if not isinstance(m, RobotMap):
         raise MergeError(f"{name}: expected a RobotMap (RobotMap(points) for a cloud), got "
                          f"{type(m).__name__}")
@@ -196,15 +252,24 @@ def _prepare(k: int, name: str, m: RobotMap, cfg: MergeConfig) -> _Prepared:
         raise MergeError(f"{name}: points must be (N, 3), got {p.shape}")
     if not np.isfinite(p).all():
         raise MergeError(f"{name}: points hold NaN or inf values")
-    if m.intensity is not None and np.shape(m.intensity) != (len(p),):
-        raise MergeError(f"{name}: intensity must be ({len(p)},), one per point, got "
-                         f"{np.shape(m.intensity)}")
+    for what in ("intensity", "first_seen"):
+        values = getattr(m, what)
+        if values is not None and np.shape(values) != (len(p),):
+            raise MergeError(f"{name}: {what} must be ({len(p)},), one per point, got "
+                             f"{np.shape(values)}")
     if m.grid is not None and not isinstance(m.grid, OccupancyGrid):
         raise MergeError(f"{name}: grid must be an OccupancyGrid (digitize.grid), got "
                          f"{type(m.grid).__name__}")
     if m.grid is not None and not np.isin(m.grid.data, (UNKNOWN, FREE, OCCUPIED)).all():
         raise MergeError(f"{name}: grid values must be -1 (unknown), 0 (free) or 100 "
                          "(occupied); a grid in percent goes through allocation.trinary first")
+    return p
+
+
+def _prepare(k: int, name: str, m: RobotMap, cfg: MergeConfig) -> _Prepared:
+    import open3d as o3d
+
+    p = _checked_points(name, m)
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p))
     thin = np.asarray(cloud.voxel_down_sample(cfg.voxel).points)
     # A cloud no thicker than a voxel is a 2D LiDAR's map (a slice at the sensor's height,
@@ -522,16 +587,16 @@ def _clear_floor(grid: OccupancyGrid, margin: float) -> np.ndarray:
     return (grid.data == FREE) & ~near_wall
 
 
-def _spanning_tree(n: int, pairs: list[PairEvidence]
+def _spanning_tree(n: int, pairs: list[PairEvidence], root: int = 0
                    ) -> tuple[list[np.ndarray | None], list[bool | None]]:
     """T_ref_input for each map, composing the accepted pairs of a maximum spanning tree (by
-    fitness) grown from map 0; pairs that kept their known poses first, so that a map any of
-    them reaches keeps its own (a refined pair of better fitness had moved a map 2.7 cm off
+    fitness) grown from map `root`; pairs that kept their known poses first, so that a map any
+    of them reaches keeps its own (a refined pair of better fitness had moved a map 2.7 cm off
     its known start, though its pair with map 0 had passed there). With it, whether a refined
-    pair is on each map's way to map 0 (None: not reached)."""
+    pair is on each map's way to the root (None: not reached)."""
     transforms: list[np.ndarray | None] = [None] * n
     refined: list[bool | None] = [None] * n
-    transforms[0], refined[0] = np.eye(4), False
+    transforms[root], refined[root] = np.eye(4), False
     accepted = sorted((p for p in pairs if p.accepted),
                       key=lambda p: (p.refined, -p.fitness, p.i, p.j))
     grown = True
@@ -551,6 +616,20 @@ def _spanning_tree(n: int, pairs: list[PairEvidence]
     return transforms, refined
 
 
+def _groups(n: int, pairs: list[PairEvidence]) -> list[tuple[list[int], list[np.ndarray]]]:
+    """The maps the accepted pairs join, group by group: each group's members and their poses
+    in its first member's frame (map 0's group first)."""
+    groups, placed = [], set()
+    for root in range(n):
+        if root in placed:
+            continue
+        transforms, _ = _spanning_tree(n, pairs, root)
+        members = [k for k, T in enumerate(transforms) if T is not None]
+        placed.update(members)
+        groups.append((members, [transforms[k] for k in members]))
+    return groups
+
+
 def _assemble(maps, prepared, transforms, pairs, refined) -> MergeResult:
     parts, robot, intensity, grids = [], [], [], []
     for k, (m, T) in enumerate(zip(maps, transforms, strict=True)):
@@ -563,6 +642,10 @@ def _assemble(maps, prepared, transforms, pairs, refined) -> MergeResult:
                          else np.asarray(m.intensity, np.float32))
         grids.append((prepared[k].grid, T))
     fields = {"intensity": np.concatenate(intensity), "robot": np.concatenate(robot)}
+    placed = [m for m, T in zip(maps, transforms, strict=True) if T is not None]
+    if all(m.first_seen is not None for m in placed):
+        fields["first_seen"] = np.concatenate([np.asarray(m.first_seen, np.float64)
+                                               for m in placed])
     return MergeResult(transforms, np.concatenate(parts), fields, merge_grids(grids), pairs,
                        refined)
 
@@ -648,17 +731,20 @@ def _merge_aligned(grids: list[OccupancyGrid], res: float) -> OccupancyGrid:
 
 
 def report(result: MergeResult, names: list[str]) -> dict:
-    """The merge as plain data: per input its status, T_ref_input (row-major 4x4) and whether a
-    refined pair placed it, and the evidence of every pair."""
+    """The merge as plain data: per input its status, T_ref_input (row-major 4x4), whether a
+    refined pair placed it and (with tracks) how many of its points lay in a teammate's
+    trail, and the evidence of every pair."""
     def matrix(T):
         return [[round(float(v), 9) for v in row] for row in T]
 
+    left_out = result.left_out or [None] * len(names)
     return {
         "reference": names[0],
         "inputs": [{"file": name, "status": "merged" if T is not None else "unmerged",
-                    "T_ref_input": matrix(T) if T is not None else None, "refined": refined}
-                   for name, T, refined in zip(names, result.transforms, result.refined,
-                                               strict=True)],
+                    "T_ref_input": matrix(T) if T is not None else None, "refined": refined,
+                    **({} if left is None else {"teammate_points_left_out": left})}
+                   for name, T, refined, left in zip(names, result.transforms, result.refined,
+                                                     left_out, strict=True)],
         "pairs": [{"files": [names[p.i], names[p.j]], "accepted": p.accepted,
                    "fitness": round(p.fitness, 4), "inlier_rmse_m": round(p.inlier_rmse, 4),
                    "overlap": round(p.overlap, 4), "conflicts": round(p.conflicts, 4),

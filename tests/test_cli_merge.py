@@ -13,7 +13,7 @@ from digitize.merge import merge_grids
 from digitize.pcd import read_pcd, write_pcd
 from digitize.trajectory import planar_matrix as planar
 from sim.scene import load_scene, scene_mesh, truth_grid
-from tests.helpers import HOUSE
+from tests.helpers import HOUSE, trail_maps
 from tests.test_cli_scan import _fails_cleanly, mustaksheef
 
 
@@ -132,6 +132,55 @@ def test_known_poses_that_pass_every_check_are_kept_when_asked(maps, tmp_path):
     assert got[True]["refined"] is False and got[False]["refined"] is True
     assert np.allclose(got[True]["T_ref_input"], exact, atol=1e-8)   # as the report rounds
     assert not np.allclose(got[False]["T_ref_input"], exact, atol=1e-6)   # ICP moved it
+
+
+def test_tracks_leave_a_teammate_s_trail_out(tmp_path):
+    """Robot 0's cloud holds robot 1's body where it drove; at their known poses the trail's
+    conflicts keep the maps apart, and with each robot's track (on a bag's clock, from which
+    each cloud's first_seen counts) the trail is left out and they merge."""
+    from digitize.trajectory import Trajectory, write_tum
+
+    points, _ = trimesh.sample.sample_surface(scene_mesh(load_scene(HOUSE)), 400_000, seed=3)
+    maps, tracks, T_a, T_b, trail = trail_maps(points)
+    clock = 1.7e9
+    for name, m, track in zip("ab", maps, tracks, strict=True):
+        write_pcd(tmp_path / f"{name}.pcd", m.points,
+                  fields={"first_seen": (m.first_seen - track.stamps[0]).astype(np.float32)})
+        write_tum(tmp_path / f"{name}.tum", Trajectory(track.stamps + clock, track.poses))
+    poses = tmp_path / "poses.yaml"
+    poses.write_text(yaml.safe_dump({"poses": [T_a.tolist(), T_b.tolist()]}))
+    both = (tmp_path / "a.pcd", tmp_path / "b.pcd", "--init", poses, "--keep-initial")
+    run = mustaksheef("merge", *both, "-o", tmp_path / "m.pcd")
+    assert run.returncode == 3 and "conflicts" in run.stderr, (run.stdout, run.stderr)
+    run = mustaksheef("merge", *both, "-o", tmp_path / "m.pcd", "--report", tmp_path / "r.json",
+                      "--tracks", tmp_path / "a.tum", "--tracks", tmp_path / "b.tum")
+    assert run.returncode == 0, run.stderr
+    assert f"{trail} points in the teammates' trails left out" in run.stdout
+    inputs = json.loads((tmp_path / "r.json").read_text())["inputs"]
+    assert [i["teammate_points_left_out"] for i in inputs] == [trail, 0]
+    merged = read_pcd(tmp_path / "m.pcd")
+    assert len(merged) == len(maps[0].points) + len(maps[1].points) - trail
+    assert 0 <= merged.fields["first_seen"].min() and merged.fields["first_seen"].max() <= 10
+    # A body smaller than the rings leaves them in.
+    run = mustaksheef("merge", *both, "-o", tmp_path / "m2.pcd", "--tracks", tmp_path / "a.tum",
+                      "--tracks", tmp_path / "b.tum", "--body-radius", "0.1")
+    assert run.returncode == 3 and "; 0 points in the teammates' trails" in run.stdout
+
+    out = tmp_path / "x.pcd"
+    write_pcd(tmp_path / "bare.pcd", maps[1].points)
+    (tmp_path / "bad.tum").write_text("0 1 2\n")
+    (tmp_path / "empty.tum").write_text("")
+    tum = ("--tracks", tmp_path / "a.tum", "--tracks", tmp_path / "b.tum")
+    for args, needle in (
+            ((*both, "--tracks", tmp_path / "a.tum"), "--tracks: 1 given for 2 inputs"),
+            ((*both, "--body-top", "0.3"), "--body-radius and --body-top go with --tracks"),
+            ((tmp_path / "a.pcd", tmp_path / "bare.pcd", *tum), "bare.pcd: no first_seen"),
+            ((*both, "--tracks", tmp_path / "a.tum", "--tracks", tmp_path / "bad.tum"),
+             "bad.tum: line 1: expected 8 values"),
+            ((*both, "--tracks", tmp_path / "a.tum", "--tracks", tmp_path / "empty.tum"),
+             "empty.tum: no poses")):
+        _fails_cleanly(mustaksheef("merge", *args, "-o", out), needle)
+    assert not out.exists()
 
 
 def test_bad_input_is_one_line_and_exit_2(maps, tmp_path):
