@@ -11,11 +11,14 @@ Each row is the robots' clouds together in the world frame (their known start po
 those within a teammate's body as it truly was when they were first seen (at a body's height),
 those on a victim, a wall or furniture (within 3 cm of its surface), the mean distance to the
 house's surfaces and the share of them within 5 cm. Then `merged.pcd` as written, and how many
-clouds merge_maps confirmed at their known start poses and refined. The collaborating missions
-are recorded (`--mcap`), and each robot's recording is digitized again with `scan --bag` (its
-points, scan and wheel odometry topics; `digitize.bag_scan.scan_bag`), both ways: every return,
-and the static cloud. A bag says nothing of where the teammates were, which the mission's robots
-heard over the radio. Truth is read here, for scoring only.
+clouds merge_maps confirmed at their known start poses and refined. The missions are recorded
+(`--mcap`), and each robot's recording is digitized again with `scan --bag` (its points, scan
+and wheel odometry topics; `digitize.bag_scan.scan_bag`), both ways: every return, and the
+static cloud. A bag says nothing of where the teammates were, which the mission's robots heard
+over the radio. The static clouds are then merged at their start poses as `mustaksheef merge
+--init --keep-initial` does, without (the baseline) and with each robot's estimated track
+(`--tracks`: what lay in a teammate's body when first seen is left out). Truth is read here,
+for scoring only.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from digitize.bag_scan import scan_bag  # noqa: E402
+from digitize.merge import RobotMap, merge_maps  # noqa: E402
 from digitize.metrics import map_scores  # noqa: E402
 from digitize.pcd import read_pcd  # noqa: E402
 from digitize.trajectory import read_tum  # noqa: E402
@@ -84,7 +88,7 @@ def _mission(house: _House, scene, robots: int, collab: bool, seed: int, out: Pa
         if snapshot.done:
             raw.update(snapshot.clouds("every-return"))
 
-    summary = run_mission(scene=scene, out=out, watch=watch, mcap=collab,
+    summary = run_mission(scene=scene, out=out, watch=watch, mcap=True,
                           mission=MissionConfig(robots=robots, collab=collab, seed=seed)).summary
     static = {}
     for k in range(robots):
@@ -106,16 +110,15 @@ def _mission(house: _House, scene, robots: int, collab: bool, seed: int, out: Pa
                          "refined": refined,
                          "in_bodies": _in_bodies(parts, truths, SimConfig().robot)}
     row["max_duration_s"] = summary["max_duration_s"]
-    if collab:
-        row["bags"] = _bags(house, out, robots, truths)
+    row["bags"] = _bags(house, out, robots, truths)
     return row
 
 
 def _bags(house: _House, out: Path, robots: int, truths: dict) -> dict:
     """Each robot's recording through `scan --bag`, every return and static: rows as above."""
-    row = {}
+    row, static = {}, {}
     for kind in ("every-return", "static"):
-        clouds = {}
+        clouds = static if kind == "static" else {}
         for k in range(robots):
             folder = out / f"bag_{k}_{kind}"
             scan_bag(bag=out / "run.mcap", points_topic=f"/robot_{k}/points",
@@ -128,7 +131,26 @@ def _bags(house: _House, out: Path, robots: int, truths: dict) -> dict:
         together = np.concatenate([p for p, _ in clouds.values()])
         row[kind.replace("-", " ")] = {**_score(house, together),
                                        "in_bodies": _in_bodies(clouds, truths, SimConfig().robot)}
+    tracks = [read_tum(out / f"bag_{k}_static" / "trajectory_est.tum") for k in range(robots)]
+    for name, trails in (("merged", {}),
+                         ("merged, tracks", {"tracks": tracks, "body": SimConfig().robot.body()})):
+        row[name] = _merged_bags(house, static, truths, trails)
     return row
+
+
+def _merged_bags(house: _House, clouds: dict, truths: dict, trails: dict) -> dict:
+    """The static clouds merged as `mustaksheef merge --init --keep-initial` does at their
+    start poses (the bags' map frame is the world's), with `--tracks` when `trails` has them."""
+    maps = [RobotMap(p, f["intensity"], first_seen=f["first_seen"]) for p, f in clouds.values()]
+    result = merge_maps(maps, initial=[np.eye(4)] * len(maps), keep_initial=True, **trails)
+    whose = result.fields["robot"]
+    parts = {k: (result.points[whose == k], {"first_seen": result.fields["first_seen"][whose == k]})
+             for k in clouds}
+    return {**_score(house, result.points),
+            "confirmed": sum(r is False for r in result.refined[1:]),
+            "refined": sum(r is True for r in result.refined[1:]),
+            "in_bodies": _in_bodies(parts, truths, SimConfig().robot),
+            "left_out": sum(result.left_out or [])}
 
 
 def _print_rows(case: str, rows: list[dict], clouds: tuple[str, ...]) -> None:
@@ -137,7 +159,7 @@ def _print_rows(case: str, rows: list[dict], clouds: tuple[str, ...]) -> None:
 
     for cloud in clouds:
         bodies = f"{med(cloud, 'in_bodies'):.0f}"
-        if cloud == "merged.pcd":
+        if cloud.startswith("merged"):
             bodies += (f" ({med(cloud, 'confirmed'):.0f} confirmed, "
                        f"{med(cloud, 'refined'):.0f} refined)")
         ratio = f"{med('every return', 'accuracy_mm') / med('static', 'accuracy_mm'):.2f}x" \
@@ -179,7 +201,7 @@ def main() -> None:
         _print_rows(case, rows, ("every return", "static", "merged.pcd"))
         if all("bags" in r for r in rows):
             _print_rows(f"{case}, each recording through scan --bag", [r["bags"] for r in rows],
-                        ("every return", "static"))
+                        ("every return", "static", "merged", "merged, tracks"))
     if args.json:
         args.json.write_text(json.dumps(results, indent=1))
 
