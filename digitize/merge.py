@@ -130,8 +130,9 @@ def merge_maps(maps: list[RobotMap], *, initial: list[np.ndarray | None] | None 
     tracks: each robot's own track, in its map's frame, on the clock of the maps' first_seen.
     A point that lay within a teammate's `body` when first seen is left out of the maps
     (`digitize.trails`), before the checks: a trail is where the teammates saw clear floor.
-    Without every known pose, the maps are placed first as they are, and merged again from
-    there without the trails (a map not placed then is neither cut nor cuts)."""
+    Without every known pose, the maps are placed first as they are, the trails are cut among
+    the maps placed together (a map placed with none is neither cut nor cuts), and the maps
+    are merged again from there."""
     cfg = config or MergeConfig()
     if len(maps) < 2:
         raise MergeError("merging needs at least two maps")

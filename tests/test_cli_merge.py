@@ -170,6 +170,7 @@ def test_tracks_leave_a_teammate_s_trail_out(tmp_path):
     write_pcd(tmp_path / "bare.pcd", maps[1].points)
     (tmp_path / "bad.tum").write_text("0 1 2\n")
     (tmp_path / "empty.tum").write_text("")
+    truth_grid(load_scene(HOUSE)).save(tmp_path, stem="grid")
     tum = ("--tracks", tmp_path / "a.tum", "--tracks", tmp_path / "b.tum")
     for args, needle in (
             ((*both, "--tracks", tmp_path / "a.tum"), "--tracks: 1 given for 2 inputs"),
@@ -178,7 +179,9 @@ def test_tracks_leave_a_teammate_s_trail_out(tmp_path):
             ((*both, "--tracks", tmp_path / "a.tum", "--tracks", tmp_path / "bad.tum"),
              "bad.tum: line 1: expected 8 values"),
             ((*both, "--tracks", tmp_path / "a.tum", "--tracks", tmp_path / "empty.tum"),
-             "empty.tum: no poses")):
+             "empty.tum: no poses"),
+            ((tmp_path / "a.pcd", tmp_path / "grid.yaml", *tum),
+             "grid.yaml: a 2D grid has no first_seen")):
         _fails_cleanly(mustaksheef("merge", *args, "-o", out), needle)
     assert not out.exists()
 
