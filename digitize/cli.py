@@ -332,6 +332,9 @@ def _robot_map(path: Path):
 
     if path.suffix.lower() in (".yaml", ".yml"):
         return RobotMap.from_grid(OccupancyGrid.load(path))
+    if path.suffix.lower() == ".tum":
+        raise MergeError(f"{path}: a track is not a map; each track goes after a --tracks of "
+                         "its own (--tracks A.tum --tracks B.tum)")
     cloud = read_pcd(path)
     if len(cloud) < 2:
         what = "an empty cloud" if len(cloud) == 0 else "a single point"

@@ -180,6 +180,8 @@ def test_tracks_leave_a_teammate_s_trail_out(tmp_path):
              "bad.tum: line 1: expected 8 values"),
             ((*both, "--tracks", tmp_path / "a.tum", "--tracks", tmp_path / "empty.tum"),
              "empty.tum: no poses"),
+            ((*both, "--tracks", tmp_path / "a.tum", tmp_path / "b.tum"),
+             "b.tum: a track is not a map; each track goes after a --tracks of its own"),
             ((tmp_path / "a.pcd", tmp_path / "grid.yaml", *tum),
              "grid.yaml: a 2D grid has no first_seen")):
         _fails_cleanly(mustaksheef("merge", *args, "-o", out), needle)
