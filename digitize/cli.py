@@ -321,6 +321,15 @@ def _trails(tracks: list[Path], inputs: list[Path], maps, radius, top) -> dict:
             raise MergeError(f"{inputs[k]}: {what}, which --tracks needs (a cloud from scan, "
                              "scan --bag or mission has one)")
         maps[k].first_seen = maps[k].first_seen.astype(np.float64) + track.stamps[0]
+    for k, m in enumerate(maps):
+        lo, hi = float(m.first_seen.min()), float(m.first_seen.max())
+        if not any(j != k and t.stamps[0] <= hi and t.stamps[-1] >= lo
+                   for j, t in enumerate(read)):
+            # Nothing to cut is no error, but tracks on another clock than thought cut nothing.
+            logging.getLogger(__name__).warning(
+                "%s: no point was first seen while a teammate's track ran (its points %.1f-%.1f "
+                "s, from %s's first pose); do the tracks share one clock?", inputs[k],
+                lo - read[0].stamps[0], hi - read[0].stamps[0], tracks[0])
     return {"tracks": read, "body": body}
 
 

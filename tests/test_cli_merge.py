@@ -154,7 +154,7 @@ def test_tracks_leave_a_teammate_s_trail_out(tmp_path):
     assert run.returncode == 3 and "conflicts" in run.stderr, (run.stdout, run.stderr)
     run = mustaksheef("merge", *both, "-o", tmp_path / "m.pcd", "--report", tmp_path / "r.json",
                       "--tracks", tmp_path / "a.tum", "--tracks", tmp_path / "b.tum")
-    assert run.returncode == 0, run.stderr
+    assert run.returncode == 0 and not run.stderr, run.stderr
     assert f"{trail} points in the teammates' trails left out" in run.stdout
     inputs = json.loads((tmp_path / "r.json").read_text())["inputs"]
     assert [i["teammate_points_left_out"] for i in inputs] == [trail, 0]
@@ -165,6 +165,14 @@ def test_tracks_leave_a_teammate_s_trail_out(tmp_path):
     run = mustaksheef("merge", *both, "-o", tmp_path / "m2.pcd", "--tracks", tmp_path / "a.tum",
                       "--tracks", tmp_path / "b.tum", "--body-radius", "0.1")
     assert run.returncode == 3 and "; 0 points in the teammates' trails" in run.stdout
+
+    # Tracks on two clocks cut nothing, and say so.
+    write_tum(tmp_path / "late.tum", Trajectory(tracks[1].stamps + clock + 1000, tracks[1].poses))
+    run = mustaksheef("merge", *both, "-o", tmp_path / "m3.pcd", "--tracks", tmp_path / "a.tum",
+                      "--tracks", tmp_path / "late.tum")
+    assert run.returncode == 3 and "; 0 points in the teammates' trails" in run.stdout
+    assert "b.pcd: no point was first seen while a teammate's track ran (its points " \
+        "1000.0-1010.0 s" in run.stderr and "do the tracks share one clock?" in run.stderr
 
     out = tmp_path / "x.pcd"
     write_pcd(tmp_path / "bare.pcd", maps[1].points)
