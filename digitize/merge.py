@@ -130,9 +130,9 @@ def merge_maps(maps: list[RobotMap], *, initial: list[np.ndarray | None] | None 
     tracks: each robot's own track, in its map's frame, on the clock of the maps' first_seen.
     A point that lay within a teammate's `body` when first seen is left out of the maps
     (`digitize.trails`), before the checks: a trail is where the teammates saw clear floor.
-    Without every known pose, the maps are placed first as they are, the trails are cut among
-    the maps placed together (a map placed with none is neither cut nor cuts), and the maps
-    are merged again from there."""
+    Without every known pose, the maps are placed first by what stands higher than `body`,
+    the trails are cut among the maps placed together (a map placed with none is neither cut
+    nor cuts), and the maps are merged again from there."""
     cfg = config or MergeConfig()
     if len(maps) < 2:
         raise MergeError("merging needs at least two maps")
@@ -149,7 +149,11 @@ def merge_maps(maps: list[RobotMap], *, initial: list[np.ndarray | None] | None 
     if initial is not None and all(T is not None for T in initial):
         masks = trail_masks(clouds, tracks, body, initial)
     else:
-        first = _merge(maps, initial, cfg, names, keep_initial)
+        # Placed first by what stands higher than a body: the trails, which the search and the
+        # checks would count as walls on the other map's floor, lie lower (in generated house
+        # 0, they had kept the first robot's map from both others, which then merged blind).
+        above = replace(cfg, floor_z=max(cfg.floor_z, body.top))
+        first = _merge(maps, initial, above, names, keep_initial)
         masks = [np.zeros(len(p), bool) for p in points]
         # Maps placed among themselves, though not with map 0, cut each other's trails too:
         # a trail had kept two robots alone off the first one's map by its conflicts.

@@ -38,12 +38,11 @@ def wall(x: float, y0: float = -0.3, y1: float = 0.3) -> list[tuple[float, float
     return [(x, y) for y in np.linspace(y0, y1, 25)]
 
 
-def trail_maps(house_points: np.ndarray, every: int = 1):
+def trail_maps(house_points: np.ndarray):
     """Two robots' maps of the house (`house_points`: its surfaces sampled, world frame), robot
     0's with robot 1's body in it: rings 14 cm round where robot 1 drove from x = 4.6 to 7.0 m
-    along y = 4.75 m (by its own track, in its own frame), each ring seen as robot 1 passed
-    (at every `every`-th of its poses). Returns the maps, the tracks, T_a, T_b and how many
-    points the trail holds."""
+    along y = 4.75 m (by its own track, in its own frame), each ring seen as robot 1 passed.
+    Returns the maps, the tracks, T_a, T_b and how many points the trail holds."""
     from digitize.merge import RobotMap
     from digitize.trajectory import Trajectory, planar_matrix, poses_from_planar
 
@@ -59,8 +58,8 @@ def trail_maps(house_points: np.ndarray, every: int = 1):
     angle, height = np.meshgrid(np.linspace(0, 2 * np.pi, 12, endpoint=False), [0.06, 0.12, 0.2])
     ring = np.column_stack([0.14 * np.cos(angle.ravel()), 0.14 * np.sin(angle.ravel()),
                             height.ravel()])
-    trail = np.concatenate([ring + [*T[:2, 3], 0] for T in world[::every]])
-    seen = np.repeat(t[::every], len(ring))
+    trail = np.concatenate([ring + [*T[:2, 3], 0] for T in world])
+    seen = np.repeat(t, len(ring))
     rng = np.random.default_rng(0)
     inside_a = (trail - T_a[:3, 3]) @ T_a[:3, :3]
     maps = [RobotMap(np.concatenate([a, inside_a]).astype(np.float32),

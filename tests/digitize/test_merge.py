@@ -245,28 +245,22 @@ def test_three_maps_join_through_the_middle_one(house_points):
 def test_a_teammate_s_trail_is_left_out_by_its_own_track(house_points):
     """With each robot's track, what lay in a teammate's body when first seen is left out
     before the checks, and nothing else goes. A trail 2.4 m long kept the maps apart at their
-    known poses (free/occupied conflicts 2.5 %); without known poses, the maps are placed as
-    they are first, and a trail the placing survived is cut there."""
+    known poses (free/occupied conflicts 2.5 %), and misled the search without them; placed
+    first by what stands higher than a body, they merge."""
     from digitize.trails import Body
 
     body = Body(radius=0.2, top=0.25)
     maps, tracks, T_a, T_b, trail = trail_maps(house_points)
     refused = merge_maps(maps, initial=[T_a, T_b])
     assert refused.merged == [True, False] and "conflicts" in refused.pairs[0].reason
-    result = merge_maps(maps, initial=[T_a, T_b], tracks=tracks, body=body)
-    assert result.merged == [True, True] and result.left_out == [trail, 0]
-    assert len(result.points) == len(maps[0].points) + len(maps[1].points) - trail
-
-    maps, tracks, T_a, T_b, trail = trail_maps(house_points, every=5)   # a ring each 0.6 m
-    plain = merge_maps(maps)
-    assert plain.merged == [True, True] and plain.left_out is None
-    assert len(plain.points) == len(maps[0].points) + len(maps[1].points)
-    result = merge_maps(maps, tracks=tracks, body=body)
-    assert result.merged == [True, True] and result.left_out == [trail, 0]
-    assert len(result.points) == len(plain.points) - trail
-    dt, dyaw = _error(result.transforms[1], np.linalg.inv(T_a) @ T_b)
-    assert dt < 0.05 and dyaw < 1.0
-    assert result.pairs[0].conflicts < plain.pairs[0].conflicts
+    assert merge_maps(maps).merged == [True, False]
+    for initial in ([T_a, T_b], None):
+        result = merge_maps(maps, initial=initial, tracks=tracks, body=body)
+        assert result.merged == [True, True] and result.left_out == [trail, 0]
+        assert len(result.points) == len(maps[0].points) + len(maps[1].points) - trail
+        dt, dyaw = _error(result.transforms[1], np.linalg.inv(T_a) @ T_b)
+        assert dt < 0.05 and dyaw < 1.0
+        assert result.pairs[0].conflicts < 0.01
 
     for tracks_, body_, what in ((tracks[:1], body, "1 entries for 2 maps"),
                                  (tracks, None, "tracks go with a body"),
