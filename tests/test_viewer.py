@@ -207,6 +207,44 @@ def test_a_recorded_scan_replays_its_cloud_trajectories_map_and_metrics(scan_run
         (scan_run / "moved.tum").rename(scan_run / "trajectory_est.tum")
 
 
+def test_a_pcd_file_alone_shows_each_robot_s_cloud_as_first_seen(run, server, tmp_path):
+    """A merged cloud (the mission's merged.pcd, or what `mustaksheef merge` writes): one cloud
+    per robot its `robot` field names, growing by first_seen; a cloud without those fields is
+    one robot's, shown whole."""
+    from digitize.pcd import read_pcd, write_pcd
+    from viewer import CloudRecording, CloudReplay, RunError, load_run, play
+
+    srv, _ = server
+    merged = read_pcd(run / "merged.pcd")
+    whose = merged.fields["robot"]
+    recording = load_run(run / "merged.pcd")
+    assert isinstance(recording, CloudRecording)
+    assert {k: len(c.points) for k, c in recording.clouds.items()} == \
+        {0: int((whose == 0).sum()), 1: int((whose == 1).sum())}
+    assert recording.duration == pytest.approx(float(merged.fields["first_seen"].max()))
+    replay = play(srv, recording)
+    assert isinstance(replay, CloudReplay) and not replay.scene._bodies
+    status = replay.scene._status.content
+    assert status.startswith("**merged.pcd: cloud**  \n") and f"of {len(merged)}," in status
+    half = recording.duration / 2
+    replay.show(half)
+    early = int((merged.fields["first_seen"] <= half).sum())
+    assert 0 < sum(len(c.points) for c in replay.scene._clouds.values()) == early < len(merged)
+    assert f"**points** {early} of {len(merged)}, first seen by {half:.1f} s" in \
+        replay.scene._status.content
+    # Points alone: one robot's, all of them, at any time.
+    write_pcd(tmp_path / "bare.pcd", merged.points)
+    bare = play(srv, load_run(tmp_path / "bare.pcd"))
+    assert bare.rec.duration == 0.0 and len(bare.scene._clouds[0].points) == len(merged)
+    for points, fields, needle in (
+            (merged.points[:0], {}, "no points to show"),
+            (merged.points[:5], {"robot": np.full(5, 0.5, np.float32)},
+             "field robot: expected whole numbers from 0 to 255")):
+        write_pcd(tmp_path / "bad.pcd", points, fields=fields)
+        with pytest.raises(RunError, match=needle):
+            load_run(tmp_path / "bad.pcd")
+
+
 def test_the_viewer_binds_to_this_machine_and_says_where_it_is(server):
     from viewer import start_server
 
@@ -304,7 +342,7 @@ def test_the_view_command_prints_where_the_viewer_is_and_refuses_a_bad_folder(ru
     import subprocess
     import sys
 
-    for folder in (run, scan_run):          # a mission's, then a scan's
+    for folder in (run, scan_run, run / "merged.pcd"):   # a mission's, a scan's, a cloud
         port = free_port()
         # As a context, the process's pipes are closed when it has ended.
         with subprocess.Popen([sys.executable, "-m", "digitize.cli", "view", str(folder),
@@ -319,4 +357,5 @@ def test_the_view_command_prints_where_the_viewer_is_and_refuses_a_bad_folder(ru
     bad = subprocess.run([sys.executable, "-m", "digitize.cli", "view", str(tmp_path)],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and bad.stderr.strip().endswith(
-        "no replay.jsonl or scan.pcd (is it the output folder of a mission or a scan?)")
+        "no replay.jsonl or scan.pcd (is it the output folder of a mission or a scan, or a PCD "
+        "file?)")

@@ -1,5 +1,6 @@
-"""The web viewer (viser): recorded missions and scans (`load_run`, then `play`: a `Replay` or a
-`ScanReplay`) and missions while they run (`LiveView`).
+"""The web viewer (viser): recorded missions and scans, or a PCD file alone (`load_run`, then
+`play`: a `Replay`, a `ScanReplay` or a `CloudReplay`) and missions while they run
+(`LiveView`).
 
 Only the CLI imports this package; viser is imported here and nowhere else.
 """
@@ -9,6 +10,8 @@ from __future__ import annotations
 from digitize.errors import MustaksheefError
 from viewer.live import LiveView
 from viewer.replay import (
+    CloudRecording,
+    CloudReplay,
     Recording,
     Replay,
     RunError,
@@ -19,8 +22,9 @@ from viewer.replay import (
 )
 from viewer.scene import Cloud, MissionScene
 
-__all__ = ["Cloud", "LiveView", "MissionScene", "Recording", "Replay", "RunError",
-           "ScanRecording", "ScanReplay", "ViewerError", "load_run", "play", "start_server"]
+__all__ = ["Cloud", "CloudRecording", "CloudReplay", "LiveView", "MissionScene", "Recording",
+           "Replay", "RunError", "ScanRecording", "ScanReplay", "ViewerError", "load_run", "play",
+           "start_server"]
 
 
 class ViewerError(MustaksheefError):

@@ -1,7 +1,8 @@
 """Replaying a recorded run with play/pause and a time slider: a mission's replay.jsonl (poses,
-goals, paths, the team's map and the victims reported, over time) and robot_<k>.pcd, or a
-scan's scan.pcd, trajectories, map and metrics. Each point cloud holds the time each point was
-first seen, so the clouds grow as the replay plays."""
+goals, paths, the team's map and the victims reported, over time) and robot_<k>.pcd, a scan's
+scan.pcd, trajectories, map and metrics, or a PCD file alone (a merged cloud), one cloud per
+robot its `robot` field names. Each point cloud holds the time each point was first seen, so
+the clouds grow as the replay plays."""
 
 from __future__ import annotations
 
@@ -62,23 +63,64 @@ class ScanRecording:
         return float(self.estimate.stamps[-1]) - self.start
 
 
-def load_run(folder: str | os.PathLike) -> Recording | ScanRecording:
-    """Read the output folder of a mission (replay.jsonl) or of a scan (scan.pcd); RunError,
-    or the file reader's own typed error, naming the file and what is wrong."""
+@dataclass
+class CloudRecording:
+    """A PCD file alone: its points, one cloud per robot its `robot` field names (all robot 0's
+    without one), each with its first_seen when the file has it."""
+
+    path: Path
+    clouds: dict[int, Cloud]
+
+    @property
+    def duration(self) -> float:
+        seen = [c.first_seen for c in self.clouds.values() if c.first_seen is not None]
+        return float(max(s.max() for s in seen)) if seen else 0.0
+
+
+def load_run(folder: str | os.PathLike) -> Recording | ScanRecording | CloudRecording:
+    """Read the output folder of a mission (replay.jsonl) or of a scan (scan.pcd), or a PCD
+    file; RunError, or the file reader's own typed error, naming the file and what is wrong."""
     folder = Path(folder)
+    if folder.suffix.lower() == ".pcd" and not folder.is_dir():
+        return _load_cloud_file(folder)
     if (folder / "replay.jsonl").is_file():
         return _load_mission(folder)
     if (folder / "scan.pcd").is_file():
         return _load_scan(folder)
     raise RunError(f"{folder}: no replay.jsonl or scan.pcd (is it the output folder of a "
-                   "mission or a scan?)")
+                   "mission or a scan, or a PCD file?)")
+
+
+def _load_cloud_file(path: Path) -> CloudRecording:
+    from digitize.pcd import read_pcd
+
+    pcd = read_pcd(path)
+    cloud = _as_cloud(pcd)
+    if not len(cloud.points):
+        raise RunError(f"{path}: no points to show")
+    robot = pcd.fields.get("robot")
+    if robot is None:
+        return CloudRecording(path, {0: cloud})
+    robot = np.asarray(robot).reshape(-1)
+    if not np.issubdtype(robot.dtype, np.integer) or robot.min() < 0 or robot.max() > 255:
+        raise RunError(f"{path}: field robot: expected whole numbers from 0 to 255, got "
+                       f"{robot.dtype} from {robot.min()} to {robot.max()}")
+    clouds = {}
+    for k in np.unique(robot):
+        mine = robot == k
+        clouds[int(k)] = Cloud(cloud.points[mine], cloud.intensity[mine],
+                               None if cloud.first_seen is None else cloud.first_seen[mine])
+    return CloudRecording(path, clouds)
 
 
 def _cloud(path: Path) -> Cloud:
     """A run's PCD as the viewer draws it: points, intensity and first_seen when it has them."""
     from digitize.pcd import read_pcd
 
-    c = read_pcd(path)
+    return _as_cloud(read_pcd(path))
+
+
+def _as_cloud(c) -> Cloud:
     return Cloud(c.points, np.asarray(c.fields.get("intensity", np.zeros(len(c))),
                                       np.float32).reshape(-1),
                  np.asarray(c.fields["first_seen"]).reshape(-1)
@@ -183,9 +225,10 @@ def _grid(item: dict, path: Path, line: int) -> OccupancyGrid:
         raise RunError(f"{path}: line {line}: a grid snapshot that cannot be decoded") from None
 
 
-def play(server, recording: Recording | ScanRecording) -> _Player:
-    """The recording on `server`, as a mission's or a scan's replay."""
-    return (ScanReplay if isinstance(recording, ScanRecording) else Replay)(server, recording)
+def play(server, recording: Recording | ScanRecording | CloudRecording) -> _Player:
+    """The recording on `server`, as a mission's, a scan's or a cloud's replay."""
+    kind = {ScanRecording: ScanReplay, CloudRecording: CloudReplay}.get(type(recording), Replay)
+    return kind(server, recording)
 
 
 class _Player:
@@ -320,6 +363,32 @@ class ScanReplay(_Player):
             if isinstance(m.get(key), (int, float)):
                 lines.append(f"**{label}** {m[key] * scale:.2f} {unit}")
         return "  \n".join(lines)
+
+
+class CloudReplay(_Player):
+    """A PCD file alone: each robot's points, as first seen by the slider's time when the file
+    says when (first_seen), else all of them."""
+
+    def __init__(self, server, recording: CloudRecording):
+        self.rec = recording
+        self.scene = MissionScene(server, max(recording.clouds) + 1, bodies=False,
+                                  title=f"{recording.path.name}: cloud")
+        self._shown_cloud_t = None
+        super().__init__(server, recording.duration)
+        self.show(recording.duration)
+
+    def show(self, t: float) -> None:
+        if self._shown_cloud_t is not None and abs(t - self._shown_cloud_t) < 0.5:
+            return
+        self.scene.update_clouds(self.rec.clouds, until=t)
+        self._shown_cloud_t = t
+        shown = {k: len(c.points) for k, c in self.scene._clouds.items()}
+        total = sum(len(c.points) for c in self.rec.clouds.values())
+        timed = any(c.first_seen is not None for c in self.rec.clouds.values())
+        lines = [f"**points** {sum(shown.values())} of {total}"
+                 + (f", first seen by {t:.1f} s of {self.duration:.1f} s" if timed else ""),
+                 "**robots** " + ", ".join(f"robot_{k}: {n}" for k, n in shown.items())]
+        self.scene.update_text("  \n".join(lines))
 
 
 # metrics.json's figures (the whole run's, against ground truth) that the scan's panel shows:

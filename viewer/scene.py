@@ -64,7 +64,7 @@ class MissionScene:
     """The scene and the status panel of one mission; `update_*` may be called from any
     thread (viser handles are thread-safe; the lock keeps updates whole)."""
 
-    def __init__(self, server, robots: int, *, title: str = "mission"):
+    def __init__(self, server, robots: int, *, title: str = "mission", bodies: bool = True):
         self.server = server
         self.robots = robots
         self._lock = threading.Lock()
@@ -96,7 +96,7 @@ class MissionScene:
             box.on_update(lambda _, k=k: self._set_visible(k))
         scene = server.scene
         self._bodies = []
-        for k in range(robots):
+        for k in range(robots if bodies else 0):   # a cloud alone says nothing of where they are
             frame = scene.add_frame(f"/robot_{k}/body", axes_length=0.3, axes_radius=0.012)
             scene.add_box(f"/robot_{k}/body/box", color=robot_rgb(k), dimensions=_BODY,
                           position=(0.0, 0.0, _BODY[2] / 2))
