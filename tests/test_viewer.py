@@ -247,7 +247,9 @@ def test_a_pcd_file_alone_shows_each_robot_s_cloud_as_first_seen(run, server, br
     for points, fields, needle in (
             (merged.points[:0], {}, "no points to show"),
             (merged.points[:5], {"robot": np.full(5, 0.5, np.float32)},
-             "field robot: expected whole numbers from 0 to 255")):
+             "field robot: expected whole numbers from 0 to 255"),
+            (merged.points[:5], {"first_seen": np.array([0, 1, np.nan, 2, 3], np.float32)},
+             "field first_seen: NaN or infinite values")):
         write_pcd(tmp_path / "bad.pcd", points, fields=fields)
         with pytest.raises(RunError, match=needle):
             load_run(tmp_path / "bad.pcd")

@@ -98,6 +98,8 @@ def _load_cloud_file(path: Path) -> CloudRecording:
     cloud = _as_cloud(pcd)
     if not len(cloud.points):
         raise RunError(f"{path}: no points to show")
+    if cloud.first_seen is not None and not np.isfinite(cloud.first_seen).all():
+        raise RunError(f"{path}: field first_seen: NaN or infinite values")
     robot = pcd.fields.get("robot")
     if robot is None:
         return CloudRecording(path, {0: cloud})
