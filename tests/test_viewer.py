@@ -207,8 +207,7 @@ def test_a_recorded_scan_replays_its_cloud_trajectories_map_and_metrics(scan_run
         (scan_run / "moved.tum").rename(scan_run / "trajectory_est.tum")
 
 
-def test_a_pcd_file_alone_shows_each_robot_s_cloud_as_first_seen(run, server, browser,
-                                                                  tmp_path):
+def test_a_pcd_file_alone_shows_each_robot_s_cloud_as_first_seen(run, server, tmp_path):
     """A merged cloud (the mission's merged.pcd, or what `mustaksheef merge` writes): one cloud
     per robot its `robot` field names, growing by first_seen; a cloud without those fields is
     one robot's, shown whole."""
@@ -225,13 +224,6 @@ def test_a_pcd_file_alone_shows_each_robot_s_cloud_as_first_seen(run, server, br
     assert recording.duration == pytest.approx(float(merged.fields["first_seen"].max()))
     replay = play(srv, recording)
     assert isinstance(replay, CloudReplay) and not replay.scene._bodies
-    browser.get(server[1])
-    assert {"/robot_0", "/robot_1"} <= scene_nodes(browser, {"/robot_0", "/robot_1"})
-    for k in (0, 1):
-        expand(browser, f"/robot_{k}")
-    clouds = {"/robot_0/cloud", "/robot_1/cloud"}
-    nodes = scene_nodes(browser, clouds)
-    assert clouds <= nodes and "/robot_0/body" not in nodes
     status = replay.scene._status.content
     assert status.startswith("**merged.pcd: cloud**  \n") and f"of {len(merged)}," in status
     half = recording.duration / 2
@@ -253,6 +245,20 @@ def test_a_pcd_file_alone_shows_each_robot_s_cloud_as_first_seen(run, server, br
         write_pcd(tmp_path / "bad.pcd", points, fields=fields)
         with pytest.raises(RunError, match=needle):
             load_run(tmp_path / "bad.pcd")
+
+
+def test_a_pcd_file_loads_in_the_browser_with_a_cloud_per_robot_and_no_body(run, server,
+                                                                            browser):
+    from viewer import load_run, play
+
+    play(server[0], load_run(run / "merged.pcd"))
+    browser.get(server[1])
+    assert {"/robot_0", "/robot_1"} <= scene_nodes(browser, {"/robot_0", "/robot_1"})
+    for k in (0, 1):
+        expand(browser, f"/robot_{k}")
+    clouds = {"/robot_0/cloud", "/robot_1/cloud"}
+    nodes = scene_nodes(browser, clouds)
+    assert clouds <= nodes and "/robot_0/body" not in nodes
 
 
 def test_the_viewer_binds_to_this_machine_and_says_where_it_is(server):
