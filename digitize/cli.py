@@ -320,7 +320,7 @@ def _trails(tracks: list[Path], inputs: list[Path], maps, radius, top) -> dict:
                 "no first_seen field"
             raise MergeError(f"{inputs[k]}: {what}, which --tracks needs (a cloud from scan, "
                              "scan --bag or mission has one)")
-        maps[k].first_seen = maps[k].first_seen.astype(np.float64) + track.stamps[0]
+        maps[k].first_seen = maps[k].first_seen + track.stamps[0]   # float64 (_robot_map)
     for k, m in enumerate(maps):
         lo, hi = float(m.first_seen.min()), float(m.first_seen.max())
         if not any(j != k and t.stamps[0] <= hi and t.stamps[-1] >= lo
