@@ -75,6 +75,14 @@ def _in_bodies(clouds, truths, robot) -> int:
                for mate, truth in truths.items() if mate != k)
 
 
+def _by_robot(points: np.ndarray, fields: dict, robots) -> dict:
+    """A merged cloud's points and first_seen, robot by robot (its `robot` field), as
+    `_in_bodies` takes them."""
+    whose = fields["robot"]
+    return {k: (points[whose == k], {"first_seen": fields["first_seen"][whose == k]})
+            for k in robots}
+
+
 def _score(house: _House, points: np.ndarray) -> dict:
     s = map_scores(points.astype(np.float64), house.mesh, house.samples)
     return {"points": len(points), "accuracy_mm": 1000 * s["map_accuracy_m"],
@@ -101,9 +109,7 @@ def _mission(house: _House, scene, robots: int, collab: bool, seed: int, out: Pa
         row[name] = {**_score(house, together),
                      "in_bodies": _in_bodies(clouds, truths, SimConfig().robot)}
     merged = read_pcd(out / "merged.pcd")
-    whose = merged.fields["robot"]
-    parts = {k: (merged.points[whose == k], {"first_seen": merged.fields["first_seen"][whose == k]})
-             for k in range(robots)}
+    parts = _by_robot(merged.points, merged.fields, range(robots))
     placed = [m for m in summary["merge"].get("inputs", [])[1:] if m["status"] == "merged"]
     refined = sum(m["refined"] for m in placed)
     row["merged.pcd"] = {**_score(house, merged.points), "confirmed": len(placed) - refined,
@@ -143,9 +149,7 @@ def _merged_bags(house: _House, clouds: dict, truths: dict, trails: dict) -> dic
     start poses (the bags' map frame is the world's), with `--tracks` when `trails` has them."""
     maps = [RobotMap(p, f["intensity"], first_seen=f["first_seen"]) for p, f in clouds.values()]
     result = merge_maps(maps, initial=[np.eye(4)] * len(maps), keep_initial=True, **trails)
-    whose = result.fields["robot"]
-    parts = {k: (result.points[whose == k], {"first_seen": result.fields["first_seen"][whose == k]})
-             for k in clouds}
+    parts = _by_robot(result.points, result.fields, clouds)
     return {**_score(house, result.points),
             "confirmed": sum(r is False for r in result.refined[1:]),
             "refined": sum(r is True for r in result.refined[1:]),
