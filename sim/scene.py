@@ -1,8 +1,9 @@
 """Scenes: the house as a YAML file, validated; its geometry as boxes; its ground truth.
 
-The boxes from `scene_boxes` are the single source of geometry: PyBullet's bodies, the Embree
-ray-casting mesh, the truth mesh and the truth grid are all built from them, so every consumer
-sees the same house. Ground truth is for evaluation only.
+The boxes from `scene_boxes`, with the scene's mesh parts (`meshes`, read from files by
+`sim.meshes`), are the single source of geometry: PyBullet's bodies, the Embree ray-casting
+mesh, the truth mesh and the truth grid are all built from them, so every consumer sees the
+same house. Ground truth is for evaluation only.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from scipy import ndimage
 from digitize.errors import MapFileError
 from digitize.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 from sim.errors import SceneError, check_seed
+from sim.meshes import FLOOR_CLEARANCE, floor_faces, load_mesh, rasterize_mesh
 from sim.yamlio import load_model
 
 Material = Literal["floor", "wall", "furniture", "victim"]
@@ -72,9 +74,35 @@ class Victim(BaseModel):
     yaw: float = 0.0
 
 
+class MeshPart(BaseModel):
+    """A triangle mesh from a file (OBJ, STL, PLY, OFF, glTF/GLB: what trimesh reads), in
+    metres once `scale` is applied, `up` the axis that points up in the file, turned by `yaw`
+    about z and moved by `offset`. Its faces are walls or furniture (to the LiDAR's intensity,
+    the camera and the radio), but those wholly on the floor, which are floor."""
+    model_config = _STRICT
+    file: str = Field(min_length=1)
+    material: Literal["wall", "furniture"] = "wall"
+    up: Literal["z", "y"] = "z"
+    scale: float = Field(1.0, gt=0)
+    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    yaw: float = 0.0
+
+    @model_validator(mode="after")
+    def _readable(self):
+        self.mesh()   # ValueError, with what is wrong, for a file that is not a mesh
+        return self
+
+    def mesh(self):
+        """The part's triangles, placed (a trimesh.Trimesh; the file is read once a run)."""
+        return load_mesh(self.file, up=self.up, scale=self.scale, offset=self.offset,
+                         yaw=self.yaw)
+
+
 class Scene(BaseModel):
     """A house: units m/rad, z up, world origin at a corner. Doorways are gaps between walls.
-    Walls are segments of `wall_thickness`, blocks rectangles; a scene needs one or the other."""
+    Walls are segments of `wall_thickness`, blocks rectangles, meshes triangles read from
+    files; a scene needs at least one of them. What a mesh holds between 2 cm and
+    `wall_height` above the floor is its floor plan (the truth grid's obstacles)."""
 
     model_config = _STRICT
     name: str = Field(min_length=1)
@@ -83,6 +111,7 @@ class Scene(BaseModel):
     walls: list[tuple[float, float, float, float]] = []
     blocks: list[Block] = []
     furniture: list[Furniture] = []
+    meshes: list[MeshPart] = []
     victims: list[Victim] = []
     access_point: tuple[float, float]
     robots: list[tuple[float, float, float]] = Field(min_length=1)
@@ -97,8 +126,17 @@ class Scene(BaseModel):
 
     @model_validator(mode="after")
     def _inside(self):
-        if not self.walls and not self.blocks:
-            raise ValueError("walls: a scene needs walls (or blocks, or a map)")
+        if not self.walls and not self.blocks and not self.meshes:
+            raise ValueError("walls: a scene needs walls (or blocks, a map or meshes)")
+        for i, part in enumerate(self.meshes):
+            mesh = part.mesh()
+            z = mesh.vertices[mesh.faces][:, :, 2]
+            if not ((z.min(axis=1) < self.wall_height) & (z.max(axis=1) > FLOOR_CLEARANCE)).any():
+                raise ValueError(f"meshes[{i}]: {Path(part.file).name} has nothing between "
+                                 f"{FLOOR_CLEARANCE:g} m and wall_height ({self.wall_height:g}"
+                                 f" m) above the floor: its z runs {z.min():.3g} to "
+                                 f"{z.max():.3g} (z is up; a y-up file needs up: y, offset "
+                                 f"moves it)")
         (x0, y0), (x1, y1) = self.bounds()
         if max(x1 - x0, y1 - y0) > MAX_SIDE:
             raise ValueError(f"the walls span {x1 - x0:g} x {y1 - y0:g} m, more than "
@@ -116,9 +154,14 @@ class Scene(BaseModel):
         return self
 
     def bounds(self) -> tuple[tuple[float, float], tuple[float, float]]:
-        """((xmin, ymin), (xmax, ymax)) of the walls' centre lines and the blocks' corners."""
+        """((xmin, ymin), (xmax, ymax)) of the walls' centre lines, the blocks' corners and
+        the meshes' vertices."""
         w = np.asarray(self.walls, dtype=np.float64).reshape(-1, 4)
         xs, ys = [w[:, 0], w[:, 2]], [w[:, 1], w[:, 3]]
+        for part in self.meshes:
+            v = part.mesh().vertices
+            xs.append(v[:, 0])
+            ys.append(v[:, 1])
         for b in self.blocks:
             rx, ry = _half_reach(b.size, b.yaw)
             xs.append(np.array([b.center[0] - rx, b.center[0] + rx]))
@@ -141,8 +184,12 @@ def load_scene(path: str | os.PathLike, *, robot_radius: float | None = None) ->
     """Read and validate a scene file. Raises SceneError: 'file: field: what is wrong'.
 
     A scene may name a `map`, a nav2 map.yaml (relative to the scene file), in place of walls
-    or beside them: the map's cells that are not free become blocks (`blocks_from_map`)."""
-    scene = load_model(path, Scene, SceneError, prepare=lambda raw: _with_map(raw, Path(path)))
+    or beside them: the map's cells that are not free become blocks (`blocks_from_map`). The
+    files of its `meshes` are relative to the scene file too."""
+    def prepare(raw: dict) -> dict:
+        return _with_mesh_files(_with_map(raw, Path(path)), Path(path))
+
+    scene = load_model(path, Scene, SceneError, prepare=prepare)
     try:
         check_layout(scene, robot_radius=robot_radius)
     except SceneError as exc:
@@ -171,6 +218,20 @@ def _with_map(raw: dict, path: Path) -> dict:
     if isinstance(blocks, list):   # anything else is for validation to refuse
         raw["blocks"] = [*blocks, *made]
     return raw
+
+
+def _with_mesh_files(raw: dict, path: Path) -> dict:
+    """The mapping with each of its `meshes`' files relative to the scene file's folder (an
+    absolute one stays as it is)."""
+    parts = raw.get("meshes")
+    if not isinstance(parts, list):   # anything else is for validation to refuse
+        return raw
+    resolved = []
+    for part in parts:
+        if isinstance(part, dict) and isinstance(part.get("file"), str) and part["file"]:
+            part = {**part, "file": str(path.parent / part["file"])}
+        resolved.append(part)
+    return {**raw, "meshes": resolved}
 
 
 def blocks_from_map(grid: OccupancyGrid) -> list[Block]:
@@ -251,6 +312,11 @@ def scene_mesh(scene: Scene, *, include_floor: bool = True):
         m = trimesh.creation.box(extents=box.extents, transform=_box_transform(box))
         m.face_attributes["material"] = np.full(len(m.faces), MATERIALS.index(box.material))
         meshes.append(m)
+    for part in scene.meshes:
+        m = part.mesh()
+        m.face_attributes["material"] = np.where(floor_faces(m), MATERIALS.index("floor"),
+                                                 MATERIALS.index(part.material))
+        meshes.append(m)
     mesh = trimesh.util.concatenate(meshes)
     return mesh
 
@@ -295,7 +361,8 @@ def rasterize_boxes(boxes: list[Box], shape: tuple[int, int], resolution: float,
 
 def truth_grid(scene: Scene, *, resolution: float = 0.05, margin: float = 0.5,
                include_victims: bool = True) -> OccupancyGrid:
-    """Ground-truth grid: 100 on walls, furniture (and victims), 0 inside the house, -1 outside."""
+    """Ground-truth grid: 100 on walls, furniture (and victims), and where the meshes stand
+    between 2 cm and the wall height; 0 inside the house, -1 outside."""
     (x0, y0), (x1, y1) = scene.bounds()
     origin = (x0 - margin, y0 - margin)
     shape = (int(math.ceil((y1 - y0 + 2 * margin) / resolution)),
@@ -303,6 +370,9 @@ def truth_grid(scene: Scene, *, resolution: float = 0.05, margin: float = 0.5,
     boxes = [b for b in scene_boxes(scene, include_floor=False)
              if include_victims or b.material != "victim"]
     occupied = rasterize_boxes(boxes, shape, resolution, origin)
+    for part in scene.meshes:
+        occupied |= rasterize_mesh(part.mesh(), shape, resolution, origin,
+                                   top=scene.wall_height)
     # Open space connected to the grid's border is outside the house.
     labels, _ = ndimage.label(~occupied)
     border = np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]))

@@ -66,6 +66,7 @@ def test_the_scene_and_pcd_example(tmp_path, monkeypatch):
               i=np.arange(100, dtype=np.float32))
     assert set(np.unique(ns["grid"].data)) == {-1, 0, 100}
     assert ns["mapped"].walls == [] and len(ns["mapped"].blocks) > 100
+    assert ns["rotunda"].walls == [] and len(ns["rotunda"].meshes[0].mesh().faces) > 1000
     lab = load_scene(tmp_path / "lab.yaml")
     assert len(lab.victims) == 3 and lab.blocks == ns["mapped"].blocks
     back = ns["read_pcd"]("cloud.pcd")
