@@ -446,50 +446,69 @@ def make_scene(
     out: Path = typer.Option(..., "--out", help="the scene file to write (YAML)"),
     map_file: Path = typer.Option(None, "--map",
                                   help="a nav2 map.yaml: its walls, victims placed, starts chosen"),
+    mesh_file: Path = typer.Option(None, "--mesh",
+                                   help="a triangle mesh (OBJ, STL, PLY, glTF...): its walls, "
+                                        "victims placed, starts chosen"),
+    up: str = typer.Option("z", "--up", help="with --mesh: the file's up axis, z or y (glTF)"),
+    scale: float = typer.Option(1.0, "--scale",
+                                help="with --mesh: to metres (a file in mm: 0.001)"),
     generated: bool = typer.Option(False, "--generated", help="a generated house for --seed"),
     seed: int = typer.Option(0, "--seed", min=0, help="same seed, same scene"),
     victims: int = typer.Option(2, "--victims", min=0, help="how many victims"),
     robots: int = typer.Option(3, "--robots", min=1, help="how many start poses"),
     start: str = typer.Option(None, "--start",
-                              help="with --map: robot 0's X,Y[,YAW] (default: the free floor "
-                                   "nearest the map's origin)"),
+                              help="with --map or --mesh: robot 0's X,Y[,YAW] (default: the "
+                                   "free floor nearest the map's or mesh's origin)"),
     access_point: str = typer.Option(None, "--access-point",
-                                     help="with --map: X,Y (default: robot 0's start)"),
+                                     help="with --map or --mesh: X,Y (default: robot 0's "
+                                          "start)"),
     width: float = typer.Option(None, "--width", help="with --generated: m (default ~12)"),
     depth: float = typer.Option(None, "--depth", help="with --generated: m (default ~9)"),
     name: str = typer.Option(None, "--name", help="the scene's name"),
-    wall_height: float = typer.Option(1.2, "--wall-height", help="with --map: m"),
+    wall_height: float = typer.Option(1.2, "--wall-height",
+                                      help="with --map or --mesh: m (with --mesh: what stands "
+                                           "lower is the floor plan)"),
     apart: float = typer.Option(None, "--apart",
-                                help="with --map: victims this far from every start and "
-                                     "from each other, m (default 2)"),
+                                help="with --map or --mesh: victims this far from every start "
+                                     "and from each other, m (default 2)"),
 ):
-    """Write a scene file (and a picture of it): a building's occupancy map with victims and
-    starts, or a generated house, to run with mission, scan and cases, and to edit."""
+    """Write a scene file (and a picture of it): a building's occupancy map or triangle mesh
+    with victims and starts, or a generated house, to run with mission, scan and cases, and to
+    edit."""
     with _bad_input_is_one_line():
         from digitize.atomic import parent_folders
-        from sim.authoring import generated_scene, map_scene, write_scene
+        from sim.authoring import generated_scene, map_scene, mesh_scene, write_scene
         from sim.errors import ConfigError
 
-        if (map_file is None) == (not generated):
-            raise ConfigError("give one of --map MAP.yaml and --generated")
-        only = (("--start", start), ("--access-point", access_point), ("--apart", apart),
-                ("--wall-height", _given(ctx, "wall_height") or None)) \
-            if generated else (("--width", width), ("--depth", depth))
-        for flag, value in only:
-            if value is not None:
-                raise ConfigError(f"{flag} goes with {'--map' if generated else '--generated'}")
-        for flag, value in (("--wall-height", wall_height), ("--apart", apart)):
+        if [map_file is not None, mesh_file is not None, generated].count(True) != 1:
+            raise ConfigError("give one of --map MAP.yaml, --mesh FILE and --generated")
+        kind = "--generated" if generated else "--map" if map_file is not None else "--mesh"
+        building = ("--map", "--mesh")
+        goes_with = {"width": ("--generated",), "depth": ("--generated",), "up": ("--mesh",),
+                     "scale": ("--mesh",), "start": building, "access_point": building,
+                     "apart": building, "wall_height": building}
+        for param, kinds in goes_with.items():
+            if _given(ctx, param) and kind not in kinds:
+                flag = "--" + param.replace("_", "-")
+                raise ConfigError(f"{flag} goes with {' or '.join(kinds)}")
+        for flag, value in (("--wall-height", wall_height), ("--apart", apart),
+                            ("--scale", scale)):
             if value is not None and not (0 < value < float("inf")):   # NaN too
                 raise ConfigError(f"{flag} must be above 0 (and finite)")
-        if generated:
+        if up not in ("z", "y"):
+            raise ConfigError(f"--up: {up!r} is not one of z, y")
+        placing = dict(victims=victims, robots=robots,
+                       start=_numbers("--start", start, (2, 3)),
+                       access_point=_numbers("--access-point", access_point, (2,)),
+                       seed=seed, name=name, wall_height=wall_height,
+                       apart=2.0 if apart is None else apart)
+        if kind == "--generated":
             doc = generated_scene(seed, width=width, depth=depth, victims=victims,
                                   robots=robots, name=name)
+        elif kind == "--map":
+            doc = map_scene(map_file, out, **placing)
         else:
-            doc = map_scene(map_file, out, victims=victims, robots=robots,
-                            start=_numbers("--start", start, (2, 3)),
-                            access_point=_numbers("--access-point", access_point, (2,)),
-                            seed=seed, name=name, wall_height=wall_height,
-                            apart=2.0 if apart is None else apart)
+            doc = mesh_scene(mesh_file, out, up=up, scale=scale, **placing)
         with parent_folders(out):
             write_scene(out, doc, made_by="mustaksheef " + " ".join(sys.argv[1:]), picture=True)
     v, r = len(doc["victims"]), len(doc["robots"])

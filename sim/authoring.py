@@ -1,8 +1,10 @@
-"""Scene files written for the user to run and edit: a building's occupancy map with victims
-placed and start poses chosen (`map_scene`), or a generated house (`generated_scene`).
+"""Scene files written for the user to run and edit: a building's occupancy map or triangle
+mesh with victims placed and start poses chosen (`map_scene`, `mesh_scene`), or a generated
+house (`generated_scene`).
 
 A map scene names its map (`map:`, relative to the scene file) rather than copying the walls,
-so the file stays a few lines long and the map stays the one source of the walls.
+so the file stays a few lines long and the map stays the one source of the walls; a mesh
+scene names its mesh file the same way.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from digitize.grid import FREE, OccupancyGrid
 from sim.config import RobotConfig
 from sim.errors import SceneError
 from sim.scene import (
+    MeshPart,
     Scene,
     blocks_from_map,
     check_layout,
@@ -29,7 +32,7 @@ from sim.scene import (
     start_poses,
     truth_grid,
 )
-from sim.yamlio import describe
+from sim.yamlio import describe, message
 
 
 def map_scene(map_path: str | os.PathLike, out: str | os.PathLike, *, victims: int = 2,
@@ -46,9 +49,6 @@ def map_scene(map_path: str | os.PathLike, out: str | os.PathLike, *, victims: i
     mission's `start_poses`). All stand on the largest stretch of floor a robot can turn in,
     as the victims do. The access point is `access_point`, by default robot 0's start.
     Raises MapFileError for a map that cannot be read, SceneError for one with no room."""
-    from sim.generator import place_victims
-
-    radius = robot_radius if robot_radius is not None else RobotConfig().radius
     map_path, out = Path(map_path), Path(out)
     grid = OccupancyGrid.load(map_path)
     try:
@@ -57,29 +57,82 @@ def map_scene(map_path: str | os.PathLike, out: str | os.PathLike, *, victims: i
         raise SceneError(f"{map_path}: {exc}") from None
     (row, col), xs, ys = np.argwhere(grid.data == FREE)[0], *grid.centers()
     anywhere = (float(xs[col]), float(ys[row]))
-    bare = _scene(name=name or map_path.stem, wall_height=wall_height, blocks=blocks,
-                  access_point=anywhere, robots=[(*anywhere, 0.0)])
+    placed = _peopled(map_path, dict(name=name or map_path.stem, wall_height=wall_height,
+                                     blocks=blocks), anywhere, victims=victims, robots=robots,
+                      start=start, access_point=access_point, seed=seed, apart=apart,
+                      robot_radius=robot_radius)
+    return {"name": placed.name, "map": _relative(map_path, out.parent),
+            "wall_height": wall_height, **_people(placed)}
+
+
+def mesh_scene(mesh_path: str | os.PathLike, out: str | os.PathLike, *, up: str = "z",
+               scale: float = 1.0, victims: int = 2, robots: int = 3,
+               start: tuple[float, ...] | None = None,
+               access_point: tuple[float, float] | None = None, seed: int = 0,
+               name: str | None = None, wall_height: float = 1.2, apart: float = 2.0,
+               robot_radius: float | None = None) -> dict:
+    """The mapping of a scene file to be written at `out` whose walls are the triangle mesh at
+    `mesh_path` (a building's model: `up` and `scale` as a `MeshPart` takes them), with start
+    poses and victims placed as `map_scene` places them; robot 0 by default on the free floor
+    nearest the mesh's origin. Raises SceneError for a mesh that cannot be read or has no room."""
+    mesh_path, out = Path(mesh_path), Path(out)
+    part = {"file": str(mesh_path), "up": up, "scale": scale}
+    try:
+        vertices = MeshPart(**part).mesh().vertices
+    except pydantic.ValidationError as exc:   # the file's problems name the file
+        raise SceneError(describe(exc) if exc.errors()[0]["loc"] else message(exc)) from None
+    middle = tuple(float(v) for v in (vertices[:, :2].min(axis=0) + vertices[:, :2].max(axis=0))
+                   / 2)
+    size = np.ptp(vertices, axis=0)
+    placed = _peopled(mesh_path, dict(name=name or mesh_path.stem, wall_height=wall_height,
+                                      meshes=[part]), middle, victims=victims, robots=robots,
+                      start=start, access_point=access_point, seed=seed, apart=apart,
+                      robot_radius=robot_radius,
+                      hint=f" (the mesh, read {up}-up, is {size[0]:.3g} m x {size[1]:.3g} m "
+                           f"and {size[2]:.3g} m high: is that the building? up and scale "
+                           f"place it)")
+    written = {"file": _relative(mesh_path, out.parent)}
+    written.update({k: v for k, v in (("up", up), ("scale", scale))
+                    if v != MeshPart.model_fields[k].default})
+    return {"name": placed.name, "wall_height": wall_height, "meshes": [written],
+            **_people(placed)}
+
+
+def _peopled(source: Path, fields: dict, anywhere: tuple[float, float], *, victims: int,
+             robots: int, start, access_point, seed: int, apart: float,
+             robot_radius: float | None, hint: str = "") -> Scene:
+    """The scene of `fields` (its walls) with start poses and victims placed on its largest
+    stretch of floor a robot can turn in (see `map_scene`); `anywhere`: a point within its
+    bounds, to validate it before anyone is placed; `source` names it in errors, and `hint`
+    follows the one for no floor."""
+    from sim.generator import place_victims
+
+    radius = robot_radius if robot_radius is not None else RobotConfig().radius
+    bare = _scene(**fields, access_point=anywhere, robots=[(*anywhere, 0.0)])
     floor = truth_grid(bare, include_victims=False)
     pieces = reachability(floor, radius).pieces
     sizes = np.bincount(pieces.ravel())
     sizes[0] = 0
     if sizes.max() == 0:
-        raise SceneError(f"{map_path}: no floor a robot of {radius:.2f} m radius can turn on")
+        raise SceneError(f"{source}: no floor a robot of {radius:.2f} m radius can turn on"
+                         f"{hint}")
     largest = pieces == np.argmax(sizes)
     first = _first_start(floor, largest, start, radius)
     ap = tuple(access_point) if access_point is not None else first[:2]
     try:
         placed = _scene(**{**bare.model_dump(), "robots": [first], "access_point": ap})
     except SceneError:
-        raise SceneError(f"access point ({ap[0]:g}, {ap[1]:g}): outside the map's walls"
-                         ) from None
+        raise SceneError(f"access point ({ap[0]:g}, {ap[1]:g}): outside the walls") from None
     placed = placed.model_copy(update={
         "robots": start_poses(placed, robots, radius=radius, seed=seed)})
     placed = place_victims(placed, seed, count=victims, robot_radius=radius, min_apart=apart)
     check_layout(placed, robot_radius=radius)
-    return {"name": placed.name, "map": _relative(map_path, out.parent),
-            "wall_height": wall_height,
-            "victims": [{"position": _mm(v.position), "yaw": round(v.yaw, 4)}
+    return placed
+
+
+def _people(placed: Scene) -> dict:
+    """A placed scene's victims, access point and start poses, as a scene file writes them."""
+    return {"victims": [{"position": _mm(v.position), "yaw": round(v.yaw, 4)}
                         for v in placed.victims],
             "access_point": _mm(placed.access_point),
             "robots": [[*_mm(p[:2]), round(p[2], 4)] for p in placed.robots]}

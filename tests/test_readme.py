@@ -67,6 +67,8 @@ def test_the_scene_and_pcd_example(tmp_path, monkeypatch):
     assert set(np.unique(ns["grid"].data)) == {-1, 0, 100}
     assert ns["mapped"].walls == [] and len(ns["mapped"].blocks) > 100
     assert ns["rotunda"].walls == [] and len(ns["rotunda"].meshes[0].mesh().faces) > 1000
+    round_house = load_scene(tmp_path / "round.yaml")
+    assert len(round_house.victims) == 2 and round_house.meshes[0].file.endswith("rotunda.obj")
     lab = load_scene(tmp_path / "lab.yaml")
     assert len(lab.victims) == 3 and lab.blocks == ns["mapped"].blocks
     back = ns["read_pcd"]("cloud.pcd")

@@ -5,18 +5,21 @@ import math
 import cv2
 import numpy as np
 import pytest
+import trimesh
 
 from digitize.errors import MapFileError
 from digitize.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
-from sim.authoring import generated_scene, map_scene, write_scene
+from sim.authoring import generated_scene, map_scene, mesh_scene, write_scene
 from sim.config import RobotConfig
 from sim.errors import SceneError
 from sim.mission import MissionConfig, run_mission
 from sim.picture import COLOURS
 from sim.scene import generate_house, load_scene, reachability, truth_grid
+from tests.helpers import REPO
 from tests.test_cli_scan import mustaksheef
 
 RADIUS = RobotConfig().radius
+ROTUNDA_MESH = REPO / "data" / "meshes" / "rotunda.obj"
 
 
 def _two_rooms(folder):
@@ -154,8 +157,48 @@ def test_the_scene_command_makes_the_folders_its_file_goes_in(tmp_path):
                                        " is not a folder"), run.stderr
 
 
+def test_a_mesh_scene_names_its_mesh_and_puts_everyone_on_its_floor(tmp_path):
+    # A round room 3 m in radius round (5, 5), written y-up and in centimetres, and a sealed
+    # round closet beside it that no one may be put in.
+    room = trimesh.util.concatenate([
+        trimesh.creation.annulus(r_min=300, r_max=320, height=100, sections=64),
+        trimesh.creation.annulus(r_min=60, r_max=80, height=100, sections=32,
+                                 transform=trimesh.transformations.translation_matrix(
+                                     (420, 0, 0)))])
+    room.apply_translation((500, 500, 50))
+    room.apply_transform(trimesh.transformations.rotation_matrix(-math.pi / 2, (1, 0, 0)))
+    (tmp_path / "meshes").mkdir()
+    room.export(tmp_path / "meshes" / "room.glb")
+    out = tmp_path / "scenes" / "room.yaml"
+    out.parent.mkdir()
+    doc = mesh_scene(tmp_path / "meshes" / "room.glb", out, up="y", scale=0.01, victims=2,
+                     robots=3, seed=1, apart=1.5)
+    assert doc["meshes"] == [{"file": "../meshes/room.glb", "up": "y", "scale": 0.01}]
+    assert doc["name"] == "room"
+    scene = write_scene(out, doc, made_by="test", picture=True)
+    assert (tmp_path / "scenes" / "room.png").is_file()
+    assert len(scene.robots) == 3 and len(scene.victims) == 2
+    for x, y in [p[:2] for p in scene.robots] + [v.position for v in scene.victims]:
+        assert math.dist((x, y), (5, 5)) < 3.0 - RADIUS
+    # By the CLI, the same file.
+    again = tmp_path / "scenes" / "again.yaml"
+    run = mustaksheef("scene", "--mesh", tmp_path / "meshes" / "room.glb", "--up", "y",
+                      "--scale", "0.01", "--seed", "1", "--apart", "1.5", "--out", again)
+    assert run.returncode == 0, run.stderr
+    body = [line for line in again.read_text().splitlines() if not line.startswith("#")]
+    assert body == [line for line in out.read_text().splitlines() if not line.startswith("#")]
+
+
 @pytest.mark.parametrize("args, message", [
-    ([], "give one of --map MAP.yaml and --generated"),
+    ([], "give one of --map MAP.yaml, --mesh FILE and --generated"),
+    (["--map", "MAP", "--mesh", "MESH"], "give one of"),
+    (["--map", "MAP", "--up", "y"], "--up goes with --mesh"),
+    (["--generated", "--scale", "2"], "--scale goes with --mesh"),
+    (["--mesh", "MESH", "--width", "20"], "--width goes with --generated"),
+    (["--mesh", "MESH", "--up", "x"], "--up: 'x' is not one of z, y"),
+    (["--mesh", "MESH", "--scale", "0"], "--scale must be above 0"),
+    (["--mesh", "MESH", "--up", "y"], "read y-up, is 8.2 m x 1.2 m and 8.2 m high"),  # z-up
+    (["--mesh", "nowhere.obj"], "cannot read nowhere.obj"),
     (["--map", "MAP", "--generated"], "give one of"),
     (["--generated", "--start", "1,1"], "--start goes with --map"),
     (["--map", "MAP", "--width", "20"], "--width goes with --generated"),
@@ -174,7 +217,7 @@ def test_the_scene_command_makes_the_folders_its_file_goes_in(tmp_path):
 def test_the_scene_command_answers_bad_input_in_one_line_and_writes_nothing(tmp_path, args,
                                                                              message):
     meta = _two_rooms(tmp_path)
-    args = [str(meta) if a == "MAP" else a for a in args]
+    args = [{"MAP": str(meta), "MESH": str(ROTUNDA_MESH)}.get(a, a) for a in args]
     run = mustaksheef("scene", *args, "--out", tmp_path / "s.yaml")
     assert run.returncode == 2
     assert message in run.stderr and len(run.stderr.strip().splitlines()) == 1, run.stderr
