@@ -71,10 +71,12 @@ def rasterize_mesh(mesh, shape: tuple[int, int], resolution: float, origin: tupl
     between `FLOOR_CLEARANCE` and `top` (m above the floor), by slices `SLICE_STEP` apart.
 
     The closed pieces of the mesh (every edge shared by an even number of a piece's faces)
-    fill the cells whose centres they wind round, on each slice, by the faces' normals: solids
-    that overlap or touch fill their union, a solid wound inside out is filled too, and a room
-    inside a shell whose inner faces look into it stays empty. An open piece (a wall as one
-    sheet of triangles) marks the cells its surface passes through."""
+    fill the cells whose centres they wind round, on each slice, by their faces' normals (a
+    winding number above 0): solids that overlap or touch fill their union, and a room inside a
+    shell whose inner faces look into it stays empty. A closed piece wound inward as a whole
+    (a room's surface seen from inside, as a scan's reconstruction is) fills nothing and marks
+    the cells its surface passes through, as an open piece (a wall as one sheet of triangles)
+    does."""
     import trimesh
 
     mask = np.zeros(shape, dtype=bool)
@@ -87,7 +89,8 @@ def rasterize_mesh(mesh, shape: tuple[int, int], resolution: float, origin: tupl
         return mask
     body = trimesh.graph.connected_component_labels(mesh.face_adjacency,
                                                     node_count=len(mesh.faces))
-    closed = _closed_pieces(mesh, body)[body]
+    wound = _piece_winding(mesh, body)[body]
+    closed, surface = wound != 0, wound <= 0
     # Crossing a face whose normal points to -x, along a row towards +x, enters a solid.
     entering = -np.sign(mesh.face_normals[:, 0])
     for height in heights:
@@ -96,23 +99,25 @@ def rasterize_mesh(mesh, shape: tuple[int, int], resolution: float, origin: tupl
         if len(lines) == 0:
             continue
         lines = lines[:, :, :2]
-        open_piece = ~closed[faces]
-        if open_piece.any():
-            mask |= _crossed(lines[open_piece], shape, resolution, origin)
-        if not open_piece.all():
-            mask |= _wound(lines[~open_piece], entering[faces][~open_piece], shape,
+        if surface[faces].any():
+            mask |= _crossed(lines[surface[faces]], shape, resolution, origin)
+        if closed[faces].any():
+            mask |= _wound(lines[closed[faces]], entering[faces][closed[faces]], shape,
                            resolution, origin)
     return mask
 
 
-def _closed_pieces(mesh, body: np.ndarray) -> np.ndarray:
-    """(B,) bool: the connected pieces with no edge that an odd number of their faces share."""
+def _piece_winding(mesh, body: np.ndarray) -> np.ndarray:
+    """(B,) for each connected piece: 0 if it is open (an edge that an odd number of its faces
+    share), else the sign of its volume: +1 wound outward, -1 inward."""
     edges = np.sort(mesh.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
     _, inverse, counts = np.unique(edges, axis=0, return_inverse=True, return_counts=True)
     odd = counts[inverse.ravel()] % 2 == 1
-    closed = np.ones(body.max() + 1, dtype=bool)
-    closed[body[np.arange(len(edges)) // 3][odd]] = False
-    return closed
+    v = mesh.vertices[mesh.faces]
+    volume = np.einsum("ij,ij->i", v[:, 0], np.cross(v[:, 1], v[:, 2]))
+    sign = np.sign(np.bincount(body, weights=volume, minlength=body.max() + 1))
+    sign[body[np.arange(len(edges)) // 3][odd]] = 0
+    return sign
 
 
 def _crossed(lines: np.ndarray, shape, resolution: float, origin) -> np.ndarray:
@@ -133,7 +138,7 @@ def _crossed(lines: np.ndarray, shape, resolution: float, origin) -> np.ndarray:
 
 def _wound(lines: np.ndarray, entering: np.ndarray, shape, resolution: float,
            origin) -> np.ndarray:
-    """The cells whose centres have a winding number other than 0: along each row of cell
+    """The cells whose centres have a winding number above 0: along each row of cell
     centres, the segments (N, 2, 2) it crosses to their left, +1 for each that `entering`
     says enters a solid (towards +x) and -1 for each that leaves one."""
     h, w = shape
@@ -155,4 +160,4 @@ def _wound(lines: np.ndarray, entering: np.ndarray, shape, resolution: float,
     col = np.clip(np.floor((x - origin[0]) / resolution - 0.5).astype(np.int64) + 1, 0, w)
     winding = np.zeros((h, w + 1), dtype=np.int32)
     np.add.at(winding, (row, col), entering[seg].astype(np.int32))
-    return np.cumsum(winding, axis=1)[:, :w] != 0
+    return np.cumsum(winding, axis=1)[:, :w] > 0

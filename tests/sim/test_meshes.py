@@ -15,7 +15,7 @@ from sim.errors import SceneError
 from sim.mission import MissionConfig, run_mission
 from sim.radio import Radio
 from sim.raycast import HIT_MATERIALS, make_caster
-from sim.scene import _box_transform, load_scene, scene_boxes, truth_grid
+from sim.scene import MATERIALS, _box_transform, load_scene, scene_boxes, scene_mesh, truth_grid
 from sim.world import World
 from tests.helpers import HOUSE, REPO, write_yaml
 
@@ -133,10 +133,10 @@ def _box(size, centre, *, inward=False):
 
 
 def test_closed_pieces_fill_what_their_faces_wind_round(tmp_path):
-    # Two boxes that overlap; a box wound inside out, as some exporters write them; and a
-    # shell, an outer box round an inner one whose faces look into the room it holds.
+    # Two boxes that overlap; a box wound inward, a closet's surface seen from inside it; and
+    # a shell, an outer box round an inner one whose faces look into the room it holds.
     pieces = [_box((2, 1, 1), (2, 2, 0.5)), _box((1, 2, 1), (2.5, 2.5, 0.5)),
-              _box((0.6, 0.6, 1), (4.5, 4.5, 0.5), inward=True),
+              _box((0.6, 0.6, 1), (4.52, 4.53, 0.5), inward=True),
               _box((1.6, 1.6, 1), (4.3, 1.7, 0.5)),
               _box((1.2, 1.2, 1), (4.3, 1.7, 0.5), inward=True)]
     trimesh.util.concatenate(pieces).export(tmp_path / "boxes.obj")
@@ -145,11 +145,39 @@ def test_closed_pieces_fill_what_their_faces_wind_round(tmp_path):
         "name": "boxes", "wall_height": 1.2, "walls": walls, "access_point": [1, 5],
         "robots": [[1, 5, 0]], "meshes": [{"file": "boxes.obj", "material": "furniture"}]}))
     grid = truth_grid(scene)
-    solid = [(2.25, 2.25), (1.2, 2.0), (2.5, 3.4), (4.5, 4.5), (4.3, 2.4), (3.6, 1.7)]
-    free = [(3.0, 3.3), (5.0, 5.5), (4.3, 1.7), (4.0, 2.0)]
+    solid = [(2.25, 2.25), (1.2, 2.0), (2.5, 3.4), (4.3, 2.4), (3.6, 1.7),
+             (4.23, 4.53), (4.52, 4.82)]   # the last two on the closet's walls
+    free = [(3.0, 3.3), (5.0, 5.5), (4.3, 1.7), (4.0, 2.0), (4.52, 4.53)]
     at = grid.cell_of(np.array(solid + free))
     assert grid.data[at[:, 0], at[:, 1]].tolist() == \
         [OCCUPIED] * len(solid) + [FREE] * len(free)
+
+
+def test_a_room_s_surface_seen_from_inside_keeps_its_floor(tmp_path):
+    # A room 4 m x 3 m as a reconstruction from scans leaves it: one closed surface, floor,
+    # walls and a ceiling at 2.5 m, its faces looking in.
+    _box((4.03, 3.02, 2.5), (2.025, 1.52, 1.25), inward=True).export(tmp_path / "scan.ply")
+    scene = load_scene(write_yaml(tmp_path / "scan.yaml", {
+        "name": "scan", "wall_height": 1.2, "access_point": [2, 1.5], "robots": [[2, 1.5, 0]],
+        "meshes": [{"file": "scan.ply"}]}))
+    grid = truth_grid(scene)
+    rows, cols = np.indices(grid.shape)
+    x = grid.origin[0] + (cols + 0.5) * grid.resolution
+    y = grid.origin[1] + (rows + 0.5) * grid.resolution
+    inside = (x > 0.06) & (x < 3.96) & (y > 0.07) & (y < 2.97)
+    assert (grid.data[inside] == FREE).all()
+    # Its walls are the cells their faces pass through, one cell thick, closing the room.
+    (r, c), = grid.cell_of(np.array([[2.0, 1.5]]))
+    walls = [grid.cell_of(np.array([p]))[0] for p in ((0.02, 1.5), (4.03, 1.5))]
+    assert np.flatnonzero(grid.data[r] == OCCUPIED).tolist() == [walls[0][1], walls[1][1]]
+    walls = [grid.cell_of(np.array([p]))[0] for p in ((2.0, 0.02), (2.0, 3.02))]
+    assert np.flatnonzero(grid.data[:, c] == OCCUPIED).tolist() == [walls[0][0], walls[1][0]]
+    assert (grid.data[(x < -0.05) | (x > 4.1)] == UNKNOWN).all()
+    # Its floor is floor, to the LiDAR and the camera.
+    mesh = scene_mesh(scene, include_floor=False)
+    floor = mesh.face_attributes["material"] == MATERIALS.index("floor")
+    assert np.allclose(mesh.vertices[mesh.faces[floor]][:, :, 2], 0.0, atol=1e-6)
+    assert floor.sum() == 2
 
 
 def test_the_rotunda_s_robots_reach_both_victims(tmp_path):
