@@ -222,14 +222,15 @@ def _with_map(raw: dict, path: Path) -> dict:
 
 def _with_mesh_files(raw: dict, path: Path) -> dict:
     """The mapping with each of its `meshes`' files relative to the scene file's folder (an
-    absolute one stays as it is)."""
+    absolute one stays as it is), made absolute: a part reads its file when it is first asked
+    for its mesh, maybe in a worker process or after a change of folder."""
     parts = raw.get("meshes")
     if not isinstance(parts, list):   # anything else is for validation to refuse
         return raw
     resolved = []
     for part in parts:
         if isinstance(part, dict) and isinstance(part.get("file"), str) and part["file"]:
-            part = {**part, "file": str(path.parent / part["file"])}
+            part = {**part, "file": os.path.abspath(path.parent / part["file"])}
         resolved.append(part)
     return {**raw, "meshes": resolved}
 
