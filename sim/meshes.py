@@ -18,6 +18,7 @@ import numpy as np
 
 FLOOR_CLEARANCE = 0.02   # m: faces wholly below this are floor; the floor plan starts above it
 SLICE_STEP = 0.05        # m between the floor plan's slices
+MAX_LEVELS = 200         # vertex heights a mesh is also sliced at, at most (see _slice_heights)
 
 
 def load_mesh(file: str | os.PathLike, *, up: str = "z", scale: float = 1.0,
@@ -83,14 +84,17 @@ def rasterize_mesh(mesh, shape: tuple[int, int], resolution: float, origin: tupl
     if len(mesh.faces) == 0:
         return mask
     z = mesh.vertices[mesh.faces][:, :, 2]
-    heights = np.arange(FLOOR_CLEARANCE + SLICE_STEP / 2, top, SLICE_STEP)
-    heights = heights[(heights > z.min()) & (heights < z.max())]
-    if len(heights) == 0:
-        return mask
     body = trimesh.graph.connected_component_labels(mesh.face_adjacency,
                                                     node_count=len(mesh.faces))
     wound = _piece_winding(mesh, body)[body]
     closed, surface = wound != 0, wound <= 0
+    # A slice misses a surface of no thickness that lies flat (a solid's flat faces bound
+    # what the slices fill): it is seen from above.
+    flat = surface & (np.ptp(z, axis=1) < 1e-9) & (z[:, 0] > FLOOR_CLEARANCE) & (z[:, 0] < top)
+    if flat.any():
+        mask |= _covered(mesh.vertices[mesh.faces[flat]][:, :, :2], shape, resolution, origin)
+    heights = _slice_heights(mesh.vertices[:, 2], top)
+    heights = heights[(heights > z.min()) & (heights < z.max())]
     # Crossing a face whose normal points to -x, along a row towards +x, enters a solid.
     entering = -np.sign(mesh.face_normals[:, 0])
     for height in heights:
@@ -105,6 +109,19 @@ def rasterize_mesh(mesh, shape: tuple[int, int], resolution: float, origin: tupl
             mask |= _wound(lines[closed[faces]], entering[faces][closed[faces]], shape,
                            resolution, origin)
     return mask
+
+
+def _slice_heights(z: np.ndarray, top: float) -> np.ndarray:
+    """Where to slice a mesh whose vertices stand at heights `z`: every `SLICE_STEP` from
+    `FLOOR_CLEARANCE`, and 1 mm above each height a vertex stands at in between (to the mm),
+    so that a part thinner than a step, a table's top say, is cut too. A mesh with more than
+    `MAX_LEVELS` such heights (a scan's, whose every vertex stands at its own) is cut every
+    centimetre instead."""
+    every = np.arange(FLOOR_CLEARANCE + SLICE_STEP / 2, top, SLICE_STEP)
+    levels = np.unique(np.round(z[(z >= FLOOR_CLEARANCE) & (z < top)], 3)) + 0.001
+    if len(levels) > MAX_LEVELS:
+        levels = np.arange(FLOOR_CLEARANCE + 0.005, top, 0.01)
+    return np.union1d(every, levels[levels < top])
 
 
 def _piece_winding(mesh, body: np.ndarray) -> np.ndarray:
@@ -134,6 +151,22 @@ def _crossed(lines: np.ndarray, shape, resolution: float, origin) -> np.ndarray:
     mask = np.zeros(shape, dtype=bool)
     mask[row[ok], col[ok]] = True
     return mask
+
+
+def _covered(triangles: np.ndarray, shape, resolution: float, origin) -> np.ndarray:
+    """The cells that triangles (N, 3, 2) seen from above cover: those whose centres lie in
+    one, and those its edges pass through."""
+    import cv2
+
+    h, w = shape
+    mask = np.zeros(shape, dtype=np.uint8)
+    shift = 8   # OpenCV's fixed point: 1/256 of a cell
+    # In cell units, with cell (r, c)'s centre at (c, r), as OpenCV places a pixel's.
+    at = (triangles - origin) / resolution - 0.5
+    cv2.fillPoly(mask, np.round(at * (1 << shift)).astype(np.int32), 1, lineType=cv2.LINE_8,
+                 shift=shift)
+    edges = triangles[:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2, 2)
+    return mask.astype(bool) | _crossed(edges, (h, w), resolution, origin)
 
 
 def _wound(lines: np.ndarray, entering: np.ndarray, shape, resolution: float,

@@ -133,12 +133,13 @@ def _box(size, centre, *, inward=False):
 
 
 def test_closed_pieces_fill_what_their_faces_wind_round(tmp_path):
-    # Two boxes that overlap; a box wound inward, a closet's surface seen from inside it; and
-    # a shell, an outer box round an inner one whose faces look into the room it holds.
+    # Two boxes that overlap; a box wound inward, a closet's surface seen from inside it, its
+    # ceiling higher than the walls; and a shell as high, an outer box round an inner one
+    # whose faces look into the room it holds.
     pieces = [_box((2, 1, 1), (2, 2, 0.5)), _box((1, 2, 1), (2.5, 2.5, 0.5)),
-              _box((0.6, 0.6, 1), (4.52, 4.53, 0.5), inward=True),
-              _box((1.6, 1.6, 1), (4.3, 1.7, 0.5)),
-              _box((1.2, 1.2, 1), (4.3, 1.7, 0.5), inward=True)]
+              _box((0.6, 0.6, 1.5), (4.52, 4.53, 0.75), inward=True),
+              _box((1.6, 1.6, 1.5), (4.3, 1.7, 0.75)),
+              _box((1.2, 1.2, 1.5), (4.3, 1.7, 0.75), inward=True)]
     trimesh.util.concatenate(pieces).export(tmp_path / "boxes.obj")
     walls = [(0, 0, 6, 0), (6, 0, 6, 6), (6, 6, 0, 6), (0, 6, 0, 0)]
     scene = load_scene(write_yaml(tmp_path / "boxes.yaml", {
@@ -148,6 +149,28 @@ def test_closed_pieces_fill_what_their_faces_wind_round(tmp_path):
     solid = [(2.25, 2.25), (1.2, 2.0), (2.5, 3.4), (4.3, 2.4), (3.6, 1.7),
              (4.23, 4.53), (4.52, 4.82)]   # the last two on the closet's walls
     free = [(3.0, 3.3), (5.0, 5.5), (4.3, 1.7), (4.0, 2.0), (4.52, 4.53)]
+    at = grid.cell_of(np.array(solid + free))
+    assert grid.data[at[:, 0], at[:, 1]].tolist() == \
+        [OCCUPIED] * len(solid) + [FREE] * len(free)
+
+
+def test_thin_and_flat_parts_are_on_the_floor_plan_up_to_wall_height(tmp_path):
+    # A table whose top (0.75-0.78 m) lies between two of the 5 cm slices, on thin legs; a
+    # shelf of one flat sheet at 0.5 m; and a ceiling's sheet at 2 m, above the walls.
+    legs = [_box((0.04, 0.04, 0.75), (x, y, 0.375)) for x in (1.1, 1.9) for y in (1.1, 1.9)]
+    table = [_box((1, 1, 0.03), (1.5, 1.5, 0.765)), *legs]
+    def sheet(x0, x1, y0, y1, z):
+        return trimesh.Trimesh([(x0, y0, z), (x1, y0, z), (x1, y1, z), (x0, y1, z)],
+                               [(0, 1, 2), (0, 2, 3)])
+    trimesh.util.concatenate([*table, sheet(3.02, 3.98, 1.02, 1.98, 0.5),
+                              sheet(0.1, 5.9, 0.1, 5.9, 2.0)]).export(tmp_path / "in.obj")
+    walls = [(0, 0, 6, 0), (6, 0, 6, 6), (6, 6, 0, 6), (0, 6, 0, 0)]
+    scene = load_scene(write_yaml(tmp_path / "in.yaml", {
+        "name": "in", "wall_height": 1.2, "walls": walls, "access_point": [5, 5],
+        "robots": [[5, 5, 0]], "meshes": [{"file": "in.obj", "material": "furniture"}]}))
+    grid = truth_grid(scene)
+    solid = [(1.5, 1.5), (1.05, 1.95), (3.5, 1.5), (3.05, 1.05)]
+    free = [(0.9, 1.5), (2.1, 2.1), (3.5, 2.1), (5.0, 4.0)]
     at = grid.cell_of(np.array(solid + free))
     assert grid.data[at[:, 0], at[:, 1]].tolist() == \
         [OCCUPIED] * len(solid) + [FREE] * len(free)
