@@ -124,19 +124,27 @@ class Scene(BaseModel):
                 raise ValueError(f"wall {i} has zero length")
         return walls
 
+    @field_validator("meshes")
+    @classmethod
+    def _meshes_stand_on_the_floor(cls, meshes, info):
+        """Without walls or blocks, the meshes must hold something between 2 cm and the wall
+        height: else the house has no floor plan (a y-up file read z-up, most likely). A part
+        with nothing there, a ceiling, is fine beside others."""
+        top = info.data.get("wall_height")
+        if not meshes or top is None or info.data.get("walls") or info.data.get("blocks"):
+            return meshes
+        z = [part.mesh().vertices[part.mesh().faces][:, :, 2] for part in meshes]
+        if not any(((f.min(axis=1) < top) & (f.max(axis=1) > FLOOR_CLEARANCE)).any() for f in z):
+            low, high = min(f.min() for f in z), max(f.max() for f in z)
+            raise ValueError(f"nothing between {FLOOR_CLEARANCE:g} m and wall_height ({top:g} "
+                             f"m) above the floor: the meshes' z runs {low:.3g} to {high:.3g} "
+                             f"(z is up; a y-up file needs up: y, offset moves a mesh)")
+        return meshes
+
     @model_validator(mode="after")
     def _inside(self):
         if not self.walls and not self.blocks and not self.meshes:
             raise ValueError("walls: a scene needs walls (or blocks, a map or meshes)")
-        for i, part in enumerate(self.meshes):
-            mesh = part.mesh()
-            z = mesh.vertices[mesh.faces][:, :, 2]
-            if not ((z.min(axis=1) < self.wall_height) & (z.max(axis=1) > FLOOR_CLEARANCE)).any():
-                raise ValueError(f"meshes[{i}]: {Path(part.file).name} has nothing between "
-                                 f"{FLOOR_CLEARANCE:g} m and wall_height ({self.wall_height:g}"
-                                 f" m) above the floor: its z runs {z.min():.3g} to "
-                                 f"{z.max():.3g} (z is up; a y-up file needs up: y, offset "
-                                 f"moves it)")
         (x0, y0), (x1, y1) = self.bounds()
         if max(x1 - x0, y1 - y0) > MAX_SIDE:
             raise ValueError(f"the walls span {x1 - x0:g} x {y1 - y0:g} m, more than "

@@ -69,8 +69,8 @@ def test_the_house_read_as_meshes_is_the_house_of_boxes(tmp_path, client):
 
 def _round_room(tmp_path, **part):
     """A round room 3 m in radius (its wall 20 cm thick) with a pillar 0.5 m in radius at its
-    middle, (5, 5), written y-up as glTF writes it, as a GLB file; and a sheet wall, one
-    plane of two triangles with no thickness, across the room at y = 6.5."""
+    middle, (5, 5), written y-up as glTF writes it, as a GLB file; a sheet wall, one plane of
+    two triangles with no thickness, across the room at y = 6.5; and a ceiling at 2 m."""
     up = trimesh.transformations.rotation_matrix(-math.pi / 2, (1, 0, 0))  # z-up -> y-up
     wall = trimesh.creation.annulus(r_min=3.0, r_max=3.2, height=1.0, sections=64)
     pillar = trimesh.creation.cylinder(radius=0.5, height=1.0, sections=32)
@@ -81,8 +81,12 @@ def _round_room(tmp_path, **part):
     sheet = trimesh.Trimesh([(3.5, 6.5, 0), (6.5, 6.5, 0), (6.5, 6.5, 1), (3.5, 6.5, 1)],
                             [(0, 1, 2), (0, 2, 3)])
     sheet.export(tmp_path / "sheet.ply")
+    ceiling = trimesh.creation.cylinder(radius=3.2, height=0.1, sections=64)
+    ceiling.apply_translation((5, 5, 2.0))
+    ceiling.export(tmp_path / "ceiling.stl")   # a part with nothing below the wall height
     raw = {"name": "round", "wall_height": 1.2,
-           "meshes": [{"file": "room.glb", "up": "y", **part}, {"file": "sheet.ply"}],
+           "meshes": [{"file": "room.glb", "up": "y", **part}, {"file": "sheet.ply"},
+                      {"file": "ceiling.stl"}],
            "access_point": [5, 3], "robots": [[5, 3, 0]]}
     return write_yaml(tmp_path / "round.yaml", raw)
 
@@ -217,7 +221,7 @@ def test_the_rotunda_s_robots_reach_both_victims(tmp_path):
     ({"file": "missing.obj"}, "meshes[0]: cannot read"),
     ({"file": "junk.obj"}, "holds no triangles"),
     ({"file": "nan.obj"}, "not a finite number"),
-    ({"file": "high.obj"}, "has nothing between 0.02 m and wall_height (1.2 m)"),
+    ({"file": "high.obj"}, "meshes: nothing between 0.02 m and wall_height (1.2 m)"),
     ({"file": "room.glb"}, "a y-up file needs up: y"),
     ({"file": "room.glb", "up": "y", "material": "glass"}, "'glass' is not one of wall, "
                                                             "furniture"),
