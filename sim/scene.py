@@ -133,7 +133,7 @@ class Scene(BaseModel):
         top = info.data.get("wall_height")
         if not meshes or top is None or info.data.get("walls") or info.data.get("blocks"):
             return meshes
-        z = [part.mesh().vertices[part.mesh().faces][:, :, 2] for part in meshes]
+        z = [mesh.vertices[mesh.faces][:, :, 2] for mesh in (part.mesh() for part in meshes)]
         if not any(((f.min(axis=1) < top) & (f.max(axis=1) > FLOOR_CLEARANCE)).any() for f in z):
             low, high = min(f.min() for f in z), max(f.max() for f in z)
             raise ValueError(f"nothing between {FLOOR_CLEARANCE:g} m and wall_height ({top:g} "
