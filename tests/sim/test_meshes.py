@@ -7,15 +7,27 @@ import numpy as np
 import pytest
 import trimesh
 import yaml
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy import ndimage
 
 from digitize.grid import FREE, OCCUPIED, UNKNOWN
 from sim.config import RadioConfig
 from sim.errors import SceneError
+from sim.meshes import rasterize_mesh
 from sim.mission import MissionConfig, run_mission
 from sim.radio import Radio
 from sim.raycast import HIT_MATERIALS, make_caster
-from sim.scene import MATERIALS, _box_transform, load_scene, scene_boxes, scene_mesh, truth_grid
+from sim.scene import (
+    MATERIALS,
+    Box,
+    _box_transform,
+    load_scene,
+    rasterize_boxes,
+    scene_boxes,
+    scene_mesh,
+    truth_grid,
+)
 from sim.world import World
 from tests.helpers import HOUSE, REPO, write_yaml
 
@@ -65,6 +77,22 @@ def test_the_house_read_as_meshes_is_the_house_of_boxes(tmp_path, client):
     assert np.allclose(hits[0].distance, hits[1].distance, atol=1e-4)
     assert np.array_equal(hits[0].material, hits[1].material)
     assert {HIT_MATERIALS[m] for m in hits[1].material} >= {"wall", "furniture", "floor"}
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2 ** 31))
+def test_turned_boxes_as_a_mesh_cover_the_cells_the_boxes_do(seed):
+    # Boxes at any place, size and yaw, overlapping or not: as triangles on the floor plan,
+    # they cover the cells whose centres the boxes' footprints hold, cell for cell.
+    rng = np.random.default_rng(seed)
+    boxes = [Box((*rng.uniform(1, 5, 2), 0.5), (*rng.uniform(0.2, 2.0, 2), 1.0),
+                 float(rng.uniform(-math.pi, math.pi)), "wall") for _ in range(rng.integers(1, 6))]
+    mesh = trimesh.util.concatenate([trimesh.creation.box(extents=b.extents,
+                                                          transform=_box_transform(b))
+                                     for b in boxes])
+    shape, origin = (130, 130), (-0.5, -0.5)
+    expected = rasterize_boxes(boxes, shape, 0.05, origin)
+    assert np.array_equal(rasterize_mesh(mesh, shape, 0.05, origin, top=1.2), expected)
 
 
 def _round_room(tmp_path, **part):
