@@ -4,7 +4,7 @@ floor plan.
 A mesh part is the simulator's own geometry, like the boxes (PyBullet's bodies, the Embree
 mesh and the truth mesh hold its triangles). Its floor plan, for the truth grid and the radio's
 walls, is what it holds between `FLOOR_CLEARANCE` and the scene's wall height, by horizontal
-slices of the mesh every `SLICE_STEP` (`rasterize_mesh`).
+slices of the mesh (`rasterize_mesh`).
 """
 
 from __future__ import annotations
@@ -69,7 +69,8 @@ def floor_faces(mesh) -> np.ndarray:
 def rasterize_mesh(mesh, shape: tuple[int, int], resolution: float, origin: tuple[float, float],
                    *, top: float) -> np.ndarray:
     """(H, W) bool: the cells of a grid (row = y) that the mesh fills or crosses anywhere
-    between `FLOOR_CLEARANCE` and `top` (m above the floor), by slices `SLICE_STEP` apart.
+    between `FLOOR_CLEARANCE` and `top` (m above the floor), by horizontal slices
+    (`_slice_heights`).
 
     The closed pieces of the mesh (every edge shared by an even number of a piece's faces)
     fill the cells whose centres they wind round, on each slice, by their faces' normals (a
@@ -77,7 +78,7 @@ def rasterize_mesh(mesh, shape: tuple[int, int], resolution: float, origin: tupl
     shell whose inner faces look into it stays empty. A closed piece wound inward as a whole
     (a room's surface seen from inside, as a scan's reconstruction is) fills nothing and marks
     the cells its surface passes through, as an open piece (a wall as one sheet of triangles)
-    does."""
+    does; such a surface lying flat, which no slice cuts, marks the cells it covers."""
     import trimesh
 
     mask = np.zeros(shape, dtype=bool)
@@ -121,7 +122,13 @@ def _slice_heights(z: np.ndarray, top: float) -> np.ndarray:
     levels = np.unique(np.round(z[(z >= FLOOR_CLEARANCE) & (z < top)], 3)) + 0.001
     if len(levels) > MAX_LEVELS:
         levels = np.arange(FLOOR_CLEARANCE + 0.005, top, 0.01)
-    return np.union1d(every, levels[levels < top])
+    heights = np.union1d(every, levels[levels < top])
+    # Not through a vertex, where a slice's segments could meet in a point or be counted twice.
+    stands = np.unique(z)
+    i = np.searchsorted(stands, heights)
+    near = np.minimum(np.abs(heights - stands[np.clip(i - 1, 0, len(stands) - 1)]),
+                      np.abs(heights - stands[np.clip(i, 0, len(stands) - 1)]))
+    return np.where(near < 1e-6, heights + 1e-5, heights)
 
 
 def _piece_winding(mesh, body: np.ndarray) -> np.ndarray:
