@@ -61,6 +61,28 @@ def _read(path: str, size: int, mtime_ns: int) -> tuple[np.ndarray, np.ndarray]:
     return vertices, faces
 
 
+def floor_plan(file: str | os.PathLike, *, up: str, scale: float, offset, yaw: float,
+               shape: tuple[int, int], resolution: float, origin, top: float) -> np.ndarray:
+    """`rasterize_mesh` of the placed mesh in `file` (as `load_mesh` places it), read-only and
+    kept for the run: a mission asks for the same floor plan several times (the scene's checks,
+    the truth grid, the radio), and a mesh of 100,000 faces takes 0.6 s to lay."""
+    path = Path(file)
+    stat = path.stat()
+    return _floor_plan(str(path.resolve()), stat.st_size, stat.st_mtime_ns, up, float(scale),
+                       tuple(map(float, offset)), float(yaw), tuple(shape), float(resolution),
+                       tuple(map(float, origin)), float(top))
+
+
+@functools.lru_cache(maxsize=8)
+def _floor_plan(path: str, size: int, mtime_ns: int, up: str, scale: float, offset: tuple,
+                yaw: float, shape: tuple, resolution: float, origin: tuple,
+                top: float) -> np.ndarray:
+    mesh = load_mesh(path, up=up, scale=scale, offset=offset, yaw=yaw)
+    mask = rasterize_mesh(mesh, shape, resolution, origin, top=top)
+    mask.flags.writeable = False
+    return mask
+
+
 def floor_faces(mesh) -> np.ndarray:
     """(F,) bool: the faces wholly below `FLOOR_CLEARANCE`, the mesh's own floor."""
     return mesh.vertices[mesh.faces][:, :, 2].max(axis=1) < FLOOR_CLEARANCE

@@ -22,7 +22,6 @@ from typing import Any
 import numpy as np
 
 from sim.config import RadioConfig
-from sim.meshes import rasterize_mesh
 from sim.scene import Scene, rasterize_boxes, scene_boxes
 
 ACCESS_POINT = "ap"
@@ -43,8 +42,8 @@ class Radio:
         self.walls = rasterize_boxes(walls, shape, resolution, tuple(self.origin))
         for part in scene.meshes:
             if part.material == "wall":
-                self.walls |= rasterize_mesh(part.mesh(), shape, resolution,
-                                             tuple(self.origin), top=scene.wall_height)
+                self.walls |= part.floor_plan(shape, resolution, self.origin,
+                                              scene.wall_height)
 
     def walls_between(self, a, b) -> int:
         """Walls the straight line from a to b crosses (runs of wall cells along it)."""

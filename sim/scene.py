@@ -21,7 +21,7 @@ from scipy import ndimage
 from digitize.errors import MapFileError
 from digitize.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 from sim.errors import SceneError, check_seed
-from sim.meshes import FLOOR_CLEARANCE, floor_faces, load_mesh, rasterize_mesh
+from sim.meshes import FLOOR_CLEARANCE, floor_faces, floor_plan, load_mesh
 from sim.yamlio import load_model
 
 Material = Literal["floor", "wall", "furniture", "victim"]
@@ -96,6 +96,14 @@ class MeshPart(BaseModel):
         """The part's triangles, placed (a trimesh.Trimesh; the file is read once a run)."""
         return load_mesh(self.file, up=self.up, scale=self.scale, offset=self.offset,
                          yaw=self.yaw)
+
+    def floor_plan(self, shape: tuple[int, int], resolution: float, origin, top: float
+                   ) -> np.ndarray:
+        """(H, W) bool, read-only: the cells of a grid the part stands on between 2 cm and
+        `top` (`sim.meshes.rasterize_mesh`; each grid's is laid once a run)."""
+        return floor_plan(self.file, up=self.up, scale=self.scale, offset=self.offset,
+                          yaw=self.yaw, shape=shape, resolution=resolution, origin=origin,
+                          top=top)
 
 
 class Scene(BaseModel):
@@ -380,8 +388,7 @@ def truth_grid(scene: Scene, *, resolution: float = 0.05, margin: float = 0.5,
              if include_victims or b.material != "victim"]
     occupied = rasterize_boxes(boxes, shape, resolution, origin)
     for part in scene.meshes:
-        occupied |= rasterize_mesh(part.mesh(), shape, resolution, origin,
-                                   top=scene.wall_height)
+        occupied |= part.floor_plan(shape, resolution, origin, scene.wall_height)
     # Open space connected to the grid's border is outside the house.
     labels, _ = ndimage.label(~occupied)
     border = np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]))
