@@ -428,6 +428,7 @@ def mission(
 
             server = _start_viewer(host, port)
             watch = LiveView(server, robots)
+            watch.scene.show_house(*_house(the_scene))
         with _scene_named(scene), _mission_progress() as progress:
             result = run_mission(scene=the_scene, mission=plan, sim=cfg, out=out,
                                  progress=progress, mcap=mcap, watch=watch,
@@ -540,6 +541,9 @@ def view(
     host: str = typer.Option("127.0.0.1", "--host", help="address to bind (0.0.0.0: all)"),
     port: int = typer.Option(8080, "--port", min=0, max=65535,
                              help="port (or the next free one)"),
+    scene: Path = typer.Option(None, "--scene",
+                               help="a scene YAML: its walls and furniture drawn faintly "
+                                    "(ground truth, in the world frame of mission and scan)"),
 ):
     """Replay a recorded mission or scan, or show a PCD file, in the browser, with play/pause
     and a time slider."""
@@ -547,9 +551,25 @@ def view(
         from viewer import load_run, play
 
         recording = load_run(run)
+        house = _house(scene) if scene is not None else None
         server = _start_viewer(host, port)
-        play(server, recording)
+        player = play(server, recording)
+        if house is not None:
+            player.scene.show_house(*house)
     _serve_until_interrupted(server)
+
+
+def _house(scene) -> tuple[np.ndarray, np.ndarray]:
+    """The walls' and furniture's triangles of a scene (a file, or a Scene), in the world
+    frame: what the viewer draws under its clouds."""
+    from sim.scene import MATERIALS, load_scene, scene_mesh
+
+    if isinstance(scene, (str, Path)):
+        scene = load_scene(scene)
+    mesh = scene_mesh(scene, include_floor=False)
+    keep = np.isin(mesh.face_attributes["material"],
+                   [MATERIALS.index("wall"), MATERIALS.index("furniture")])
+    return np.asarray(mesh.vertices), np.asarray(mesh.faces[keep])
 
 
 def _start_viewer(host: str, port: int):

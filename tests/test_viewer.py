@@ -105,12 +105,16 @@ def test_a_recorded_run_loads_in_the_browser_with_a_node_per_robot(run, server, 
                                                                    tmp_path):
     import cv2
 
+    from digitize.cli import _house
     from viewer import Replay, load_run
 
     srv, url = server
     replay = Replay(srv, load_run(run))
+    vertices, faces = _house(box_room(6, 4))     # view --scene: the scene's walls, faintly
+    assert len(faces) == 4 * 12                  # four walls, no floor
+    replay.scene.show_house(vertices, faces)
     browser.get(url)
-    top = {"/robot_0", "/robot_1", "/grid", "/victims"}
+    top = {"/robot_0", "/robot_1", "/grid", "/victims", "/house"}
     assert top <= scene_nodes(browser, top)
     for k in (0, 1):
         expand(browser, f"/robot_{k}")
@@ -370,6 +374,11 @@ def test_the_view_command_prints_where_the_viewer_is_and_refuses_a_bad_folder(ru
             finally:
                 proc.terminate()
                 proc.wait(timeout=30)
+    missing = subprocess.run([sys.executable, "-m", "digitize.cli", "view", str(run),
+                              "--scene", str(tmp_path / "none.yaml")],
+                             capture_output=True, text=True, timeout=60)
+    assert missing.returncode == 2 and missing.stderr.strip().endswith(
+        "none.yaml: cannot read: No such file or directory") and "Viewer at" not in missing.stdout
     bad = subprocess.run([sys.executable, "-m", "digitize.cli", "view", str(tmp_path)],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and bad.stderr.strip().endswith(

@@ -102,6 +102,17 @@ class MissionScene:
                           position=(0.0, 0.0, _BODY[2] / 2))
             self._bodies.append(frame)
 
+    def show_house(self, vertices: np.ndarray, faces: np.ndarray) -> None:
+        """The scene's walls and furniture (triangles in the world frame), faint, under a
+        checkbox: to see what the robots' clouds and grid got right. Ground truth, for the
+        eye only."""
+        self._house = self.server.scene.add_mesh_simple(
+            "/house", np.asarray(vertices, np.float32), np.asarray(faces, np.uint32),
+            color=(200, 200, 205), opacity=0.35, side="double", cast_shadow=False,
+            receive_shadow=False)
+        box = self.server.gui.add_checkbox("house (the scene, ground truth)", initial_value=True)
+        box.on_update(lambda _: setattr(self._house, "visible", box.value))
+
     # --- updates --------------------------------------------------------------------------
 
     def update_status(self, s: Status) -> None:
