@@ -43,7 +43,7 @@ class Radio:
         for part in scene.meshes:
             if part.material == "wall":
                 self.walls |= part.floor_plan(shape, resolution, self.origin,
-                                              scene.wall_height)
+                                              top=scene.wall_height)
 
     def walls_between(self, a, b) -> int:
         """Walls the straight line from a to b crosses (runs of wall cells along it)."""

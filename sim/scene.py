@@ -97,7 +97,7 @@ class MeshPart(BaseModel):
         return load_mesh(self.file, up=self.up, scale=self.scale, offset=self.offset,
                          yaw=self.yaw)
 
-    def floor_plan(self, shape: tuple[int, int], resolution: float, origin, top: float
+    def floor_plan(self, shape: tuple[int, int], resolution: float, origin, *, top: float
                    ) -> np.ndarray:
         """(H, W) bool, read-only: the cells of a grid the part stands on between 2 cm and
         `top` (`sim.meshes.rasterize_mesh`; each grid's is laid once a run)."""
@@ -388,7 +388,7 @@ def truth_grid(scene: Scene, *, resolution: float = 0.05, margin: float = 0.5,
              if include_victims or b.material != "victim"]
     occupied = rasterize_boxes(boxes, shape, resolution, origin)
     for part in scene.meshes:
-        occupied |= part.floor_plan(shape, resolution, origin, scene.wall_height)
+        occupied |= part.floor_plan(shape, resolution, origin, top=scene.wall_height)
     # Open space connected to the grid's border is outside the house.
     labels, _ = ndimage.label(~occupied)
     border = np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]))
