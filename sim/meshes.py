@@ -28,6 +28,8 @@ def load_mesh(file: str | os.PathLike, *, up: str = "z", scale: float = 1.0,
     `yaw` about z and moved by `offset`, as a plain trimesh.Trimesh of (V, 3) vertices and
     (F, 3) faces. Raises ValueError with what is wrong. Each file is read once a run (cached by
     its path, size and modification time)."""
+    import trimesh
+
     path = Path(file)
     try:
         stat = path.stat()
@@ -39,7 +41,6 @@ def load_mesh(file: str | os.PathLike, *, up: str = "z", scale: float = 1.0,
         v = np.column_stack([v[:, 0], -v[:, 2], v[:, 1]])
     c, s = math.cos(yaw), math.sin(yaw)
     v = v @ np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]]) + np.asarray(offset, float)
-    import trimesh
     return trimesh.Trimesh(vertices=v, faces=faces, process=False)
 
 
