@@ -189,7 +189,7 @@ def test_closed_pieces_fill_what_their_faces_wind_round(tmp_path):
 def test_thin_and_flat_parts_are_on_the_floor_plan_up_to_wall_height(tmp_path):
     # A table whose top (0.75-0.78 m) lies between two of the 5 cm slices, on thin legs; a
     # shelf of one flat sheet at 0.5 m; and a ceiling's sheet at 2 m, above the walls.
-    legs = [_box((0.04, 0.04, 0.75), (x, y, 0.375)) for x in (1.1, 1.9) for y in (1.1, 1.9)]
+    legs = [_box((0.08, 0.08, 0.75), (x, y, 0.375)) for x in (1.1, 1.9) for y in (1.1, 1.9)]
     table = [_box((1, 1, 0.03), (1.5, 1.5, 0.765)), *legs]
     def sheet(x0, x1, y0, y1, z):
         return trimesh.Trimesh([(x0, y0, z), (x1, y0, z), (x1, y1, z), (x0, y1, z)],
@@ -206,6 +206,12 @@ def test_thin_and_flat_parts_are_on_the_floor_plan_up_to_wall_height(tmp_path):
     at = grid.cell_of(np.array(solid + free))
     assert grid.data[at[:, 0], at[:, 1]].tolist() == \
         [OCCUPIED] * len(solid) + [FREE] * len(free)
+    # With the band's top at 0.3 m, only what a JetBot could hit: the legs, not the table's
+    # top or the shelf. (A leg narrower than a cell may fall between cell centres, as a box
+    # that narrow does: these are 8 cm.)
+    low = truth_grid(scene.model_copy(update={"wall_height": 0.3}))
+    at = low.cell_of(np.array([(1.1, 1.1), (1.9, 1.9), (1.5, 1.5), (3.5, 1.5)]))
+    assert low.data[at[:, 0], at[:, 1]].tolist() == [OCCUPIED, OCCUPIED, FREE, FREE]
 
 
 def test_a_room_s_surface_seen_from_inside_keeps_its_floor(tmp_path):
