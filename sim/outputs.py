@@ -15,6 +15,7 @@ import yaml
 from digitize.atomic import atomic_open, write_text
 from digitize.grid import OccupancyGrid
 from digitize.merge import merge_grids
+from digitize.trails import trail_masks
 from digitize.trajectory import Trajectory, poses_from_planar
 
 if TYPE_CHECKING:
@@ -159,8 +160,6 @@ def without_trails(clouds, tracks, robot: RobotConfig, *, margin: float = 0.02):
     the teammates' clouds hold floor, and merge_maps refused clouds of robots alone on those
     conflicts (in generated house 0, about 3 % against its 2 %). Returns the clouds and how
     many points were left out."""
-    from digitize.trails import trail_masks
-
     masks = trail_masks([(p, f["first_seen"]) for p, f in clouds], tracks, robot.body(margin))
     kept = [(points[~drop], {n: v[~drop] for n, v in fields.items()}) if drop.any()
             else (points, fields) for (points, fields), drop in zip(clouds, masks, strict=True)]
