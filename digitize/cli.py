@@ -285,6 +285,50 @@ def merge(
         raise typer.Exit(EXIT_UNMERGED)
 
 
+@app.command()
+def mesh(
+    source: Path = typer.Argument(..., help="a PCD cloud, or a scan's or a mission's output "
+                                  "folder (its cloud and its tracks)"),
+    output: Path = typer.Option(..., "--out", "--output", "-o",
+                                help="the mesh: .ply, .obj, .stl, .off or .glb"),
+    tracks: list[Path] = typer.Option(None, "--tracks",
+                                      help="with a PCD: the sensor's track (TUM), one per robot "
+                                           "of its robot field: normals face the sensor"),
+    sensor_height: float = typer.Option(None, "--sensor-height",
+                                        help="the 3D LiDAR above its track, m (default: the "
+                                             "folder's config.yaml, else 0.25)"),
+    voxel: float = typer.Option(0.03, "--voxel", help="the cloud thinned to this first, m"),
+    cell: float = typer.Option(0.03, "--cell", help="the finest octree cell sought, m"),
+    faces: int = typer.Option(None, "--faces", help="at most this many faces (decimated where "
+                              "flat)"),
+):
+    """A triangle mesh of a cloud's surface (screened Poisson), for a scene's --mesh or any
+    mesh tool."""
+    import time
+
+    with _bad_input_is_one_line():
+        from digitize.atomic import check_writable, parent_folders
+        from digitize.surface import (
+            SurfaceConfig,
+            mesh_format,
+            read_surface_input,
+            reconstruct_surface,
+            write_mesh,
+        )
+
+        config = SurfaceConfig(voxel=voxel, cell=cell, faces=faces)
+        mesh_format(output)
+        start = time.perf_counter()
+        cloud = read_surface_input(source, tracks=tracks or (), sensor_height=sensor_height)
+        with parent_folders(output):
+            check_writable(output)
+            surface = reconstruct_surface(cloud.points, cloud.viewpoints, config=config)
+            write_mesh(output, surface)
+    print(f"{output}: {len(surface.faces)} faces, {surface.area:.1f} m^2, from "
+          f"{len(cloud.points)} points (normals towards {cloud.oriented_by}; octree depth "
+          f"{surface.depth}) in {time.perf_counter() - start:.1f} s")
+
+
 def _merged_fields(fields: dict, trails: dict) -> dict:
     """The merged cloud's fields as written: first_seen only with tracks, counting from the
     first input's first pose (without them, each cloud's counts from its own)."""
