@@ -77,6 +77,8 @@ def scan(
     pose: str = typer.Option("lidar", "--pose",
                              help="poses the map is built at: lidar (odometry), wheel or truth"),
     mcap: bool = typer.Option(False, "--mcap", help="also record OUT/run.mcap (ROS 2 messages)"),
+    mesh: bool = typer.Option(False, "--mesh", help="also write OUT/scan.ply: the cloud's "
+                              "surface as a triangle mesh (as mustaksheef mesh OUT makes it)"),
     cloud: str = typer.Option("static", "--cloud",
                               help="scan.pcd: static (without what the 2D LiDAR later saw "
                                    "through: someone walking past) or every-return"),
@@ -92,6 +94,7 @@ def scan(
         _scan_bag(bag, out, points_topic, scan_topic, odom_topic, cloud,
                   given={"--scene": scene, "--route": route, "--mcap": mcap or None,
                          "--frames": frames or None, "--config": config, "--raycast": raycast,
+                         "--mesh": mesh or None,
                          "--seed": _given(ctx, "seed") or None,
                          "--pose": _given(ctx, "pose") or None})
         return
@@ -149,7 +152,7 @@ def scan(
         with _progress("scanning") as progress:
             result = run_scan(scene=the_scene, route=the_route, config=cfg, out=out, seed=seed,
                               pose=pose, odometry=odometry, frames=frames, mcap=mcap,
-                              cloud=cloud,
+                              cloud=cloud, mesh=mesh,
                               progress=progress,
                               sources={"scene": str(scene), "route": str(route)})
     print(f"{result.points} points{_left_out(result.left_out)} from {result.frames_3d} 3D and "
@@ -161,6 +164,10 @@ def scan(
           f"{m.get('map_completeness_5cm', float('nan')):.0%} at 5 cm "
           f"(ground truth, {result.out / 'metrics.json'})")
     print(f"PCD{_every(cloud)}: {result.out / 'scan.pcd'}")
+    if mesh:
+        print(f"mesh: {result.out / 'scan.ply'} ({m['mesh_faces']} faces; accuracy "
+              f"{m['mesh_accuracy_m'] * 100:.1f} cm, completeness "
+              f"{m['mesh_completeness_5cm']:.0%} at 5 cm)")
     if mcap:
         print(f"ROS 2 recording: {result.out / 'run.mcap'}")
     _print_replay(result.out)

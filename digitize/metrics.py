@@ -12,6 +12,9 @@ Maps are compared with the scene mesh:
   Observable: inside the 3D LiDAR's field of view and range, and not occluded, from some pose
   of the true trajectory - a surface no sensor pose could see cannot be asked of the map.
 - Chamfer-L1: mean of accuracy and of the truth-to-map mean distance.
+A surface mesh made of a map (digitize.surface) is compared the same way, its area sampled
+uniformly for the accuracy, and the distance from each truth sample to the mesh itself for the
+completeness (`surface_scores`).
 - occupancy IoU: of the free cells and of the occupied cells, against the truth grid.
 """
 
@@ -140,19 +143,42 @@ def observable_samples(mesh, sensor_poses: np.ndarray, *, count: int = 100_000,
 
 def map_scores(points: np.ndarray, mesh, truth_samples: np.ndarray) -> dict[str, float]:
     """accuracy_m, completeness at 5 and 20 cm, chamfer_l1_m of a map (N, 3) against truth."""
-    import open3d as o3d
     from scipy.spatial import cKDTree
 
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.core.Tensor(mesh.vertices.astype(np.float32)),
-                        o3d.core.Tensor(mesh.faces.astype(np.uint32)))
-    to_truth = scene.compute_distance(o3d.core.Tensor(points.astype(np.float32))).numpy()
+    to_truth = _distances(mesh.vertices, mesh.faces, points)
     to_map, _ = cKDTree(points).query(truth_samples, workers=-1)
     accuracy = float(np.mean(to_truth))
     return {"map_accuracy_m": accuracy,
             "map_completeness_5cm": float(np.mean(to_map <= 0.05)),
             "map_completeness_20cm": float(np.mean(to_map <= 0.20)),
             "chamfer_l1_m": float((accuracy + np.mean(to_map)) / 2)}
+
+
+def surface_scores(vertices: np.ndarray, faces: np.ndarray, mesh, truth_samples: np.ndarray, *,
+                   count: int = 200_000, seed: int = 0) -> dict[str, float]:
+    """mesh_accuracy_m (mean distance from `count` samples of the surface (V, 3), (F, 3) to
+    the truth `mesh`), mesh_completeness at 5 and 20 cm (of `truth_samples` within that of the
+    surface), mesh_faces and mesh_area_m2."""
+    import trimesh
+
+    surface = trimesh.Trimesh(vertices, faces, process=False)
+    on_surface, _ = trimesh.sample.sample_surface(surface, count, seed=seed)
+    to_truth = _distances(mesh.vertices, mesh.faces, on_surface)
+    to_surface = _distances(vertices, faces, truth_samples)
+    return {"mesh_accuracy_m": float(np.mean(to_truth)),
+            "mesh_completeness_5cm": float(np.mean(to_surface <= 0.05)),
+            "mesh_completeness_20cm": float(np.mean(to_surface <= 0.20)),
+            "mesh_faces": len(faces), "mesh_area_m2": float(surface.area)}
+
+
+def _distances(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(N,) distance from each point (N, 3) to the nearest of the triangles."""
+    import open3d as o3d
+
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(np.asarray(vertices, np.float32)),
+                        o3d.core.Tensor(np.asarray(faces, np.uint32)))
+    return scene.compute_distance(o3d.core.Tensor(np.asarray(points, np.float32))).numpy()
 
 
 def occupancy_iou(estimate: OccupancyGrid, truth: OccupancyGrid) -> dict[str, float]:

@@ -69,11 +69,11 @@ class ScanResult:
 def run_scan(*, scene: Scene, route: Route, config: SimConfig, out: str | Path, seed: int = 0,
              pose: PoseSource = "lidar", odometry: OdometryConfig | None = None,
              frames: bool = False, mcap: bool = False, cloud: CloudKind = "static",
-             progress: Callable[[float, float], None] | None = None,
+             mesh: bool = False, progress: Callable[[float, float], None] | None = None,
              sources: dict[str, str] | None = None) -> ScanResult:
     """Drive `route` in `scene`; write scan.pcd, trajectory_est/gt.tum, map.pgm/yaml,
     metrics.json, config.yaml (and frames/ with `frames`, run.mcap with `mcap`: see
-    digitize.ros).
+    digitize.ros; scan.ply with `mesh`, scan.pcd's surface: see digitize.surface).
 
     cloud: "static", scan.pcd without what the 2D LiDAR later saw through
     (`RobotMapper.static_cloud`), or "every-return" the robot fused.
@@ -100,7 +100,7 @@ def run_scan(*, scene: Scene, route: Route, config: SimConfig, out: str | Path, 
         recorder = _recorder(out, config) if mcap else contextlib.nullcontext()
         with recorder as rec:
             result = _scan(scene, route, config, odometry, seed, pose, cloud, out, frames_tmp,
-                           rec, progress, name)
+                           rec, progress, name, mesh)
         if rec is not None:
             result.files.append(out / "run.mcap")
         if frames_tmp is not None:
@@ -150,7 +150,8 @@ def _recorder(out: Path, config: SimConfig):
 
 
 def _scan(scene, route, config: SimConfig, odometry: OdometryConfig, seed, pose: PoseSource,
-          cloud: CloudKind, out: Path, frames_dir, rec, progress, name: str) -> ScanResult:
+          cloud: CloudKind, out: Path, frames_dir, rec, progress, name: str,
+          mesh: bool) -> ScanResult:
     wall_start = time.perf_counter()
     start = route.start_pose()
     # The odometry frame starts at the route's start pose, which the user gave.
@@ -205,9 +206,10 @@ def _scan(scene, route, config: SimConfig, odometry: OdometryConfig, seed, pose:
     truth = Trajectory(estimate.stamps, poses_from_planar(*gt_planar.T))
     write_tum(out / "trajectory_gt.tum", truth)
     mapper.grid.to_grid().save(out)
+    surface = _surface(points, fields["first_seen"], estimate, config, out) if mesh else None
     # Evaluation against ground truth.
     metrics = evaluate(scene=scene, config=config, estimate=estimate, truth=truth,
-                       cloud=points, grid=mapper.grid.to_grid())
+                       cloud=points, grid=mapper.grid.to_grid(), surface=surface)
     metrics.update({"pose_source": pose, "frames": pose_step.frames,
                     "odometry_hz": pose_step.frames / max(pose_step.seconds, 1e-9),
                     "path_length_m": truth.path_length(), "sim_time_s": run.sim_time_s,
@@ -226,12 +228,28 @@ def _scan(scene, route, config: SimConfig, odometry: OdometryConfig, seed, pose:
                       metrics=metrics,
                       files=[out / n for n in ("scan.pcd", "trajectory_est.tum",
                                                "trajectory_gt.tum", "map.pgm", "map.yaml",
-                                               "metrics.json")])
+                                               "metrics.json")] +
+                      ([out / "scan.ply"] if mesh else []))
+
+
+def _surface(points: np.ndarray, first_seen: np.ndarray, estimate: Trajectory,
+             config: SimConfig, out: Path):
+    """scan.ply: the cloud's surface, each point's normal towards the 3D LiDAR's pose when it
+    first saw it (on the robot's own track)."""
+    from digitize.surface import reconstruct_surface, viewpoints_from_tracks, write_mesh
+
+    viewpoints = viewpoints_from_tracks(points, [estimate],
+                                        first_seen=first_seen + estimate.stamps[0],
+                                        sensor_height=config.lidar_3d.mount[2])
+    surface = reconstruct_surface(points, viewpoints)
+    write_mesh(out / "scan.ply", surface)
+    return surface
 
 
 def evaluate(*, scene: Scene, config: SimConfig, estimate: Trajectory, truth: Trajectory,
-             cloud: np.ndarray, grid) -> dict:
-    """Trajectory and map metrics (digitize.metrics) against the scene's ground truth."""
+             cloud: np.ndarray, grid, surface=None) -> dict:
+    """Trajectory and map metrics (digitize.metrics) against the scene's ground truth; of
+    `surface` too (a digitize.surface.Surface), when given."""
     from digitize import metrics as m
     from sim.lidar import mount_transform
     from sim.scene import scene_mesh, truth_grid
@@ -248,6 +266,8 @@ def evaluate(*, scene: Scene, config: SimConfig, estimate: Trajectory, truth: Tr
                                    min_range=lidar.min_range)
     if len(cloud) and len(samples):
         out.update(m.map_scores(cloud, mesh, samples))
+    if surface is not None and len(samples):
+        out.update(m.surface_scores(surface.vertices, surface.faces, mesh, samples))
     out.update(m.occupancy_iou(grid, truth_grid(scene, resolution=grid.resolution)))
     return {k: (round(v, 6) if isinstance(v, float) and math.isfinite(v) else v)
             for k, v in out.items()}

@@ -1,5 +1,7 @@
 """`mustaksheef mesh`: a scan's cloud made a mesh, and that mesh made a scene again."""
 
+import json
+
 import numpy as np
 import pytest
 import trimesh
@@ -21,10 +23,22 @@ def scanned(tmp_path_factory):
                     furniture=[{"center": [2.2, 2.3], "size": [0.6, 0.4, 0.7]}])
     scene = write_yaml(tmp / "room.yaml", room.model_dump(mode="json"))
     run = mustaksheef("scan", "--scene", scene, "--route", write_yaml(tmp / "route.yaml", ROUTE),
-                      "--out", tmp / "scan")
+                      "--out", tmp / "scan", "--mesh")
     assert run.returncode == 0, run.stderr
+    assert f"mesh: {tmp / 'scan' / 'scan.ply'} (" in run.stdout
     made = mustaksheef("mesh", tmp / "scan", "--out", tmp / "room.ply")
     return room, tmp, made
+
+
+def test_scan_mesh_writes_the_same_mesh_and_scores_it(scanned):
+    """scan --mesh is mesh OUT, byte for byte; against the truth, the mesh lies nearer the
+    walls than the cloud's points do (the LiDAR's noise averaged out)."""
+    _, tmp, _ = scanned
+    assert (tmp / "scan" / "scan.ply").read_bytes() == (tmp / "room.ply").read_bytes()
+    metrics = json.loads((tmp / "scan" / "metrics.json").read_text())
+    assert metrics["mesh_faces"] == len(trimesh.load(tmp / "room.ply", force="mesh").faces)
+    assert metrics["mesh_accuracy_m"] < 0.8 * metrics["map_accuracy_m"]
+    assert metrics["mesh_completeness_5cm"] > 0.97
 
 
 def test_a_scan_folder_becomes_a_mesh_of_its_room(scanned):
@@ -83,6 +97,8 @@ def test_bad_input_is_one_line_exit_2_and_no_mesh(tmp_path, scanned):
     _fails_cleanly(mustaksheef("mesh", tmp / "scan" / "scan.pcd", "--out", out, "--tracks",
                                tmp_path / "none.tum"), "none.tum")
     _fails_cleanly(mustaksheef("mesh", tmp / "scan", "--out", out, "--voxel", "0"), "voxel")
+    _fails_cleanly(mustaksheef("scan", "--bag", tmp_path / "none.mcap", "--points-topic", "/p",
+                               "--out", tmp_path / "out", "--mesh"), "--mesh does not go with")
     assert not out.exists() and not list(tmp_path.glob(".*"))
 
 
