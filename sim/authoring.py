@@ -9,15 +9,17 @@ scene names its mesh file the same way.
 
 from __future__ import annotations
 
+import logging
 import os
 from pathlib import Path
 
 import numpy as np
 import pydantic
 import yaml
+from scipy import ndimage
 
 from digitize.atomic import write_text
-from digitize.grid import FREE, OccupancyGrid
+from digitize.grid import FREE, OCCUPIED, UNKNOWN, OccupancyGrid
 from sim.config import RobotConfig
 from sim.errors import SceneError
 from sim.scene import (
@@ -33,6 +35,8 @@ from sim.scene import (
     truth_grid,
 )
 from sim.yamlio import describe, message
+
+log = logging.getLogger(__name__)
 
 
 def map_scene(map_path: str | os.PathLike, out: str | os.PathLike, *, victims: int = 2,
@@ -91,11 +95,45 @@ def mesh_scene(mesh_path: str | os.PathLike, out: str | os.PathLike, *, up: str 
                       hint=f" (the mesh, read {up}-up, is {size[0]:.3g} m x {size[1]:.3g} m "
                            f"and {size[2]:.3g} m high: is that the building? up and scale "
                            f"place it)")
+    radius = robot_radius if robot_radius is not None else RobotConfig().radius
+    ways_out = openings(placed, radius=radius, top=RobotConfig().body().top)
+    if ways_out:
+        log.warning("%s: below %.2f m, a robot can drive out of the building near %s, where "
+                    "the mesh has an opening that its walls above close (a scan's mesh has "
+                    "them where furniture hid a wall's foot; mesh --trim 0.15 closes more)",
+                    mesh_path, RobotConfig().body().top,
+                    ", ".join(f"({x:.2f}, {y:.2f})" for x, y in ways_out[:3]))
     written = {"file": _relative(mesh_path, out.parent)}
     written.update({k: v for k, v in (("up", up), ("scale", scale))
                     if v != MeshPart.model_fields[k].default})
     return {"name": placed.name, "wall_height": wall_height, "meshes": [written],
             **_people(placed)}
+
+
+def openings(scene: Scene, *, radius: float, top: float) -> list[tuple[float, float]]:
+    """Where a robot of `radius` starting at robot 0's pose can drive out of a mesh scene's
+    building below `top` (m; its body's height), though the meshes' floor plan up to the wall
+    height closes it: the centres (x, y) of the places where that floor crosses the plan's
+    outer walls. [] when it cannot. The simulator's bodies are the meshes themselves, so a
+    robot can take such a way out."""
+    full = truth_grid(scene, include_victims=False)
+    shape, resolution, origin = full.data.shape, full.resolution, full.origin
+    low = np.zeros(shape, bool)
+    for part in scene.meshes:
+        low |= part.floor_plan(shape, resolution, origin, top=min(top, scene.wall_height))
+    room = ndimage.distance_transform_edt(~low) * resolution - resolution / 2 >= radius
+    pieces, _ = ndimage.label(room, structure=np.ones((3, 3)))
+    x, y = scene.robots[0][:2]
+    col, row = (int((x - origin[0]) / resolution), int((y - origin[1]) / resolution))
+    mine = pieces == pieces[row, col] if pieces[row, col] else np.zeros(shape, bool)
+    if not (mine[0].any() or mine[-1].any() or mine[:, 0].any() or mine[:, -1].any()):
+        return []
+    outer = (full.data == OCCUPIED) & ndimage.binary_dilation(full.data == UNKNOWN)
+    crossing = mine & outer
+    places, count = ndimage.label(crossing, structure=np.ones((3, 3)))
+    centres = ndimage.center_of_mass(crossing, places, range(1, count + 1))
+    return [(origin[0] + (c + 0.5) * resolution, origin[1] + (r + 0.5) * resolution)
+            for r, c in centres]
 
 
 def _peopled(source: Path, fields: dict, anywhere: tuple[float, float], *, victims: int,

@@ -109,3 +109,37 @@ def test_load_scene_reads_the_mesh_scene_written_from_it(scanned):
     assert run.returncode == 0, run.stderr
     scene = load_scene(tmp / "again.yaml")
     assert len(scene.meshes) == 1 and len(scene.victims) == 1
+
+
+def test_a_way_out_under_a_wall_is_found_where_it_is(tmp_path, caplog):
+    """A room whose east wall stands over a 60 cm wide, 35 cm high gap: the floor plan to the
+    wall height is closed, but a robot fits under; `openings` says where, and the room
+    without the gap has none."""
+    from sim.authoring import openings
+    from sim.config import RobotConfig
+
+    def room(gap: bool):
+        walls = [((-0.05, -0.05, 0), (4.05, 0.05, 1.2)), ((-0.05, 2.95, 0), (4.05, 3.05, 1.2)),
+                 ((-0.05, -0.05, 0), (0.05, 3.05, 1.2))]
+        walls += [((3.95, -0.05, 0), (4.05, 1.2, 1.2)), ((3.95, 1.8, 0), (4.05, 3.05, 1.2)),
+                  ((3.95, 1.2, 0.35 if gap else 0), (4.05, 1.8, 1.2))]
+        mesh = trimesh.util.concatenate([trimesh.creation.box(bounds=b) for b in walls])
+        path = tmp_path / f"room_{gap}.obj"
+        mesh.export(path)
+        return room_scene(path)
+
+    def room_scene(path):
+        from sim.scene import Scene
+        return Scene(name="r", wall_height=1.2, meshes=[MeshPart(file=str(path))],
+                     access_point=(1, 1.5), robots=[(1.0, 1.5, 0.0)])
+
+    robot = RobotConfig()
+    ways = openings(room(True), radius=robot.radius, top=robot.body().top)
+    assert len(ways) == 1 and abs(ways[0][0] - 4.0) < 0.1 and abs(ways[0][1] - 1.5) < 0.1
+    assert openings(room(False), radius=robot.radius, top=robot.body().top) == []
+    assert truth_grid(room(True)).data[30:40, 20:60].min() == FREE   # the plan: closed
+    # scene --mesh writes the scene, and says where the way out is.
+    from sim.authoring import mesh_scene
+    mesh_scene(tmp_path / "room_True.obj", tmp_path / "s.yaml", victims=0, robots=1,
+               start=(1.0, 1.5, 0.0))
+    assert "a robot can drive out of the building near (4.0" in caplog.text
