@@ -38,6 +38,7 @@ bench: venv
 	$(BIN)/python benchmarks/bench_mission.py
 	$(BIN)/python benchmarks/bench_clouds.py
 	$(BIN)/python benchmarks/bench_cases.py
+	$(BIN)/python benchmarks/bench_surface.py
 	$(BIN)/python benchmarks/bench_ros.py
 	$(BIN)/python benchmarks/bench_viewer.py
 

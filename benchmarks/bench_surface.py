@@ -15,7 +15,9 @@ against the house's truth mesh, on the surface the 3D LiDAR could see from the t
   that keeps the points where they are, noise and all.
 
 Wall times are medians of `--repeats` runs. The last table is the round trip: the floor plan
-(sim.scene.truth_grid) of a scene made of our mesh alone, against the house's own.
+(sim.scene.truth_grid) of a scene made of our mesh alone, against the house's own, and the
+ways out of the building under a robot's height (sim.authoring.openings); beside it, the same
+mesh cut to two voxels near the floor too (`floor_trim=None`), as it was first made.
 """
 
 from __future__ import annotations
@@ -124,12 +126,19 @@ def main() -> None:
                   f"{statistics.median(walls[name]):.1f} | {s['mesh_accuracy_m'] * 1000:.1f} | "
                   f"{s['mesh_completeness_5cm']:.2%} | {s['mesh_completeness_20cm']:.2%} | "
                   f"{base['map_accuracy_m'] / s['mesh_accuracy_m']:.2f}x")
-        _round_trip(scene, made["ours"], Path(tmp))
+        cut = reconstruct_surface(points, seen, config=SurfaceConfig(floor_trim=None))
+        print()
+        print("the mesh as a scene | free floor kept free | its walls within 5 cm of the "
+              "truth's | within 10 cm | truth walls it marks | ways out under a robot")
+        for name, surface in (("ours", made["ours"]), ("cut near the floor too", cut)):
+            _round_trip(name, scene, surface, Path(tmp), config)
 
 
-def _round_trip(scene, surface: Surface, tmp: Path) -> None:
+def _round_trip(name: str, scene, surface: Surface, tmp: Path, config: SimConfig) -> None:
     """Our mesh alone as a scene's walls: its floor plan against the house's."""
     from scipy import ndimage
+
+    from sim.authoring import openings
 
     write_mesh(tmp / "house.ply", surface)
     again = scene.model_copy(update={"walls": [], "blocks": [], "furniture": [],
@@ -141,13 +150,12 @@ def _round_trip(scene, surface: Surface, tmp: Path) -> None:
     walls = truth.data == OCCUPIED
     inner = ndimage.binary_erosion(truth.data == FREE, iterations=2)
     marked = seen == OCCUPIED
-    print()
-    print("the mesh as a scene | free floor kept free | its walls within 5 cm of the truth's | "
-          "within 10 cm | truth walls it marks")
-    print(f"floor plan (5 cm cells) | {np.mean(seen[inner] == FREE):.2%} | "
+    ways = openings(again, radius=config.robot.radius, top=config.robot.body().top)
+    print(f"{name} | {np.mean(seen[inner] == FREE):.2%} | "
           f"{np.mean(ndimage.binary_dilation(walls, iterations=1)[marked]):.2%} | "
           f"{np.mean(ndimage.binary_dilation(walls, iterations=2)[marked]):.2%} | "
-          f"{np.mean(ndimage.binary_dilation(marked, iterations=1)[walls]):.2%}")
+          f"{np.mean(ndimage.binary_dilation(marked, iterations=1)[walls]):.2%} | "
+          f"{len(ways)}")
 
 
 if __name__ == "__main__":

@@ -307,8 +307,11 @@ def mesh(
     voxel: float = typer.Option(0.03, "--voxel", help="the cloud thinned to this first, m"),
     cell: float = typer.Option(0.03, "--cell", help="the finest octree cell sought, m"),
     trim: float = typer.Option(None, "--trim", help="faces farther than this from every point "
-                               "are cut, m (default: two voxels; more keeps more of what "
-                               "Poisson closed unseen, such as a wall's foot behind furniture)"),
+                               "are cut, m (default: two voxels)"),
+    floor_trim: float = typer.Option(0.3, "--floor-trim",
+                                     help="the same within 0.3 m of the floor, where it keeps "
+                                          "what Poisson closed unseen, such as a wall's foot "
+                                          "behind furniture, m"),
     faces: int = typer.Option(None, "--faces", help="at most this many faces (decimated where "
                               "flat)"),
 ):
@@ -326,7 +329,8 @@ def mesh(
             write_mesh,
         )
 
-        config = SurfaceConfig(voxel=voxel, cell=cell, trim=trim, faces=faces)
+        config = SurfaceConfig(voxel=voxel, cell=cell, trim=trim, floor_trim=floor_trim,
+                               faces=faces)
         mesh_format(output)
         start = time.perf_counter()
         cloud = read_surface_input(source, tracks=tracks or (), sensor_height=sensor_height)

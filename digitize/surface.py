@@ -10,7 +10,10 @@ does not join keep whichever side they got.
 
 Poisson closes the surface where nothing was seen (over rooms without a ceiling, behind
 walls); what lies farther than `trim` from every point is cut away, and so are pieces smaller
-than `min_piece` triangles.
+than `min_piece` triangles. Near the floor, where furniture standing against a wall hid the
+wall's foot and its own back from every sensor, what Poisson closed is kept out to
+`floor_trim`: cut there too, it left openings under the walls that a robot drove out of the
+building through, once the mesh was a scene's walls (see the README's Measured).
 """
 
 from __future__ import annotations
@@ -44,7 +47,9 @@ class SurfaceConfig:
     normal_radius: the neighbourhood a normal is fitted to (m). trim: faces farther than this
     from every thinned point are cut (m; None: two voxels). min_piece: smaller connected
     pieces (triangles) are dropped. faces: at most this many, by quadric decimation (None:
-    as many as Poisson makes)."""
+    as many as Poisson makes). floor_band, floor_trim: up to `floor_band` (m) over the floor
+    (the lowest 1 % of the points), faces are cut only farther than `floor_trim` (m) from
+    every point (None: `trim` there too)."""
 
     voxel: float = 0.03
     cell: float = 0.03
@@ -52,9 +57,11 @@ class SurfaceConfig:
     trim: float | None = None
     min_piece: int = 100
     faces: int | None = None
+    floor_band: float = 0.3
+    floor_trim: float | None = 0.3
 
     def __post_init__(self):
-        for name in ("voxel", "cell", "normal_radius", "trim"):
+        for name in ("voxel", "cell", "normal_radius", "trim", "floor_band", "floor_trim"):
             value = getattr(self, name)
             if value is not None and not (math.isfinite(value) and value > 0):
                 raise SurfaceError(f"{name}: must be a positive number of metres, not {value}")
@@ -88,11 +95,7 @@ def reconstruct_surface(points: np.ndarray, viewpoints: np.ndarray | None = None
     import open3d as o3d
 
     points = _checked(points, "points")
-    if viewpoints is not None:
-        viewpoints = np.broadcast_to(np.asarray(viewpoints, np.float64), points.shape) \
-            if np.ndim(viewpoints) == 1 else _checked(viewpoints, "viewpoints")
-        if len(viewpoints) != len(points):
-            raise SurfaceError(f"viewpoints: {len(viewpoints)} for {len(points)} points")
+    viewpoints = _viewpoints_of(points, viewpoints)
     # 1. One point per voxel (their mean), each keeping the viewpoint of its voxel's first.
     thinned, first = _voxel_means(points, config.voxel)
     if len(thinned) < 100:
@@ -110,7 +113,10 @@ def reconstruct_surface(points: np.ndarray, viewpoints: np.ndarray | None = None
         mesh, _ = o3d.geometry.TriangleMesh.create_from_point_cloud_poisson(
             cloud, depth=depth, n_threads=1)
     # 4. What nothing was seen near is cut, then the crumbs.
-    _trim(mesh, thinned, 2 * config.voxel if config.trim is None else config.trim)
+    trim = 2 * config.voxel if config.trim is None else config.trim
+    floor = float(np.quantile(thinned[:, 2], 0.01))
+    _trim(mesh, thinned, trim, below=floor + config.floor_band,
+          low=trim if config.floor_trim is None else max(trim, config.floor_trim))
     _drop_small_pieces(mesh, config.min_piece)
     # 5. Fewer faces where the surface is flat.
     if config.faces is not None and len(mesh.triangles) > config.faces:
@@ -268,6 +274,21 @@ def _checked(array, name: str) -> np.ndarray:
     return array
 
 
+def _viewpoints_of(points: np.ndarray, viewpoints) -> np.ndarray | None:
+    """viewpoints as (N, 3), one for each of the `points`; None stays None."""
+    if viewpoints is None:
+        return None
+    if np.ndim(viewpoints) == 1:
+        if np.size(viewpoints) != 3:
+            raise SurfaceError(f"viewpoints: one is (3,), not ({np.size(viewpoints)},)")
+        return np.broadcast_to(_checked(np.reshape(viewpoints, (1, 3)), "viewpoints"),
+                               points.shape)
+    viewpoints = _checked(viewpoints, "viewpoints")
+    if len(viewpoints) != len(points):
+        raise SurfaceError(f"viewpoints: {len(viewpoints)} for {len(points)} points")
+    return viewpoints
+
+
 def _voxel_means(points: np.ndarray, voxel: float) -> tuple[np.ndarray, np.ndarray]:
     """The mean of each occupied voxel's points (M, 3), and the index of its first point (M,)."""
     keys = np.floor((points - points.min(axis=0)) / voxel).astype(np.int64)
@@ -293,12 +314,14 @@ def _orient(cloud, viewpoints: np.ndarray | None) -> None:
     cloud.normals = type(cloud.normals)(normals)
 
 
-def _trim(mesh, points: np.ndarray, distance: float) -> None:
+def _trim(mesh, points: np.ndarray, distance: float, *, below: float, low: float) -> None:
+    """Cut the vertices farther than `distance` from every point, or than `low` for those
+    lower than `below`."""
     from scipy.spatial import cKDTree
 
-    far, _ = cKDTree(points).query(np.asarray(mesh.vertices), workers=-1,
-                                   distance_upper_bound=distance)
-    mesh.remove_vertices_by_mask(~np.isfinite(far))
+    vertices = np.asarray(mesh.vertices)
+    near, _ = cKDTree(points).query(vertices, workers=-1, distance_upper_bound=low)
+    mesh.remove_vertices_by_mask(near > np.where(vertices[:, 2] < below, low, distance))
 
 
 def _drop_small_pieces(mesh, min_piece: int) -> None:

@@ -100,7 +100,7 @@ def mesh_scene(mesh_path: str | os.PathLike, out: str | os.PathLike, *, up: str 
     if ways_out:
         log.warning("%s: below %.2f m, a robot can drive out of the building near %s, where "
                     "the mesh has an opening that its walls above close (a scan's mesh has "
-                    "them where furniture hid a wall's foot; mesh --trim 0.15 closes more)",
+                    "them where furniture hid a wall's foot; mesh --floor-trim 0.5 closes more)",
                     mesh_path, RobotConfig().body().top,
                     ", ".join(f"({x:.2f}, {y:.2f})" for x, y in ways_out[:3]))
     written = {"file": _relative(mesh_path, out.parent)}

@@ -122,6 +122,27 @@ def test_without_sensor_positions_the_tangent_planes_orient_the_floor_up():
     assert np.mean(mesh.face_normals[floor, 2] > 0) > 0.95
 
 
+def test_a_walls_foot_no_sensor_saw_is_closed_near_the_floor():
+    """Furniture against a wall hides the wall's foot: with the points of 60 cm of the east
+    wall's lowest 25 cm gone, Poisson's closure of the gap is kept near the floor (the floor
+    trim), where trimmed to two voxels it left a hole (measured: 1.7 cm from the foot on
+    average, and 80 % of the foot farther than 5 cm)."""
+    points, viewpoints, truth = two_rooms(seed=4)
+    hidden = (points[:, 0] > 3.9) & (np.abs(points[:, 1] - 1.0) < 0.3) & (points[:, 2] < 0.25)
+    points, viewpoints = points[~hidden], viewpoints[~hidden]
+    a, b = np.meshgrid(np.linspace(0.8, 1.2, 9), np.linspace(0.03, 0.2, 5))
+    foot = np.column_stack([np.full(a.size, 4.0), a.ravel(), b.ravel()])
+    closed = trimesh.Trimesh(*_arrays(reconstruct_surface(points, viewpoints)))
+    cut = trimesh.Trimesh(*_arrays(reconstruct_surface(
+        points, viewpoints, config=SurfaceConfig(floor_trim=None))))
+    assert distance_to(closed, foot).mean() < 0.03
+    assert np.mean(distance_to(cut, foot) > 0.05) > 0.5
+
+
+def _arrays(surface: Surface):
+    return surface.vertices, surface.faces
+
+
 def test_same_cloud_same_mesh_and_decimation_keeps_it_on_the_surface(rooms):
     points, viewpoints, truth, surface = rooms
     again = reconstruct_surface(points, viewpoints)
@@ -154,6 +175,8 @@ def test_viewpoints_are_each_robots_pose_when_it_first_saw_the_point():
     (np.zeros((500, 3)), None, SurfaceConfig(), "1 points after thinning"),
     (np.random.default_rng(0).random((500, 3)), np.zeros((4, 3)), SurfaceConfig(),
      "viewpoints: 4 for 500 points"),
+    (np.random.default_rng(0).random((500, 3)), np.zeros(2), SurfaceConfig(),
+     r"viewpoints: one is \(3,\)"),
 ])
 def test_bad_clouds_are_refused_with_what_is_wrong(points, viewpoints, config, message):
     with pytest.raises(SurfaceError, match=message):
@@ -161,7 +184,8 @@ def test_bad_clouds_are_refused_with_what_is_wrong(points, viewpoints, config, m
 
 
 @pytest.mark.parametrize("field, value", [("voxel", 0.0), ("cell", float("nan")),
-                                          ("trim", -1.0), ("faces", 2), ("min_piece", -1)])
+                                          ("trim", -1.0), ("faces", 2), ("min_piece", -1),
+                                          ("floor_trim", 0.0), ("floor_band", -0.1)])
 def test_bad_settings_name_their_field(field, value):
     with pytest.raises(SurfaceError, match=field):
         SurfaceConfig(**{field: value})
