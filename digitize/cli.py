@@ -594,8 +594,9 @@ def _numbers(flag: str, text: str | None, counts: tuple[int, ...]) -> tuple[floa
 
 @app.command()
 def view(
-    run: Path = typer.Argument(..., help="a mission's or a scan's output folder, or a PCD "
-                               "file (a merged cloud: one cloud per robot)"),
+    run: Path = typer.Argument(..., help="a mission's or a scan's output folder, a PCD file "
+                               "(a merged cloud: one cloud per robot) or a mesh (PLY, OBJ, "
+                               "STL, OFF, glTF)"),
     host: str = typer.Option("127.0.0.1", "--host", help="address to bind (0.0.0.0: all)"),
     port: int = typer.Option(8080, "--port", min=0, max=65535,
                              help="port (or the next free one)"),
@@ -603,8 +604,8 @@ def view(
                                help="a scene YAML: its walls and furniture drawn faintly "
                                     "(ground truth, in the world frame of mission and scan)"),
 ):
-    """Replay a recorded mission or scan, or show a PCD file, in the browser, with play/pause
-    and a time slider."""
+    """Replay a recorded mission or scan, or show a PCD file or a mesh, in the browser, with
+    play/pause and a time slider."""
     with _bad_input_is_one_line():
         from viewer import load_run, play
 

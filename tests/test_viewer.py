@@ -265,6 +265,46 @@ def test_a_pcd_file_loads_in_the_browser_with_a_cloud_per_robot_and_no_body(run,
     assert clouds <= nodes and "/robot_0/body" not in nodes
 
 
+def test_a_scans_surface_and_a_mesh_file_alone_are_shown_whole(scan_run, server, tmp_path):
+    """scan.ply beside a scan's cloud is drawn as /surface under its own checkbox; a mesh file
+    alone (what `mustaksheef mesh` writes) is a /surface of its own; a file that is no mesh is
+    refused, naming it."""
+    import trimesh
+
+    from viewer import MeshRecording, MeshReplay, RunError, load_run, play
+
+    srv, _ = server
+    folder = tmp_path / "scan"
+    shutil.copytree(scan_run, folder)
+    box = trimesh.creation.box(extents=(4.0, 3.0, 1.2))
+    box.export(folder / "scan.ply")
+    replay = play(srv, load_run(folder))
+    assert replay.rec.surface is not None and len(replay.rec.surface[1]) == len(box.faces)
+    assert replay.scene._surface.visible
+    mesh = play(srv, load_run(folder / "scan.ply"))
+    assert isinstance(mesh.rec, MeshRecording) and isinstance(mesh, MeshReplay)
+    assert mesh.scene._status.content == \
+        "**scan.ply: mesh**  \n**faces** 12  \n**size** 4.00 x 3.00 x 1.20 m"
+    (tmp_path / "bad.ply").write_text("ply\nnot a mesh\n")
+    (tmp_path / "points.ply").write_bytes(trimesh.PointCloud(box.vertices).export(
+        file_type="ply"))
+    for name, needle in (("bad.ply", "cannot read as a mesh"), ("points.ply", "holds no triangles"),
+                         ("none.obj", "no such file")):
+        with pytest.raises(RunError, match=f"{name}: {needle}"):
+            load_run(tmp_path / name)
+
+
+def test_a_mesh_file_loads_in_the_browser_as_a_surface(server, browser, tmp_path):
+    import trimesh
+
+    from viewer import load_run, play
+
+    trimesh.creation.box(extents=(4.0, 3.0, 1.2)).export(tmp_path / "room.glb")
+    play(server[0], load_run(tmp_path / "room.glb"))
+    browser.get(server[1])
+    assert "/surface" in scene_nodes(browser, {"/surface"})
+
+
 def test_the_viewer_binds_to_this_machine_and_says_where_it_is(server):
     from viewer import start_server
 
@@ -362,7 +402,11 @@ def test_the_view_command_prints_where_the_viewer_is_and_refuses_a_bad_folder(ru
     import subprocess
     import sys
 
-    for folder in (run, scan_run, run / "merged.pcd"):   # a mission's, a scan's, a cloud
+    import trimesh
+
+    trimesh.creation.box().export(tmp_path / "box.stl")
+    # a mission's, a scan's, a cloud, a mesh
+    for folder in (run, scan_run, run / "merged.pcd", tmp_path / "box.stl"):
         port = free_port()
         # As a context, the process's pipes are closed when it has ended.
         with subprocess.Popen([sys.executable, "-m", "digitize.cli", "view", str(folder),
@@ -382,5 +426,5 @@ def test_the_view_command_prints_where_the_viewer_is_and_refuses_a_bad_folder(ru
     bad = subprocess.run([sys.executable, "-m", "digitize.cli", "view", str(tmp_path)],
                          capture_output=True, text=True, timeout=60)
     assert bad.returncode == 2 and bad.stderr.strip().endswith(
-        "no replay.jsonl or scan.pcd (is it the output folder of a mission or a scan, or a PCD "
-        "file?)")
+        "no replay.jsonl or scan.pcd (is it the output folder of a mission or a scan, a PCD "
+        "file or a mesh?)")

@@ -1,5 +1,5 @@
 """The web viewer (viser): recorded missions and scans, or a PCD file alone (`load_run`, then
-`play`: a `Replay`, a `ScanReplay` or a `CloudReplay`) and missions while they run
+`play`: a `Replay`, a `ScanReplay`, a `CloudReplay` or a `MeshReplay`) and missions while they run
 (`LiveView`).
 
 Only the CLI imports this package; viser is imported here and nowhere else.
@@ -12,6 +12,8 @@ from viewer.live import LiveView
 from viewer.replay import (
     CloudRecording,
     CloudReplay,
+    MeshRecording,
+    MeshReplay,
     Recording,
     Replay,
     RunError,
@@ -22,9 +24,9 @@ from viewer.replay import (
 )
 from viewer.scene import Cloud, MissionScene
 
-__all__ = ["Cloud", "CloudRecording", "CloudReplay", "LiveView", "MissionScene", "Recording",
-           "Replay", "RunError", "ScanRecording", "ScanReplay", "ViewerError", "load_run", "play",
-           "start_server"]
+__all__ = ["Cloud", "CloudRecording", "CloudReplay", "LiveView", "MeshRecording", "MeshReplay",
+           "MissionScene", "Recording", "Replay", "RunError", "ScanRecording", "ScanReplay",
+           "ViewerError", "load_run", "play", "start_server"]
 
 
 class ViewerError(MustaksheefError):

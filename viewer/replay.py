@@ -1,8 +1,9 @@
 """Replaying a recorded run with play/pause and a time slider: a mission's replay.jsonl (poses,
 goals, paths, the team's map and the victims reported, over time) and robot_<k>.pcd, a scan's
-scan.pcd, trajectories, map and metrics, or a PCD file alone (a merged cloud), one cloud per
-robot its `robot` field names. Each point cloud holds the time each point was first seen, so
-the clouds grow as the replay plays."""
+scan.pcd, trajectories, map and metrics (and scan.ply, its surface, when there is one), a PCD
+file alone (a merged cloud), one cloud per robot its `robot` field names, or a mesh file alone
+(what `mustaksheef mesh` writes). Each point cloud holds the time each point was first seen,
+so the clouds grow as the replay plays."""
 
 from __future__ import annotations
 
@@ -52,6 +53,7 @@ class ScanRecording:
     truth: Trajectory | None
     grid: OccupancyGrid | None
     metrics: dict
+    surface: tuple[np.ndarray, np.ndarray] | None = None   # scan.ply: (V, 3), (F, 3)
 
     @property
     def start(self) -> float:
@@ -77,18 +79,51 @@ class CloudRecording:
         return float(max(s.max() for s in seen)) if seen else 0.0
 
 
-def load_run(folder: str | os.PathLike) -> Recording | ScanRecording | CloudRecording:
-    """Read the output folder of a mission (replay.jsonl) or of a scan (scan.pcd), or a PCD
-    file; RunError, or the file reader's own typed error, naming the file and what is wrong."""
+@dataclass
+class MeshRecording:
+    """A mesh file alone: its triangles, (V, 3) vertices and (F, 3) faces."""
+
+    path: Path
+    vertices: np.ndarray
+    faces: np.ndarray
+    duration: float = 0.0
+
+
+MESH_FORMATS = (".ply", ".obj", ".stl", ".off", ".glb", ".gltf")
+
+
+def load_run(folder: str | os.PathLike
+             ) -> Recording | ScanRecording | CloudRecording | MeshRecording:
+    """Read the output folder of a mission (replay.jsonl) or of a scan (scan.pcd), a PCD file
+    or a mesh file; RunError, or the file reader's own typed error, naming the file and what
+    is wrong."""
     folder = Path(folder)
     if folder.suffix.lower() == ".pcd" and not folder.is_dir():
         return _load_cloud_file(folder)
+    if folder.suffix.lower() in MESH_FORMATS and not folder.is_dir():
+        return MeshRecording(folder, *_mesh(folder))
     if (folder / "replay.jsonl").is_file():
         return _load_mission(folder)
     if (folder / "scan.pcd").is_file():
         return _load_scan(folder)
     raise RunError(f"{folder}: no replay.jsonl or scan.pcd (is it the output folder of a "
-                   "mission or a scan, or a PCD file?)")
+                   "mission or a scan, a PCD file or a mesh?)")
+
+
+def _mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    import trimesh
+
+    if not path.is_file():
+        raise RunError(f"{path}: no such file")
+    try:
+        mesh = trimesh.load(path, force="mesh", process=False)
+    except Exception as exc:   # trimesh raises many kinds for a file it cannot parse
+        raise RunError(f"{path}: cannot read as a mesh: {exc}") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise RunError(f"{path}: holds no triangles")
+    if not np.isfinite(mesh.vertices).all():
+        raise RunError(f"{path}: a vertex that is not a finite number")
+    return np.asarray(mesh.vertices, np.float32), np.asarray(mesh.faces, np.int64)
 
 
 def _load_cloud_file(path: Path) -> CloudRecording:
@@ -148,7 +183,8 @@ def _load_scan(folder: Path) -> ScanRecording:
             raise RunError(f"{folder / 'metrics.json'}: not JSON") from None
         if not isinstance(metrics, dict):
             raise RunError(f"{folder / 'metrics.json'}: not a JSON object")
-    return ScanRecording(folder, cloud, estimate, truth, grid, metrics)
+    surface = _mesh(folder / "scan.ply") if (folder / "scan.ply").is_file() else None
+    return ScanRecording(folder, cloud, estimate, truth, grid, metrics, surface)
 
 
 def _load_mission(folder: Path) -> Recording:
@@ -227,9 +263,11 @@ def _grid(item: dict, path: Path, line: int) -> OccupancyGrid:
         raise RunError(f"{path}: line {line}: a grid snapshot that cannot be decoded") from None
 
 
-def play(server, recording: Recording | ScanRecording | CloudRecording) -> _Player:
-    """The recording on `server`, as a mission's, a scan's or a cloud's replay."""
-    kind = {ScanRecording: ScanReplay, CloudRecording: CloudReplay}.get(type(recording), Replay)
+def play(server, recording: Recording | ScanRecording | CloudRecording | MeshRecording
+         ) -> _Player:
+    """The recording on `server`, as a mission's, a scan's, a cloud's or a mesh's replay."""
+    kind = {ScanRecording: ScanReplay, CloudRecording: CloudReplay,
+            MeshRecording: MeshReplay}.get(type(recording), Replay)
     return kind(server, recording)
 
 
@@ -335,6 +373,8 @@ class ScanReplay(_Player):
                                         np.arctan2(est.poses[:, 1, 0], est.poses[:, 0, 0])])
         if recording.grid is not None:   # the map alone: no areas to share
             self.scene.update_grid(recording.grid, {})
+        if recording.surface is not None:
+            self.scene.show_surface(*recording.surface, label="surface (scan.ply)")
         self._shown_cloud_t = None
         super().__init__(server, recording.duration)
         self.show(recording.duration)
@@ -393,11 +433,29 @@ class CloudReplay(_Player):
         self.scene.update_text("  \n".join(lines))
 
 
+class MeshReplay(_Player):
+    """A mesh file alone, whole (there is no time in it)."""
+
+    def __init__(self, server, recording: MeshRecording):
+        self.rec = recording
+        self.scene = MissionScene(server, 0, bodies=False, title=f"{recording.path.name}: mesh")
+        self.scene.show_surface(recording.vertices, recording.faces,
+                                label=f"surface ({recording.path.name})")
+        lo, hi = recording.vertices.min(axis=0), recording.vertices.max(axis=0)
+        size = " x ".join(f"{v:.2f}" for v in hi - lo)
+        self.scene.update_text(f"**faces** {len(recording.faces)}  \n**size** {size} m")
+        super().__init__(server, 0.0)
+
+    def show(self, t: float) -> None:
+        pass
+
+
 # metrics.json's figures (the whole run's, against ground truth) that the scan's panel shows:
 # key, label, scale, unit.
 _SCAN_METRICS = [("ate_rmse_m", "ATE", 100, "cm"), ("rpe_percent", "RPE", 1, "%"),
                  ("map_accuracy_m", "map accuracy", 100, "cm"),
-                 ("map_completeness_5cm", "completeness at 5 cm", 100, "%")]
+                 ("map_completeness_5cm", "completeness at 5 cm", 100, "%"),
+                 ("mesh_accuracy_m", "mesh accuracy", 100, "cm")]
 
 
 def _last(series: list[tuple[float, object]], t: float):

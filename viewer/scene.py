@@ -3,7 +3,8 @@
 Nodes are named as the run's files are: `/robot_<k>/cloud` (robot_<k>.pcd), `/robot_<k>/body`,
 `/robot_<k>/trajectory`, `/robot_<k>/path`, `/robot_<k>/goal`, `/merged` (merged.pcd), `/grid`
 (the team's occupancy grid with each robot's area and the frontiers, as partition.png), and
-`/victims/victim_<i>`. Clouds are sent as float32: viser's float16 default is ~8 mm coarse
+`/victims/victim_<i>`; `/house` (a scene's walls, ground truth) and `/surface` (a mesh made of
+the clouds). Clouds are sent as float32: viser's float16 default is ~8 mm coarse
 beyond 8 m.
 """
 
@@ -112,6 +113,15 @@ class MissionScene:
             receive_shadow=False)
         box = self.server.gui.add_checkbox("house (the scene, ground truth)", initial_value=True)
         box.on_update(lambda _: setattr(self._house, "visible", box.value))
+
+    def show_surface(self, vertices: np.ndarray, faces: np.ndarray, *, label: str) -> None:
+        """A mesh of the robots' own making (`mustaksheef mesh`, `scan --mesh`: triangles in
+        the clouds' frame) as `/surface`, under a checkbox named `label`."""
+        self._surface = self.server.scene.add_mesh_simple(
+            "/surface", np.asarray(vertices, np.float32), np.asarray(faces, np.uint32),
+            color=(176, 190, 204), side="double", cast_shadow=False, receive_shadow=False)
+        box = self.server.gui.add_checkbox(label, initial_value=True)
+        box.on_update(lambda _: setattr(self._surface, "visible", box.value))
 
     # --- updates --------------------------------------------------------------------------
 
