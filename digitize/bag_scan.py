@@ -112,8 +112,11 @@ def _scan_bag(*, bag, out, points_topic, scan_topic, odom_topic, voxel, odometry
             frames += 1
             if progress is not None:
                 progress(frames)
-    if mapper is None:
-        raise BagError(f"{bag}: {points_topic or scan_topic} has no messages")
+        if mapper is None:
+            raise BagError(f"{bag}: {points_topic or scan_topic} has no messages")
+        # Where the 3D LiDAR sat over the track: `mustaksheef mesh` turns normals to it.
+        lidar_height = None if points_topic is None else \
+            float(reader.mount(points_topic, base_frame=base_frame)[2, 3])
     estimate = mapper.trajectory()
     # first_seen counts from the first pose: the bag's own clock is in trajectory_est.tum.
     since = float(estimate.stamps[0])
@@ -126,6 +129,7 @@ def _scan_bag(*, bag, out, points_topic, scan_topic, odom_topic, voxel, odometry
             "odometry": "ours, odometry topic as prior" if odom_topic else "KISS-ICP as shipped",
             "voxel": voxel, "cloud": cloud,
             "free_below": mapper.free_below if points_topic is not None else None,
+            "lidar_3d_height": lidar_height,
             "odometry_config": odometry.model_dump(mode="json")}
     write_text(out / "config.yaml", yaml.safe_dump(used, sort_keys=False))
     log.info("bag scan: %d points from %d frames", len(points), frames)

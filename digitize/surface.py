@@ -101,6 +101,9 @@ def reconstruct_surface(points: np.ndarray, viewpoints: np.ndarray | None = None
     if len(thinned) < 100:
         raise SurfaceError(f"{len(thinned)} points after thinning to {config.voxel} m: a "
                            "surface needs at least 100")
+    if np.ptp(thinned[:, 2]) < 2 * config.voxel:
+        raise SurfaceError("the points lie in one level slice (a 2D LiDAR's?): no surface to "
+                           "make of them")
     cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(thinned))
     # 2. Normals from each point's neighbourhood, turned to face the sensor.
     cloud.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=config.normal_radius,
@@ -233,12 +236,14 @@ def _run_files(folder: Path) -> tuple[Path, list[Path]]:
 
 
 def _run_sensor_height(folder: Path) -> float | None:
-    """The 3D LiDAR's height in the folder's config.yaml, if it has one."""
+    """The 3D LiDAR's height over the track in the folder's config.yaml, if it says: a scan's
+    or a mission's simulation config, or a bag scan's `lidar_3d_height` (from its /tf)."""
     import yaml
 
     try:
         config = yaml.safe_load((folder / "config.yaml").read_text())
-        height = float(config["sim"]["lidar_3d"]["mount"][2])
+        height = float(config["lidar_3d_height"] if "lidar_3d_height" in config
+                       else config["sim"]["lidar_3d"]["mount"][2])
     except (OSError, yaml.YAMLError, KeyError, IndexError, TypeError, ValueError):
         return None
     return height if math.isfinite(height) else None

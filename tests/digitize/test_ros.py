@@ -14,6 +14,7 @@ from digitize.bag_scan import scan_bag
 from digitize.grid import FREE, OCCUPIED, OccupancyGrid
 from digitize.pcd import read_pcd
 from digitize.ros import BagError, BagReader
+from digitize.surface import SurfaceError, read_surface_input, reconstruct_surface
 from digitize.trajectory import read_tum
 from sim.config import SimConfig
 from sim.lidar import mount_transform
@@ -153,6 +154,12 @@ def test_scan_from_the_bag_gives_the_simulator_paths_map(recorded, tmp_path):
     assert (a.data[known] == b.data[known]).mean() > 0.97
     assert ((b.data == OCCUPIED).sum(), (b.data == FREE).sum()) == pytest.approx(
         ((a.data == OCCUPIED).sum(), (a.data == FREE).sum()), rel=0.05)
+    # `mustaksheef mesh` of the bag's scan turns normals to its 3D LiDAR, as its /tf has it.
+    used = yaml.safe_load((tmp_path / "config.yaml").read_text())
+    assert used["lidar_3d_height"] == pytest.approx(SimConfig().lidar_3d.mount[2])
+    cloud = read_surface_input(tmp_path)
+    assert cloud.oriented_by == "the track at first_seen"
+    assert np.allclose(cloud.viewpoints[:, 2], bag_est.poses[0, 2, 3] + used["lidar_3d_height"])
 
 
 def test_a_bag_s_3d_rays_clear_below_its_own_2d_lidar(tmp_path):
@@ -336,6 +343,9 @@ def test_a_2d_lidar_alone_maps_the_room(recorded, tmp_path):
     assert np.median(d) < 0.02
     grid = OccupancyGrid.load(tmp_path / "map.yaml")
     assert (grid.data == OCCUPIED).sum() > 100 and (grid.data == FREE).sum() > 1000
+    # One slice of points has no surface to mesh.
+    with pytest.raises(SurfaceError, match="one level slice"):
+        reconstruct_surface(cloud)
 
 
 def test_unknown_topics_and_wrong_types_name_what_the_bag_has(recorded):
