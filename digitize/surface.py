@@ -143,6 +143,9 @@ def viewpoints_from_tracks(points: np.ndarray, tracks: list[Trajectory], *,
     from scipy.spatial import cKDTree
 
     points = _checked(points, "points")
+    if not math.isfinite(sensor_height):
+        raise SurfaceError(f"sensor_height: must be a finite number of metres, not "
+                           f"{sensor_height}")
     if not tracks or any(len(t) == 0 for t in tracks):
         raise SurfaceError("tracks: each needs at least one pose")
     owner = np.zeros(len(points), np.int64) if robot is None else \

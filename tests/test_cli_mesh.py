@@ -98,6 +98,9 @@ def test_bad_input_is_one_line_exit_2_and_no_mesh(tmp_path, scanned):
     _fails_cleanly(mustaksheef("mesh", tmp / "scan" / "scan.pcd", "--out", out, "--tracks",
                                tmp_path / "none.tum"), "none.tum")
     _fails_cleanly(mustaksheef("mesh", tmp / "scan", "--out", out, "--voxel", "0"), "voxel")
+    _fails_cleanly(mustaksheef("mesh", tmp / "scan", "--out", out, "--sensor-height", "nan"),
+                   "sensor_height")
+    _fails_cleanly(mustaksheef("mesh", tmp / "scan", "--out", out, "--faces", "2"), "faces")
     _fails_cleanly(mustaksheef("scan", "--bag", tmp_path / "none.mcap", "--points-topic", "/p",
                                "--out", tmp_path / "out", "--mesh"), "--mesh does not go with")
     assert not out.exists() and not list(tmp_path.glob(".*"))
