@@ -12,10 +12,10 @@ Maps are compared with the scene mesh:
   Observable: inside the 3D LiDAR's field of view and range, and not occluded, from some pose
   of the true trajectory - a surface no sensor pose could see cannot be asked of the map.
 - Chamfer-L1: mean of accuracy and of the truth-to-map mean distance.
-A surface mesh made of a map (digitize.surface) is compared the same way, its area sampled
+- occupancy IoU: of the free cells and of the occupied cells, against the truth grid.
+A surface mesh made of a map (digitize.surface) is compared as a map is, its area sampled
 uniformly for the accuracy, and the distance from each truth sample to the mesh itself for the
 completeness (`surface_scores`).
-- occupancy IoU: of the free cells and of the occupied cells, against the truth grid.
 """
 
 from __future__ import annotations

@@ -117,15 +117,15 @@ def openings(scene: Scene, *, radius: float, top: float) -> list[tuple[float, fl
     outer walls. [] when it cannot. The simulator's bodies are the meshes themselves, so a
     robot can take such a way out."""
     full = truth_grid(scene, include_victims=False)
-    shape, resolution, origin = full.data.shape, full.resolution, full.origin
-    low = np.zeros(shape, bool)
-    for part in scene.meshes:
-        low |= part.floor_plan(shape, resolution, origin, top=min(top, scene.wall_height))
+    resolution, origin = full.resolution, full.origin
+    # The same grid (the bounds do not change with the height), with what stands below `top`.
+    below = scene.model_copy(update={"wall_height": min(top, scene.wall_height)})
+    low = truth_grid(below, include_victims=False).data == OCCUPIED
     room = ndimage.distance_transform_edt(~low) * resolution - resolution / 2 >= radius
     pieces, _ = ndimage.label(room, structure=np.ones((3, 3)))
     x, y = scene.robots[0][:2]
     col, row = (int((x - origin[0]) / resolution), int((y - origin[1]) / resolution))
-    mine = pieces == pieces[row, col] if pieces[row, col] else np.zeros(shape, bool)
+    mine = pieces == pieces[row, col] if pieces[row, col] else np.zeros(low.shape, bool)
     if not (mine[0].any() or mine[-1].any() or mine[:, 0].any() or mine[:, -1].any()):
         return []
     outer = (full.data == OCCUPIED) & ndimage.binary_dilation(full.data == UNKNOWN)

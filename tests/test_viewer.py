@@ -288,10 +288,12 @@ def test_a_scans_surface_and_a_mesh_file_alone_are_shown_whole(scan_run, server,
     (tmp_path / "bad.ply").write_text("ply\nnot a mesh\n")
     (tmp_path / "points.ply").write_bytes(trimesh.PointCloud(box.vertices).export(
         file_type="ply"))
-    for name, needle in (("bad.ply", "cannot read as a mesh"), ("points.ply", "holds no triangles"),
-                         ("none.obj", "no such file")):
-        with pytest.raises(RunError, match=f"{name}: {needle}"):
+    for name, message in (("bad.ply", f"cannot read {tmp_path / 'bad.ply'} as a mesh"),
+                          ("points.ply", f"{tmp_path / 'points.ply'} holds no triangles"),
+                          ("none.obj", f"cannot read {tmp_path / 'none.obj'}: No such file")):
+        with pytest.raises(RunError) as error:
             load_run(tmp_path / name)
+        assert str(error.value).startswith(message), error.value
 
 
 def test_a_mesh_file_loads_in_the_browser_as_a_surface(server, browser, tmp_path):

@@ -111,18 +111,13 @@ def load_run(folder: str | os.PathLike
 
 
 def _mesh(path: Path) -> tuple[np.ndarray, np.ndarray]:
-    import trimesh
+    """A mesh file's triangles, read as a scene's mesh part reads them."""
+    from sim.meshes import load_mesh
 
-    if not path.is_file():
-        raise RunError(f"{path}: no such file")
     try:
-        mesh = trimesh.load(path, force="mesh", process=False)
-    except Exception as exc:   # trimesh raises many kinds for a file it cannot parse
-        raise RunError(f"{path}: cannot read as a mesh: {exc}") from None
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise RunError(f"{path}: holds no triangles")
-    if not np.isfinite(mesh.vertices).all():
-        raise RunError(f"{path}: a vertex that is not a finite number")
+        mesh = load_mesh(path)
+    except ValueError as exc:
+        raise RunError(str(exc)) from None
     return np.asarray(mesh.vertices, np.float32), np.asarray(mesh.faces, np.int64)
 
 
