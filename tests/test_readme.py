@@ -48,7 +48,8 @@ def test_every_link_within_the_readme_names_one_of_its_headings():
 
 
 def test_every_python_block_is_one_of_those_checked_here():
-    checked = ("run_mission", "generate_house", "import allocation", "merge_maps")
+    checked = ("run_mission", "generate_house", "import allocation", "merge_maps",
+               "reconstruct_surface")
     assert len(BLOCKS) == len(checked)
     assert all(any(needle in b for b in BLOCKS) for needle in checked)
 
@@ -110,3 +111,25 @@ def test_the_merge_example(tmp_path, monkeypatch):
     assert np.hypot(*error[:2, 3]) < 0.05
     assert (tmp_path / "merged.pcd").is_file() and (tmp_path / "merged.yaml").is_file()
 
+
+
+def test_the_surface_example(tmp_path, monkeypatch):
+    """Two rooms scanned from a track that drives from the west room into the east one."""
+    from digitize.trajectory import Trajectory, poses_from_planar, write_tum
+    from tests.digitize.test_surface import distance_to, two_rooms
+
+    points, _, truth = two_rooms()
+    (tmp_path / "scan").mkdir()
+    east = points[:, 0] > 2.0
+    write_pcd(tmp_path / "scan" / "scan.pcd", points.astype(np.float32),
+              fields={"first_seen": east.astype(np.float32)})
+    write_tum(tmp_path / "scan" / "trajectory_est.tum", Trajectory(
+        np.array([10.0, 11.0]), poses_from_planar(np.array([1.0, 3.0]), np.ones(2), np.zeros(2))))
+    ns = _run(_block("reconstruct_surface"), tmp_path, monkeypatch)
+    surface = ns["surface"]
+    assert np.allclose(ns["seen_from"][east], [3.0, 1.0, 0.25])
+    assert len(surface.faces) <= 100_000
+    house = trimesh.load(tmp_path / "house.ply", force="mesh")
+    assert len(house.faces) == len(surface.faces)
+    on_mesh, _ = trimesh.sample.sample_surface(house, 5000, seed=0)
+    assert distance_to(truth, on_mesh).mean() < 0.01
