@@ -145,7 +145,7 @@ def map_scores(points: np.ndarray, mesh, truth_samples: np.ndarray) -> dict[str,
     """accuracy_m, completeness at 5 and 20 cm, chamfer_l1_m of a map (N, 3) against truth."""
     from scipy.spatial import cKDTree
 
-    to_truth = _distances(mesh.vertices, mesh.faces, points)
+    to_truth = distances_to_triangles(mesh.vertices, mesh.faces, points)
     to_map, _ = cKDTree(points).query(truth_samples, workers=-1)
     accuracy = float(np.mean(to_truth))
     return {"map_accuracy_m": accuracy,
@@ -163,16 +163,17 @@ def surface_scores(vertices: np.ndarray, faces: np.ndarray, mesh, truth_samples:
 
     surface = trimesh.Trimesh(vertices, faces, process=False)
     on_surface, _ = trimesh.sample.sample_surface(surface, count, seed=seed)
-    to_truth = _distances(mesh.vertices, mesh.faces, on_surface)
-    to_surface = _distances(vertices, faces, truth_samples)
+    to_truth = distances_to_triangles(mesh.vertices, mesh.faces, on_surface)
+    to_surface = distances_to_triangles(vertices, faces, truth_samples)
     return {"mesh_accuracy_m": float(np.mean(to_truth)),
             "mesh_completeness_5cm": float(np.mean(to_surface <= 0.05)),
             "mesh_completeness_20cm": float(np.mean(to_surface <= 0.20)),
             "mesh_faces": len(faces), "mesh_area_m2": float(surface.area)}
 
 
-def _distances(vertices: np.ndarray, faces: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """(N,) distance from each point (N, 3) to the nearest of the triangles."""
+def distances_to_triangles(vertices: np.ndarray, faces: np.ndarray,
+                           points: np.ndarray) -> np.ndarray:
+    """(N,) distance from each point (N, 3) to the nearest of the triangles (V, 3), (F, 3)."""
     import open3d as o3d
 
     scene = o3d.t.geometry.RaycastingScene()

@@ -80,6 +80,8 @@ def mesh_scene(mesh_path: str | os.PathLike, out: str | os.PathLike, *, up: str 
     poses and victims placed as `map_scene` places them; robot 0 by default on the free floor
     nearest the mesh's origin. Raises SceneError for a mesh that cannot be read or has no room."""
     mesh_path, out = Path(mesh_path), Path(out)
+    robot = RobotConfig()
+    radius = robot_radius if robot_radius is not None else robot.radius
     part = {"file": str(mesh_path), "up": up, "scale": scale}
     try:
         vertices = MeshPart(**part).mesh().vertices
@@ -91,17 +93,17 @@ def mesh_scene(mesh_path: str | os.PathLike, out: str | os.PathLike, *, up: str 
     placed = _peopled(mesh_path, dict(name=name or mesh_path.stem, wall_height=wall_height,
                                       meshes=[part]), middle, victims=victims, robots=robots,
                       start=start, access_point=access_point, seed=seed, apart=apart,
-                      robot_radius=robot_radius,
+                      robot_radius=radius,
                       hint=f" (the mesh, read {up}-up, is {size[0]:.3g} m x {size[1]:.3g} m "
                            f"and {size[2]:.3g} m high: is that the building? up and scale "
                            f"place it)")
-    radius = robot_radius if robot_radius is not None else RobotConfig().radius
-    ways_out = openings(placed, radius=radius, top=RobotConfig().body().top)
+    top = robot.body().top
+    ways_out = openings(placed, radius=radius, top=top)
     if ways_out:
         log.warning("%s: below %.2f m, a robot can drive out of the building near %s, where "
                     "the mesh has an opening that its walls above close (a scan's mesh has "
                     "them where furniture hid a wall's foot; mesh --floor-trim 0.5 closes more)",
-                    mesh_path, RobotConfig().body().top,
+                    mesh_path, top,
                     ", ".join(f"({x:.2f}, {y:.2f})" for x, y in ways_out[:3]))
     written = {"file": _relative(mesh_path, out.parent)}
     written.update({k: v for k, v in (("up", up), ("scale", scale))

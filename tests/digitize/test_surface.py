@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import trimesh
 
+from digitize.metrics import distances_to_triangles
 from digitize.pcd import write_pcd
 from digitize.surface import (
     Surface,
@@ -62,12 +63,7 @@ def distances(surface: Surface, truth) -> tuple[np.ndarray, np.ndarray]:
 
 
 def distance_to(mesh, points: np.ndarray) -> np.ndarray:
-    import open3d as o3d
-
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.core.Tensor(np.asarray(mesh.vertices, np.float32)),
-                        o3d.core.Tensor(np.asarray(mesh.faces, np.uint32)))
-    return scene.compute_distance(o3d.core.Tensor(points.astype(np.float32))).numpy()
+    return distances_to_triangles(mesh.vertices, mesh.faces, points)
 
 
 @pytest.fixture(scope="module")
